@@ -1,0 +1,1 @@
+"""Adaptive geometric flight controller of a ufo platform (paper Section V)."""

@@ -1,0 +1,1 @@
+"""ROS-free algorithms of ufo_control: arrays in, arrays out."""

@@ -1,0 +1,1 @@
+"""ROS-free algorithms of ufo_estimation: arrays in, arrays out."""

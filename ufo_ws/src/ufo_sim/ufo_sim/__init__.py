@@ -1,0 +1,1 @@
+"""PyBullet simulation of ufo platforms and the sim-in-the-loop demo."""

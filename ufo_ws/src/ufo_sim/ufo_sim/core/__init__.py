@@ -1,0 +1,1 @@
+"""ROS-free algorithms of ufo_sim: arrays in, arrays out."""
