@@ -1,0 +1,402 @@
+"""The adaptive geometric flight controller of the paper (Section V), ROS-free.
+
+Frames and units: world ENU (z up, gravity [0, 0, -g]), body FLU (the control module's IMU axes),
+R = [i_hat, j_hat, k_hat] world-from-body, omega = [w_x, w_y, w_z] body rad/s; SI units throughout.
+The vehicle model is eqn.dynamicmodel2: [z'' + g; omega'] = A u with A (4, N), u (N,) rotor thrusts N.
+
+Control law, per step (150 Hz):
+
+1. Position error vector (eqn.variablee), with K3 = diag(1, 1, 0), K2 = diag(k, k, 0),
+   K1 = diag(k k_d, k k_d, 1), K0 = diag(k k_p, k k_p, k_z):
+       e = K3 (P''' - P_d''') + K2 (P'' - P_d'') + K1 (P' - P_d') + K0 (P - P_d) = K3 P''' - P_r,
+   where the unmeasured derivatives come from the attitude (thrust/mass ~ g):
+       P'' ~ g k_hat + g_vec (eqn.ddP_proj),  P''' ~ g (-w_x j_hat + w_y i_hat) (eqn.dddP_proj).
+2. Composite error (eqn.variables, in the form eqn.s_simplified):
+       s = [z', w_x, w_y, w_z] + h,
+       h = [-z_d' + k_z (z - z_d), (P_r . j_hat) / g, -(P_r . i_hat) / g, k_psi wrap(psi - psi_d)],
+   psi the ZYX yaw of R. s_1 = e . k_hat ~ e_z (m/s), s_2..s_4 are rad/s.
+3. h_dot, the exact time derivative of h given R' = R omega_x, the setpoint up to snap and the two
+   projections above (so it needs no omega'); then (eqn.controlinput)
+       u = A_hat^T (A_hat A_hat^T)^-1 (g_v - h_dot - K s),  K = diag(k_z, k_phi, k_theta, k_psi),
+   g_v = [g, 0, 0, 0], clipped element-wise into [min_thrust, max_thrust].
+4. Adaptation (eqn.adaptivelaw, 25 Hz): A_hat' = Lambda s u^T, Lambda = diag(lambda_z, lambda_phi,
+   lambda_theta, lambda_psi), integrated over the adaptation period with the mean of s u^T over the
+   control steps since the previous update (u the applied, clipped thrust).
+
+With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambda^-1 A~) / 2
+(eqn.lyapunov) has V' = -s^T K s (eqn.lyapunov_stability).
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Union
+
+import numpy as np
+
+from ufo_control.core.trajectory import FlatOutput
+
+GRAVITY = 9.81  # m/s^2
+
+GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
+              'lambda_z', 'lambda_phi', 'lambda_theta', 'lambda_psi')
+
+# cond(A_hat A_hat^T) above this: the pseudo-inverse of eqn.controlinput amplifies rounding and
+# model error into useless thrusts (a healthy platform of the paper is at ~1e3).
+MAX_CONDITION_NUMBER = 1e8
+
+# Max deviation of R's columns from orthonormal (a quaternion-built R is exact to ~1e-15).
+ROTATION_TOLERANCE = 1e-4
+
+# cos^2(pitch) below this: the ZYX yaw and its rate are undefined (pitch within 0.06 deg of 90).
+YAW_SINGULARITY = 1e-6
+
+
+class ControllerInputError(ValueError):
+    """A controller argument or input is malformed; the message names it."""
+
+
+class SingularConfigurationError(ValueError):
+    """A_hat A_hat^T is singular or ill-conditioned: eqn.controlinput has no usable solution."""
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Gains of the paper's Table "Controller gains" (tab.parameters_tuning).
+
+    k_d, k_p, k: horizontal error dynamics of eqn.variablee (K1 = k k_d, K0 = k k_p), 1/s-ish;
+    Routh-Hurwitz (e -> 0 implies P -> P_d) needs k > k_p / k_d.
+    k_z: altitude gain, 1/s, used both in K0 = diag(.., .., k_z) and in K = diag(k_z, ...) (the
+    paper writes the same symbol for both). k_phi, k_theta, k_psi: 1/s, the rest of K; k_psi is
+    also the yaw-error gain of eqn.variables. lambda_*: adaptation rates of Lambda (eqn.adaptivelaw).
+    All finite; the k's > 0; the lambdas >= 0 (0 switches adaptation off on that row, as in the
+    paper's no-adaptation flights). Invalid gains raise ControllerInputError naming them.
+    """
+    k_d: float
+    k_p: float
+    k: float
+    k_z: float
+    k_phi: float
+    k_theta: float
+    k_psi: float
+    lambda_z: float
+    lambda_phi: float
+    lambda_theta: float
+    lambda_psi: float
+
+    def __post_init__(self):
+        for name in GAIN_NAMES:
+            value = getattr(self, name)
+            if isinstance(value, bool):
+                raise ControllerInputError(f'gains.{name}: not a number: {value!r}')
+            try:
+                number = float(value)
+            except (TypeError, ValueError):
+                raise ControllerInputError(f'gains.{name}: not a number: {value!r}') from None
+            # A zero lambda is the paper's no-adaptation ablation; a zero k breaks the law.
+            if name.startswith('lambda_'):
+                if not math.isfinite(number) or number < 0.0:
+                    raise ControllerInputError(f'gains.{name}: must be finite and >= 0, '
+                                               f'got {number}')
+            elif not math.isfinite(number) or number <= 0.0:
+                raise ControllerInputError(f'gains.{name}: must be finite and > 0, got {number}')
+            object.__setattr__(self, name, number)
+        if not self.k > self.k_p / self.k_d:
+            raise ControllerInputError(
+                f'gains.k, gains.k_p, gains.k_d: Routh-Hurwitz needs k > k_p / k_d, got '
+                f'k = {self.k}, k_p / k_d = {self.k_p / self.k_d}')
+
+    @classmethod
+    def hover(cls) -> 'ControllerGains':
+        """The paper's gains for the hovering flights."""
+        return cls(k_d=4.0, k_p=8.0, k=4.0, k_z=2.0, k_phi=9.0, k_theta=9.0, k_psi=9.0,
+                   lambda_z=1.2e-2, lambda_phi=3.5e-2, lambda_theta=3.5e-2, lambda_psi=3.5e-3)
+
+    @classmethod
+    def trajectory(cls) -> 'ControllerGains':
+        """The paper's gains for the trajectory-tracking flights."""
+        return cls(k_d=4.0, k_p=8.0, k=4.0, k_z=2.0, k_phi=10.0, k_theta=10.0, k_psi=10.0,
+                   lambda_z=3.5e-2, lambda_phi=1.1e-1, lambda_theta=1.3e-1, lambda_psi=1.0e-2)
+
+    @classmethod
+    def from_mapping(cls, values: Mapping) -> 'ControllerGains':
+        """Gains from a mapping with exactly the keys of GAIN_NAMES (e.g. ROS parameters)."""
+        if not isinstance(values, Mapping):
+            raise ControllerInputError(f'gains: expected a mapping, got {type(values).__name__}')
+        missing = [name for name in GAIN_NAMES if name not in values]
+        unknown = sorted(str(key) for key in values if key not in GAIN_NAMES)
+        if missing or unknown:
+            raise ControllerInputError(
+                f'gains: missing {missing}, unknown {unknown} (expected {list(GAIN_NAMES)})')
+        return cls(**{name: values[name] for name in GAIN_NAMES})
+
+
+def _read_only(value, name: str, shape: tuple) -> np.ndarray:
+    """Read-only float copy of ``value`` with ``shape``, finite; ControllerInputError naming it."""
+    try:
+        array = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ControllerInputError(f'{name}: not numeric') from None
+    if array.shape != shape:
+        raise ControllerInputError(f'{name}: expected shape {shape}, got {array.shape}')
+    if not np.isfinite(array).all():
+        raise ControllerInputError(f'{name}: not finite: {array.tolist()}')
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """The feedback of one control step.
+
+    position (3,) m and velocity (3,) m/s of the reference point, world ENU; rotation (3, 3)
+    world-from-body (columns i_hat, j_hat, k_hat; orthonormal, det +1, within ROTATION_TOLERANCE);
+    angular_velocity (3,) rad/s, body FLU. Read-only copies; bad input raises ControllerInputError
+    naming the field.
+    """
+    position: np.ndarray
+    velocity: np.ndarray
+    rotation: np.ndarray
+    angular_velocity: np.ndarray
+
+    def __post_init__(self):
+        for name in ('position', 'velocity', 'angular_velocity'):
+            object.__setattr__(self, name, _read_only(getattr(self, name), name, (3,)))
+        rotation = _read_only(self.rotation, 'rotation', (3, 3))
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation.ravel().tolist()
+        det = (r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20)
+               + r02 * (r10 * r21 - r11 * r20))
+        gram_error = max(
+            abs(r00 * r00 + r10 * r10 + r20 * r20 - 1.0),
+            abs(r01 * r01 + r11 * r11 + r21 * r21 - 1.0),
+            abs(r02 * r02 + r12 * r12 + r22 * r22 - 1.0),
+            abs(r00 * r01 + r10 * r11 + r20 * r21),
+            abs(r00 * r02 + r10 * r12 + r20 * r22),
+            abs(r01 * r02 + r11 * r12 + r21 * r22))
+        if gram_error > ROTATION_TOLERANCE or abs(det - 1.0) > ROTATION_TOLERANCE:
+            raise ControllerInputError(
+                f'rotation: not a rotation matrix (|R^T R - I| = {gram_error:.2e}, '
+                f'det = {det:.6f})')
+        object.__setattr__(self, 'rotation', rotation)
+
+
+@dataclass(frozen=True)
+class ControlStep:
+    """The result of one control step (read-only arrays).
+
+    thrust (N,) N, the applied command, clipped into [min_thrust, max_thrust];
+    s (4,) [m/s, rad/s, rad/s, rad/s] (eqn.variables); h (4,) same units, h_dot (4,) their rates
+    [m/s^2, rad/s^2, rad/s^2, rad/s^2] (eqn.s_simplified); e (3,) m/s, world ENU (eqn.variablee);
+    v_s = s^T s / 2; yaw_error = psi - psi_d wrapped to [-pi, pi), rad; saturated: whether any
+    thrust was clipped.
+    """
+    thrust: np.ndarray
+    s: np.ndarray
+    h: np.ndarray
+    h_dot: np.ndarray
+    e: np.ndarray
+    v_s: float
+    yaw_error: float
+    saturated: bool
+
+
+def _frozen(values) -> np.ndarray:
+    array = np.array(values, dtype=float)
+    array.setflags(write=False)
+    return array
+
+
+class AdaptiveGeometricController:
+    """The adaptive geometric controller of eqn.controlinput and eqn.adaptivelaw (module docstring).
+
+    gains: ControllerGains. a_hat: (4, N) the initial configuration-matrix estimate, N >= 4, rows
+    [1/m; I^-1 [r_y; -r_x; c]] (1/kg, 1/(kg m), 1/(kg m)) acting on thrusts in N. max_thrust: (N,)
+    N, > 0. min_thrust: scalar or (N,) N, below max_thrust. gravity: g, m/s^2.
+
+    Raises ControllerInputError naming a bad argument and SingularConfigurationError if
+    cond(A_hat A_hat^T) > MAX_CONDITION_NUMBER.
+    """
+
+    def __init__(self, gains: ControllerGains, a_hat, max_thrust,
+                 min_thrust: Union[float, np.ndarray] = 0.0, gravity: float = GRAVITY):
+        if not isinstance(gains, ControllerGains):
+            raise ControllerInputError(
+                f'gains: expected ControllerGains, got {type(gains).__name__}')
+        try:
+            gravity = float(gravity)
+        except (TypeError, ValueError):
+            raise ControllerInputError(f'gravity: not a number: {gravity!r}') from None
+        if not math.isfinite(gravity) or gravity <= 0.0:
+            raise ControllerInputError(f'gravity: must be finite and > 0, got {gravity}')
+        shape = np.shape(a_hat)
+        if len(shape) != 2 or shape[0] != 4 or shape[1] < 4:
+            raise ControllerInputError(f'a_hat: expected shape (4, N) with N >= 4, got {shape}')
+        num_rotors = shape[1]
+        self._max_thrust = _read_only(max_thrust, 'max_thrust', (num_rotors,))
+        if not (self._max_thrust > 0.0).all():
+            raise ControllerInputError(f'max_thrust: must be > 0, got {self._max_thrust.tolist()}')
+        if np.ndim(min_thrust) == 0:
+            min_thrust = np.full(num_rotors, min_thrust, dtype=float)
+        self._min_thrust = _read_only(min_thrust, 'min_thrust', (num_rotors,))
+        if not (self._min_thrust < self._max_thrust).all():
+            raise ControllerInputError(
+                f'min_thrust: must be below max_thrust, got {self._min_thrust.tolist()}')
+        self._gains = gains
+        self._gravity = gravity
+        self._lambda = np.array([[gains.lambda_z], [gains.lambda_phi], [gains.lambda_theta],
+                                 [gains.lambda_psi]])
+        self._num_rotors = num_rotors
+        self._install(a_hat)
+        self.reset_accumulator()
+
+    # --- configuration matrix -----------------------------------------------------------------
+    def _install(self, a_hat: np.ndarray) -> None:
+        """Validate ``a_hat`` (4, N) and precompute its right pseudo-inverse (N, 4)."""
+        a_hat = _read_only(a_hat, 'a_hat', (4, self._num_rotors))
+        gram = a_hat @ a_hat.T
+        condition = np.linalg.cond(gram)
+        if not condition <= MAX_CONDITION_NUMBER:
+            raise SingularConfigurationError(
+                f'a_hat: cond(A_hat A_hat^T) = {condition:.3g} > {MAX_CONDITION_NUMBER:.0e}: the '
+                'rotors cannot produce thrust, roll, pitch and yaw independently')
+        self._a_hat = a_hat
+        # eqn.controlinput: A_hat^T (A_hat A_hat^T)^-1, recomputed only when A_hat changes (25 Hz).
+        self._pseudo_inverse = np.linalg.solve(gram, a_hat).T.copy()
+
+    @property
+    def a_hat(self) -> np.ndarray:
+        """A copy of the current configuration-matrix estimate, (4, N)."""
+        return self._a_hat.copy()
+
+    @property
+    def num_rotors(self) -> int:
+        return self._num_rotors
+
+    def set_a_hat(self, a_hat) -> None:
+        """Replace A_hat (4, N), e.g. after trimming; the s u^T accumulator is kept."""
+        self._install(a_hat)
+
+    def reset_accumulator(self) -> None:
+        """Forget the s u^T samples gathered since the last :meth:`adapt`."""
+        self._su_sum = np.zeros((4, self._num_rotors))
+        self._su_count = 0
+
+    def hover_thrust(self) -> np.ndarray:
+        """Min-norm u (N,) N with A_hat u = g_v, clipped into the thrust range (trim, eqn.trim0)."""
+        return np.clip(self._gravity * self._pseudo_inverse[:, 0],
+                       self._min_thrust, self._max_thrust)
+
+    def adapt(self, dt: float) -> np.ndarray:
+        """Integrate eqn.adaptivelaw over ``dt`` s with the mean s u^T since the last call.
+
+        Returns the new A_hat (4, N). Without control steps since the last call there is nothing
+        measured and A_hat is unchanged. If the update would make A_hat A_hat^T ill-conditioned,
+        raises SingularConfigurationError and keeps the previous A_hat; the accumulator is reset
+        either way (its samples are consumed).
+        """
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise ControllerInputError(f'dt: not a number: {dt!r}') from None
+        if not math.isfinite(dt) or dt <= 0.0:
+            raise ControllerInputError(f'dt: must be finite and > 0, got {dt}')
+        if self._su_count:
+            mean_su = self._su_sum / self._su_count
+            self.reset_accumulator()
+            self._install(self._a_hat + dt * self._lambda * mean_su)
+        return self.a_hat
+
+    # --- control step -------------------------------------------------------------------------
+    def step(self, state: VehicleState, setpoint: FlatOutput) -> ControlStep:
+        """One control step: thrusts (eqn.controlinput) and the terms they came from.
+
+        state: VehicleState (world ENU / body FLU, SI); setpoint: FlatOutput (world ENU, up to
+        snap). Records s u^T for :meth:`adapt`. Raises ControllerInputError naming a bad input.
+        """
+        if not isinstance(state, VehicleState):
+            raise ControllerInputError(f'state: expected VehicleState, got {type(state).__name__}')
+        if not isinstance(setpoint, FlatOutput):
+            raise ControllerInputError(
+                f'setpoint: expected FlatOutput, got {type(setpoint).__name__}')
+        gains = self._gains
+        g = self._gravity
+        k, k_z, k_psi = gains.k, gains.k_z, gains.k_psi
+        k_kd = k * gains.k_d
+        k_kp = k * gains.k_p
+        px, py, pz = state.position.tolist()
+        vx, vy, vz = state.velocity.tolist()
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = state.rotation.ravel().tolist()
+        wx, wy, wz = state.angular_velocity.tolist()
+        pdx, pdy, pdz = setpoint.position.tolist()
+        vdx, vdy, vdz = setpoint.velocity.tolist()
+        adx, ady, adz = setpoint.acceleration.tolist()
+        jdx, jdy, _ = setpoint.jerk.tolist()
+        sdx, sdy, _ = setpoint.snap.tolist()
+
+        # Errors in P, P', P'' (eqn.ddP_proj) and P''' (eqn.dddP_proj), world frame; K3 and K2
+        # zero the z rows, so P''' and P'' errors are needed in x and y (and P'' in z for P_r').
+        epx, epy, epz = px - pdx, py - pdy, pz - pdz
+        evx, evy, evz = vx - vdx, vy - vdy, vz - vdz
+        eax, eay, eaz = g * r02 - adx, g * r12 - ady, g * r22 - g - adz
+        # P''' ~ g k_hat' = g (w_y i_hat - w_x j_hat)
+        ejx = g * (wy * r00 - wx * r01) - jdx
+        ejy = g * (wy * r10 - wx * r11) - jdy
+
+        # eqn.variablee: P_r = K3 P_d''' - K2 (P'' - P_d'') - K1 (P' - P_d') - K0 (P - P_d)
+        prx = jdx - k * eax - k_kd * evx - k_kp * epx
+        pry = jdy - k * eay - k_kd * evy - k_kp * epy
+        prz = -evz - k_z * epz
+        # its time derivative (P'' and P''' by the same projections)
+        dprx = sdx - k * ejx - k_kd * eax - k_kp * evx
+        dpry = sdy - k * ejy - k_kd * eay - k_kp * evy
+        dprz = -eaz - k_z * evz
+        e = (ejx + k * eax + k_kd * evx + k_kp * epx,
+             ejy + k * eay + k_kd * evy + k_kp * epy,
+             -prz)
+
+        pr_i = prx * r00 + pry * r10 + prz * r20
+        pr_j = prx * r01 + pry * r11 + prz * r21
+        pr_k = prx * r02 + pry * r12 + prz * r22
+        dpr_i = dprx * r00 + dpry * r10 + dprz * r20
+        dpr_j = dprx * r01 + dpry * r11 + dprz * r21
+
+        # ZYX yaw and its exact rate from R' = R omega_x: R00' = w_z R01 - w_y R02, etc.
+        cos2_pitch = r00 * r00 + r10 * r10
+        if cos2_pitch < YAW_SINGULARITY:
+            raise ControllerInputError('state.rotation: pitch at +-90 deg, the ZYX yaw of '
+                                       'eqn.variables is undefined')
+        yaw = math.atan2(r10, r00)
+        yaw_rate = (r00 * (wz * r11 - wy * r12) - r10 * (wz * r01 - wy * r02)) / cos2_pitch
+        yaw_error = (yaw - setpoint.yaw + math.pi) % (2.0 * math.pi) - math.pi
+
+        # eqn.s_simplified. The paper prints h_1 = z_d' + k_z (z - z_d), but s_1 = e . k_hat ~ e_z
+        # = (z' - z_d') + k_z (z - z_d) gives h_1 = -z_d' + k_z (z - z_d): we use the derivation.
+        h1 = -vdz + k_z * epz
+        h2 = pr_j / g
+        h3 = -pr_i / g
+        h4 = k_psi * yaw_error
+        s1, s2, s3, s4 = vz + h1, wx + h2, wy + h3, wz + h4
+        # h_dot with j_hat' = -w_z i_hat + w_x k_hat and i_hat' = w_z j_hat - w_y k_hat.
+        h1_dot = -adz + k_z * evz
+        h2_dot = (dpr_j + wx * pr_k - wz * pr_i) / g
+        h3_dot = -(dpr_i + wz * pr_j - wy * pr_k) / g
+        h4_dot = k_psi * (yaw_rate - setpoint.yaw_rate)
+
+        # eqn.controlinput: u = A_hat^T (A_hat A_hat^T)^-1 (g_v - h_dot - K s)
+        rhs = (g - h1_dot - k_z * s1, -h2_dot - gains.k_phi * s2,
+               -h3_dot - gains.k_theta * s3, -h4_dot - k_psi * s4)
+        unclipped = self._pseudo_inverse @ np.array(rhs)
+        if not np.isfinite(unclipped).all():
+            raise ControllerInputError('state, setpoint: magnitudes so large that the thrust '
+                                       'overflows (non-finite)')
+        thrust = np.minimum(np.maximum(unclipped, self._min_thrust), self._max_thrust)
+        saturated = bool((thrust != unclipped).any())
+        s = _frozen((s1, s2, s3, s4))
+        # eqn.adaptivelaw consumes the applied (clipped) thrust.
+        self._su_sum += s[:, None] * thrust
+        self._su_count += 1
+        thrust.setflags(write=False)
+        return ControlStep(
+            thrust=thrust, s=s, h=_frozen((h1, h2, h3, h4)),
+            h_dot=_frozen((h1_dot, h2_dot, h3_dot, h4_dot)), e=_frozen(e),
+            v_s=0.5 * (s1 * s1 + s2 * s2 + s3 * s3 + s4 * s4), yaw_error=yaw_error,
+            saturated=saturated)
