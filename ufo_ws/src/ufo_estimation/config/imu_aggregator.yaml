@@ -1,0 +1,6 @@
+imu_aggregator:
+  ros__parameters:
+    num_propelling_modules: 4   # N; module IMUs /ufo/module_0/imu .. /ufo/module_N/imu
+    period: 0.01                # s, one set per module IMU sample (100 Hz)
+    tolerance: 0.005            # s
+    max_age: 0.1                # s

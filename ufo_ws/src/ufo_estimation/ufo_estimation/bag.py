@@ -1,0 +1,52 @@
+"""rosbag2 recording through `rosbags` (ros2 bag's CLI is not installable from the wheels).
+
+Bags are MCAP rosbag2 directories that `ros2 bag info/play` on a full Jazzy install reads. Messages
+are written as the CDR bytes rclpy received (raw subscriptions), so nothing is re-encoded.
+"""
+
+from pathlib import Path
+from typing import Dict, Mapping
+
+from ament_index_python.packages import get_package_share_directory
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+
+def ufo_typestore():
+    """The Jazzy typestore with the ufo_msgs types registered from their installed .msg files."""
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    msg_dir = Path(get_package_share_directory('ufo_msgs')) / 'msg'
+    types = {}
+    for msg_file in sorted(msg_dir.glob('*.msg')):
+        types.update(get_types_from_msg(msg_file.read_text(), f'ufo_msgs/msg/{msg_file.stem}'))
+    typestore.register(types)
+    return typestore
+
+
+class BagRecorder:
+    """Writes raw CDR messages of fixed topics to a new MCAP rosbag2 directory.
+
+    ``topics`` maps topic name -> ROS type name ('sensor_msgs/msg/Imu'). Timestamps are integer
+    nanoseconds (the recording clock; sim time in the demo). The directory must not exist yet.
+    """
+
+    def __init__(self, path: Path, topics: Mapping[str, str]):
+        path = Path(path)
+        if path.exists():
+            raise FileExistsError(f'{path}: bag directory exists; refusing to overwrite')
+        self._typestore = ufo_typestore()
+        self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._connections: Dict[str, object] = {
+            topic: self._writer.add_connection(topic, msgtype, typestore=self._typestore)
+            for topic, msgtype in topics.items()}
+        self.path = path
+        self.counts: Dict[str, int] = {topic: 0 for topic in topics}
+
+    def write(self, topic: str, timestamp_ns: int, raw: bytes) -> None:
+        self._writer.write(self._connections[topic], timestamp_ns, raw)
+        self.counts[topic] += 1
+
+    def close(self) -> None:
+        """Finishes the bag (writes metadata.yaml); a bag without it reads as truncated."""
+        self._writer.close()

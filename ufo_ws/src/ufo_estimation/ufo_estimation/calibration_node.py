@@ -1,0 +1,174 @@
+"""calibration: IMU-based estimate of the platform's configuration (paper Section IV).
+
+Collects /ufo/imu_set between /ufo/calibration/start and /ufo/calibration/finish, then solves with
+ufo_estimation.core.calibration (the same core the offline tool uses). On success it publishes the
+A-hat on /ufo/config_matrix (transient local: late subscribers get it) and writes it to
+``output_file``. A motion that did not excite all three axes is refused with the axis named and
+nothing is published. An existing ``output_file`` is never overwritten unless ``overwrite`` is set.
+
+With ``calibration_file`` set, a stored calibration is published at start-up instead (fly again
+without re-calibrating).
+"""
+
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from ament_index_python.packages import get_package_share_directory
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+from ufo_msgs.msg import ConfigurationMatrix, ImuSet
+
+from ufo_estimation.core.calibration import (CalibrationInputError, CalibrationOptions,
+                                             InsufficientExcitationError, solve_calibration)
+from ufo_estimation.core.calibration_io import (CalibrationFileExistsError, read_calibration,
+                                                write_calibration)
+from ufo_estimation.core.modules import ModuleSpecError, load_modules
+
+CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
+IMU_SET_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _range(description: str, low: float, high: float) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, floating_point_range=[
+        FloatingPointRange(from_value=low, to_value=high)])
+
+
+def config_matrix_msg(result, stamp) -> ConfigurationMatrix:
+    """ConfigurationMatrix from a calibration result (computed or read from a file)."""
+    msg = ConfigurationMatrix()
+    msg.header.stamp = stamp
+    msg.header.frame_id = 'base_link'
+    msg.num_rotors = int(result.config_matrix.shape[1])
+    msg.matrix = result.config_matrix.ravel().tolist()
+    msg.mass = float(result.mass)
+    msg.inertia = result.inertia.ravel().tolist()
+    msg.module_positions = result.positions.ravel().tolist()
+    msg.module_rotations = result.rotations.ravel().tolist()
+    msg.drag_torque_ratio = result.drag_torque_ratios.tolist()
+    msg.max_thrust = result.max_thrust.tolist()
+    return msg
+
+
+class CalibrationNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('calibration', **kwargs)
+        default_modules = str(Path(get_package_share_directory('ufo_estimation'))
+                              / 'config' / 'modules_paper.yaml')
+        self.declare_parameter('modules_file', '', ParameterDescriptor(
+            description='MODULES.yaml: module masses, inertias, offsets, payload mass rule '
+                        '(empty: the paper\'s modules)'))
+        self.declare_parameter('spin', [''], ParameterDescriptor(
+            description="cw/ccw per propelling module 1..N (empty: the modules file's list)"))
+        self.declare_parameter('output_file', 'calibration.yaml', ParameterDescriptor(
+            description='where the calibration is written (YAML)'))
+        self.declare_parameter('overwrite', False, ParameterDescriptor(
+            description='replace an existing output_file'))
+        self.declare_parameter('calibration_file', '', ParameterDescriptor(
+            description='publish this stored calibration at start-up instead of calibrating'))
+        self.declare_parameter('gyro_lowpass_hz', 4.0, _range(
+            'low-pass cut-off of gyros and accelerometers, Hz (the paper: 4)', 0.5, 50.0))
+        self.declare_parameter('min_excitation', 0.3, _range(
+            'minimum RMS body rate about each axis, rad/s, else the motion is refused', 0.0, 10.0))
+        self.declare_parameter('estimate_biases', True, ParameterDescriptor(
+            description='estimate IMU biases jointly (our extension; false = the paper)'))
+        self.declare_parameter('max_duration', 600.0, _range(
+            'longest calibration window kept, s (bounds memory)', 10.0, 3600.0))
+        self._modules_file = self.get_parameter('modules_file').value or default_modules
+        spin = [s for s in self.get_parameter('spin').value if s]
+        self._spin = spin or None
+        self._output = Path(self.get_parameter('output_file').value)
+        self._overwrite = self.get_parameter('overwrite').value
+        self._options = CalibrationOptions(
+            gyro_lowpass_hz=self.get_parameter('gyro_lowpass_hz').value,
+            min_excitation_rad_s=self.get_parameter('min_excitation').value,
+            estimate_biases=self.get_parameter('estimate_biases').value)
+        self._max_duration = self.get_parameter('max_duration').value
+
+        self._collecting = False
+        self._stamps, self._gyro, self._accel = [], [], []
+        self._pub = self.create_publisher(ConfigurationMatrix, '/ufo/config_matrix',
+                                          CONFIG_MATRIX_QOS)
+        self.create_subscription(ImuSet, '/ufo/imu_set', self._on_set, IMU_SET_QOS)
+        self.create_service(Trigger, '/ufo/calibration/start', self._on_start)
+        self.create_service(Trigger, '/ufo/calibration/finish', self._on_finish)
+        stored = self.get_parameter('calibration_file').value
+        if stored:
+            self._publish_stored(Path(stored))
+
+    def _publish_stored(self, path: Path) -> None:
+        try:
+            result = read_calibration(path)
+        except (OSError, ValueError) as err:
+            self.get_logger().error(f'calibration_file {path}: {err}; nothing published')
+            return
+        self._pub.publish(config_matrix_msg(result, self.get_clock().now().to_msg()))
+        self.get_logger().info(f'published the stored calibration {path}')
+
+    def _on_set(self, msg: ImuSet) -> None:
+        if not self._collecting:
+            return
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if self._stamps and stamp - self._stamps[0] > self._max_duration:
+            return
+        self._stamps.append(stamp)
+        self._gyro.append([(i.angular_velocity.x, i.angular_velocity.y, i.angular_velocity.z)
+                           for i in msg.imus])
+        self._accel.append([(i.linear_acceleration.x, i.linear_acceleration.y,
+                             i.linear_acceleration.z) for i in msg.imus])
+
+    def _on_start(self, _request, response):
+        if self._output.exists() and not self._overwrite:
+            response.success, response.message = False, (
+                f'refused: {self._output} exists (set overwrite:=true or another output_file)')
+        else:
+            self._stamps, self._gyro, self._accel = [], [], []
+            self._collecting = True
+            response.success, response.message = True, 'collecting /ufo/imu_set: turn the ' \
+                'platform about all three axes'
+        self.get_logger().info(f'start: {response.message}')
+        return response
+
+    def _on_finish(self, _request, response):
+        self._collecting = False
+        response.success = False
+        try:
+            modules = load_modules(self._modules_file)
+            spin = self._spin or modules.spin
+            if not self._stamps:
+                raise CalibrationInputError('no /ufo/imu_set received during the window')
+            result = solve_calibration(np.array(self._stamps), np.array(self._gyro),
+                                       np.array(self._accel), modules, spin, self._options)
+            write_calibration(self._output, result, force=self._overwrite)
+        except InsufficientExcitationError as err:
+            response.message = f'refused, nothing published: {err}'
+        except (CalibrationInputError, ModuleSpecError, CalibrationFileExistsError) as err:
+            response.message = f'failed, nothing published: {err}'
+        else:
+            self._pub.publish(config_matrix_msg(result, self.get_clock().now().to_msg()))
+            response.success = True
+            response.message = (f'{len(self._stamps)} sets: mass {result.mass:.3f} kg, '
+                                f'written to {self._output}')
+        log = self.get_logger().info if response.success else self.get_logger().error
+        log(f'finish: {response.message}')
+        return response
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = CalibrationNode()
+    try:
+        rclpy.spin(node)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

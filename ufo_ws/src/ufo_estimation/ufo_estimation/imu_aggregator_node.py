@@ -1,0 +1,117 @@
+"""imu_aggregator: time-aligns the N+1 module IMUs into one /ufo/imu_set per tick.
+
+Thin node around ufo_estimation.core.aggregator.ImuAligner: stale, duplicate and non-finite
+samples are dropped and counted; the counts go to /diagnostics once a second.
+"""
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import Imu
+from ufo_msgs.msg import ImuSet
+
+from ufo_estimation.core.aggregator import ImuAligner
+
+IMU_SET_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def imu_topic(module_id: int) -> str:
+    return f'/ufo/module_{module_id}/imu'
+
+
+class ImuAggregatorNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('imu_aggregator', **kwargs)
+        self.declare_parameter('num_propelling_modules', 4, ParameterDescriptor(
+            description='N: propelling modules (module IMUs are 0..N)',
+            integer_range=[IntegerRange(from_value=4, to_value=32, step=1)]))
+        self.declare_parameter('period', 0.01, ParameterDescriptor(
+            description='aggregation tick, s (the module IMU sample period)',
+            floating_point_range=[FloatingPointRange(from_value=0.001, to_value=1.0)]))
+        self.declare_parameter('tolerance', 0.005, ParameterDescriptor(
+            description='a sample belongs to a tick when within this of it, s',
+            floating_point_range=[FloatingPointRange(from_value=0.0001, to_value=1.0)]))
+        self.declare_parameter('max_age', 0.1, ParameterDescriptor(
+            description='samples older than this behind the newest tick are stale, s',
+            floating_point_range=[FloatingPointRange(from_value=0.001, to_value=10.0)]))
+        self._num_modules = self.get_parameter('num_propelling_modules').value + 1
+        self._aligner = ImuAligner(
+            self._num_modules, period_s=self.get_parameter('period').value,
+            tolerance_s=self.get_parameter('tolerance').value,
+            max_age_s=self.get_parameter('max_age').value)
+        self._set_pub = self.create_publisher(ImuSet, '/ufo/imu_set', IMU_SET_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        for module_id in range(self._num_modules):
+            self.create_subscription(Imu, imu_topic(module_id),
+                                     self._on_sample(module_id), qos_profile_sensor_data)
+        self.create_timer(1.0, self._publish_diagnostics)
+
+    def _on_sample(self, module_id: int):
+        def on_sample(msg: Imu) -> None:
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            w, a = msg.angular_velocity, msg.linear_acceleration
+            verdict = self._aligner.add(module_id, stamp, np.array([w.x, w.y, w.z]),
+                                        np.array([a.x, a.y, a.z]))
+            if verdict != 'accepted':
+                self.get_logger().warning(f'{imu_topic(module_id)}: sample dropped ({verdict})',
+                                          throttle_duration_sec=2.0)
+                return
+            for imu_set in self._aligner.pop_sets():
+                self._set_pub.publish(self._to_msg(imu_set))
+        return on_sample
+
+    def _to_msg(self, imu_set) -> ImuSet:
+        msg = ImuSet()
+        msg.header.stamp = _to_time(imu_set.stamp_s)
+        msg.header.frame_id = 'base_link'
+        for module_id in range(self._num_modules):
+            imu = Imu()
+            imu.header.stamp = _to_time(imu_set.stamps[module_id])
+            imu.header.frame_id = f'module_{module_id}'
+            imu.orientation_covariance[0] = -1.0
+            g, a = imu_set.gyro[module_id], imu_set.accel[module_id]
+            imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = \
+                float(g[0]), float(g[1]), float(g[2])
+            imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = \
+                float(a[0]), float(a[1]), float(a[2])
+            msg.imus.append(imu)
+        return msg
+
+    def _publish_diagnostics(self) -> None:
+        counts = self._aligner.drop_counts
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK if not any(counts.values()) else DiagnosticStatus.WARN,
+            name='ufo/imu_aggregator', hardware_id='module_imus',
+            message=f'{self._aligner.emitted} sets, {sum(counts.values())} samples dropped')
+        status.values = [KeyValue(key='sets_emitted', value=str(self._aligner.emitted))] + [
+            KeyValue(key=f'dropped_{reason}', value=str(count)) for reason, count in counts.items()]
+        diag = DiagnosticArray()
+        diag.header.stamp = self.get_clock().now().to_msg()
+        diag.status = [status]
+        self._diag_pub.publish(diag)
+
+
+def _to_time(seconds: float):
+    nanoseconds = int(round(seconds * 1e9))
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = ImuAggregatorNode()
+    try:
+        rclpy.spin(node)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,114 @@
+"""Flight and calibration figures of a run: what summary.json reports.
+
+All times are seconds of flight (0 = the take-off command), positions world ENU in metres.
+"""
+
+from dataclasses import dataclass
+from typing import Dict, Optional
+
+import numpy as np
+
+ARENA_HALF_WIDTH_M = 1.8     # the paper's 3.6 x 3.6 x 2.5 m arena, centred on the origin
+ARENA_HEIGHT_M = 2.5
+MAX_TILT_RAD = np.deg2rad(75.0)
+GROUND_HIT_HEIGHT_M = 0.12   # the reference point below this while it should fly: it hit the ground
+
+HOVER_WINDOWS_S = {'t20_50': (20.0, 50.0), 't50_110': (50.0, 110.0)}
+
+
+@dataclass(frozen=True)
+class CrashVerdict:
+    crashed: bool
+    reason: Optional[str]     # None when it did not crash
+    time_s: Optional[float]   # flight time of the first violation
+
+
+def _check_track(times, positions, tilt):
+    if times.ndim != 1 or positions.shape != (times.size, 3) or tilt.shape != times.shape:
+        raise ValueError(f'times (K,), positions (K, 3), tilt (K,) expected; got {times.shape}, '
+                         f'{positions.shape}, {tilt.shape}')
+
+
+def tilt_angles(quaternions: np.ndarray) -> np.ndarray:
+    """Angle between body z and world z, rad, of quaternions (K, 4) [x, y, z, w]."""
+    q = np.asarray(quaternions, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 4:
+        raise ValueError(f'quaternions: expected shape (K, 4), got {q.shape}')
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    # z component of R e_z: 1 - 2 (x^2 + y^2)
+    cos_tilt = 1.0 - 2.0 * (q[:, 0] ** 2 + q[:, 1] ** 2)
+    return np.arccos(np.clip(cos_tilt, -1.0, 1.0))
+
+
+def crash_verdict(times: np.ndarray, positions: np.ndarray, tilt: np.ndarray,
+                  airborne_from_s: float, airborne_until_s: float) -> CrashVerdict:
+    """Did the flight crash? Tilted past 75 deg, left the arena, or touched the ground while it
+    should have been airborne (between ``airborne_from_s`` and ``airborne_until_s``).
+
+    ``times`` (K,) s of flight, ``positions`` (K, 3) m of the reference point, ``tilt`` (K,) rad.
+    """
+    times, positions, tilt = (np.asarray(a, dtype=float) for a in (times, positions, tilt))
+    _check_track(times, positions, tilt)
+    flying = times >= 0.0
+    checks = (
+        ('tilted past 75 deg', flying & (tilt > MAX_TILT_RAD)),
+        ('left the arena', flying & ((np.abs(positions[:, 0]) > ARENA_HALF_WIDTH_M)
+                                     | (np.abs(positions[:, 1]) > ARENA_HALF_WIDTH_M)
+                                     | (positions[:, 2] > ARENA_HEIGHT_M))),
+        ('hit the ground', (times >= airborne_from_s) & (times <= airborne_until_s)
+         & (positions[:, 2] < GROUND_HIT_HEIGHT_M)),
+    )
+    first = None
+    for reason, violated in checks:
+        if np.any(violated):
+            t = float(times[np.argmax(violated)])
+            if first is None or t < first[1]:
+                first = (reason, t)
+    if first is None:
+        return CrashVerdict(False, None, None)
+    return CrashVerdict(True, first[0], first[1])
+
+
+def hover_errors_cm(times: np.ndarray, positions: np.ndarray, setpoint_times: np.ndarray,
+                    setpoints: np.ndarray, hover_until_s: float) -> Dict[str, Optional[dict]]:
+    """Mean absolute position error per axis, cm, over the paper's windows (20-50 s, 50-110 s of
+    flight), each cut at ``hover_until_s`` (the landing command); None for an empty window.
+
+    ``times`` (K,) and ``positions`` (K, 3): ground truth; ``setpoint_times`` (L,) and
+    ``setpoints`` (L, 3): the controller's setpoint, matched to the truth by the latest earlier one.
+    """
+    times, positions = np.asarray(times, float), np.asarray(positions, float)
+    setpoint_times, setpoints = np.asarray(setpoint_times, float), np.asarray(setpoints, float)
+    if setpoints.shape != (setpoint_times.size, 3) or positions.shape != (times.size, 3):
+        raise ValueError('positions (K, 3) with times (K,) and setpoints (L, 3) with '
+                         'setpoint_times (L,) expected')
+    result: Dict[str, Optional[dict]] = {}
+    for name, (start, end) in HOVER_WINDOWS_S.items():
+        end = min(end, hover_until_s)
+        selected = (times >= start) & (times <= end)
+        if end <= start or not np.any(selected) or setpoint_times.size == 0:
+            result[name] = None
+            continue
+        index = np.clip(np.searchsorted(setpoint_times, times[selected], side='right') - 1,
+                        0, setpoint_times.size - 1)
+        error = np.abs(positions[selected] - setpoints[index]).mean(axis=0) * 100.0
+        result[name] = {axis: round(float(v), 3) for axis, v in zip('xyz', error)}
+    return result
+
+
+def calibration_errors(positions_estimated: np.ndarray, positions_true: np.ndarray,
+                       rotations_estimated: np.ndarray, rotations_true: np.ndarray) -> dict:
+    """RMS position error (cm) over all M IMUs and RMS rotation error (deg) over the propelling
+    modules: positions (M, 3) m relative to the GC, rotations (M, 3, 3) module -> body."""
+    p_est, p_true = np.asarray(positions_estimated, float), np.asarray(positions_true, float)
+    r_est, r_true = np.asarray(rotations_estimated, float), np.asarray(rotations_true, float)
+    if p_est.shape != p_true.shape or p_est.ndim != 2 or p_est.shape[1] != 3 \
+            or r_est.shape != r_true.shape or r_est.shape != (p_est.shape[0], 3, 3):
+        raise ValueError(f'positions (M, 3) and rotations (M, 3, 3) of equal M expected; got '
+                         f'{p_est.shape}, {p_true.shape}, {r_est.shape}, {r_true.shape}')
+    distance = np.linalg.norm(p_est - p_true, axis=1)
+    relative = np.einsum('kji,kjl->kil', r_est[1:], r_true[1:])   # R_est^T R_true
+    cos_angle = (np.trace(relative, axis1=1, axis2=2) - 1.0) / 2.0
+    angle = np.degrees(np.arccos(np.clip(cos_angle, -1.0, 1.0)))
+    return {'position_rmse_cm': round(float(np.sqrt(np.mean(distance ** 2)) * 100.0), 3),
+            'rotation_rmse_deg': round(float(np.sqrt(np.mean(angle ** 2))), 3)}

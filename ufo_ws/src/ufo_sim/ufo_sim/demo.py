@@ -1,0 +1,388 @@
+"""demo: calibrate a platform in the sim and fly it, every node a separate process.
+
+    ./scripts/demo.sh [--platform A..F|FILE.yaml] [--calibration-seconds 60] [--flight-seconds 120]
+                      [--seed S] [--out DIR]
+
+Starts imu_aggregator, calibration, controller and sim as processes talking over DDS, then drives
+the run in sim time. The sim pauses at the mission's event times, so the service calls below land
+on exact ticks and a run is deterministic for a seed:
+
+    0 s                 calibration window opens; the sim turns the platform as a hand would
+    T_cal               calibration finished -> A-hat; the platform is put on the ground
+    T_cal + settle      arm, take off to the hover point
+    ... + flight - 10   land
+    ... + flight        end
+
+Writes summary.json, flight.mcap/ (rosbag2, MCAP) and the PNG plots to the output directory.
+"""
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+from ufo_msgs.msg import ConfigurationMatrix
+
+from ufo_estimation.bag import BagRecorder
+from ufo_estimation.core.modules import ModuleSpecError, load_modules
+from ufo_sim.core.metrics import calibration_errors, crash_verdict, hover_errors_cm, tilt_angles
+from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
+from ufo_sim.plots import plot_flight
+
+SETTLE_SECONDS = 2.0          # on the ground after calibration, so mocap is fresh before arming
+LANDING_RESERVE_SECONDS = 10.0  # the paper's last 10 s of a flight are for landing
+
+RECORDED_TOPICS = {
+    '/ufo/sim/ground_truth': 'nav_msgs/msg/Odometry',
+    '/ufo/mocap/pose': 'geometry_msgs/msg/PoseStamped',
+    '/ufo/imu': 'sensor_msgs/msg/Imu',
+    '/ufo/rotor_thrusts': 'ufo_msgs/msg/RotorThrusts',
+    '/ufo/controller/state': 'ufo_msgs/msg/ControllerState',
+    '/ufo/setpoint': 'ufo_msgs/msg/FlatSetpoint',
+    '/ufo/config_matrix': 'ufo_msgs/msg/ConfigurationMatrix',
+}
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class DemoError(Exception):
+    """A failure the user should read as one line (no traceback)."""
+
+
+def _message_class(type_name: str):
+    package, _, name = type_name.split('/')
+    module = __import__(f'{package}.msg', fromlist=[name])
+    return getattr(module, name)
+
+
+def _stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def resolve_platform(spec: str) -> Path:
+    """A platform name A..F or a path to a platform file."""
+    if len(spec) == 1 and spec.upper() in 'ABCDEF':
+        return paper_platform_path(spec.upper())
+    path = Path(spec)
+    if not path.is_file():
+        raise DemoError(f'--platform {spec}: no such platform (A..F) or file')
+    return path
+
+
+class NodeProcesses:
+    """The graph's nodes as child processes, logs in OUT/logs/."""
+
+    def __init__(self, log_dir: Path):
+        self._log_dir = log_dir
+        self._procs = {}
+
+    def start(self, package: str, executable: str, ros_args: list) -> None:
+        exe = Path(get_package_prefix(package)) / 'lib' / package / executable
+        if not exe.exists():
+            raise DemoError(f'{package} {executable}: not installed (run ./scripts/setup.sh)')
+        log = open(self._log_dir / f'{executable}.log', 'w')
+        self._procs[executable] = (subprocess.Popen(
+            [str(exe), '--ros-args', *ros_args], stdout=log, stderr=subprocess.STDOUT,
+            start_new_session=True), log)
+
+    def check_alive(self) -> None:
+        for name, (proc, _) in self._procs.items():
+            code = proc.poll()
+            if code is not None:
+                tail = (self._log_dir / f'{name}.log').read_text().strip().splitlines()[-3:]
+                raise DemoError(f'node {name} exited with code {code}: '
+                                f'{" | ".join(tail)} (log: {self._log_dir / (name + ".log")})')
+
+    def stop(self) -> None:
+        for proc, _ in self._procs.values():
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGINT)
+        deadline = time.monotonic() + 10.0
+        for proc, log in self._procs.values():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+            log.close()
+
+
+class DemoNode(Node):
+    """Records the flight, tracks sim time, calls the graph's services."""
+
+    def __init__(self, bag: BagRecorder):
+        super().__init__('demo', parameter_overrides=[Parameter('use_sim_time', value=True)])
+        self._bag = bag
+        self._lock = threading.Lock()
+        self.sim_time = 0.0
+        self.truth = []        # (t, x, y, z, qx, qy, qz, qw)
+        self.setpoints = []    # (t, x, y, z)
+        self.states = []       # (t, v_s, mode)
+        self.config_matrix = None
+        for topic, type_name in RECORDED_TOPICS.items():
+            qos = LATCHED if topic == '/ufo/config_matrix' else 50
+            self.create_subscription(_message_class(type_name), topic,
+                                     self._recorder(topic, type_name), qos, raw=True)
+        self.create_subscription(Clock, '/clock', self._on_clock, 10)
+        self.clients_ = {name: self.create_client(Trigger, name) for name in (
+            '/ufo/calibration/start', '/ufo/calibration/finish', '/ufo/arm', '/ufo/takeoff',
+            '/ufo/land', '/ufo/disarm', '/ufo/sim/resume')}
+
+    def _on_clock(self, msg: Clock) -> None:
+        self.sim_time = _stamp_ns(msg.clock) * 1e-9
+
+    def _recorder(self, topic: str, type_name: str):
+        msg_class = _message_class(type_name)
+
+        def record(raw: bytes) -> None:
+            with self._lock:
+                self._bag.write(topic, int(self.sim_time * 1e9), raw)
+            if topic == '/ufo/sim/ground_truth':
+                msg = deserialize_message(raw, msg_class)
+                p, q = msg.pose.pose.position, msg.pose.pose.orientation
+                self.truth.append((_stamp_ns(msg.header.stamp) * 1e-9, p.x, p.y, p.z,
+                                   q.x, q.y, q.z, q.w))
+            elif topic == '/ufo/setpoint':
+                msg = deserialize_message(raw, msg_class)
+                p = msg.position
+                self.setpoints.append((_stamp_ns(msg.header.stamp) * 1e-9, p.x, p.y, p.z))
+            elif topic == '/ufo/controller/state':
+                msg = deserialize_message(raw, msg_class)
+                self.states.append((_stamp_ns(msg.header.stamp) * 1e-9, msg.v_s, msg.mode))
+            elif topic == '/ufo/config_matrix':
+                self.config_matrix = deserialize_message(raw, ConfigurationMatrix)
+        return record
+
+    def call(self, name: str, timeout_s: float = 30.0) -> str:
+        """Call a Trigger service; DemoError with its message when it fails."""
+        client = self.clients_[name]
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise DemoError(f'service {name} not available after {timeout_s:.0f} s')
+        done = threading.Event()
+        future = client.call_async(Trigger.Request())
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout_s):
+            raise DemoError(f'service {name} did not answer within {timeout_s:.0f} s')
+        response = future.result()
+        if not response.success:
+            raise DemoError(f'{name}: {response.message}')
+        return response.message
+
+
+def _parse_args(argv):
+    parser = argparse.ArgumentParser(prog='demo.sh', description=__doc__.split('\n\n')[0])
+    parser.add_argument('--platform', default='A', help='A..F or a platform file (default A)')
+    parser.add_argument('--calibration-seconds', type=float, default=60.0)
+    parser.add_argument('--flight-seconds', type=float, default=120.0)
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--out', type=Path, default=None,
+                        help='output directory (default runs/<platform>-seed<S>-<time>)')
+    parser.add_argument('--real-time', action='store_true',
+                        help='pace the sim at wall-clock speed instead of lockstep')
+    parser.add_argument('--force', action='store_true', help='reuse a non-empty --out')
+    args = parser.parse_args(argv)
+    if args.calibration_seconds < 10.0:
+        parser.error('--calibration-seconds must be at least 10 (3 still + motion)')
+    if args.flight_seconds <= LANDING_RESERVE_SECONDS + 5.0:
+        parser.error(f'--flight-seconds must exceed {LANDING_RESERVE_SECONDS + 5.0:.0f} '
+                     f'(take-off plus the landing reserve)')
+    return args
+
+
+def _wait_for_sim_time(node: DemoNode, procs: NodeProcesses, target: float, total: float,
+                       wall_start: float, label: str) -> None:
+    """Block until the sim reaches ``target`` s, printing progress with the ETA."""
+    last_print = 0.0
+    while node.sim_time < target - 1e-6:
+        procs.check_alive()
+        now = time.monotonic()
+        if now - last_print >= 5.0:
+            elapsed = now - wall_start
+            rate = node.sim_time / elapsed if elapsed > 0 and node.sim_time > 0 else 0.0
+            eta = (total - node.sim_time) / rate if rate > 0 else float('nan')
+            print(f'[demo] sim {node.sim_time:6.1f} / {total:.1f} s  {label:<12} '
+                  f'{rate:4.1f}x real time  ETA {eta:4.0f} s', flush=True)
+            last_print = now
+        time.sleep(0.02)
+
+
+def run(args) -> int:
+    platform_path = resolve_platform(args.platform)
+    modules_path = Path(get_package_share_directory('ufo_estimation')) / 'config' / \
+        'modules_paper.yaml'
+    try:
+        platform = load_platform(platform_path)
+        model = build_model(platform, load_modules(modules_path))
+    except (PlatformError, ModuleSpecError) as err:
+        raise DemoError(f'platform {platform_path}: {err}') from None
+    out = args.out or Path('runs') / f'{platform.name}-seed{args.seed}-{time.strftime("%Y%m%d-%H%M%S")}'
+    if out.exists() and any(out.iterdir()) and not args.force:
+        raise DemoError(f'--out {out}: not empty; choose another directory or pass --force')
+    if args.force and (out / 'flight.mcap').exists():
+        raise DemoError(f'--out {out}: holds a flight bag; remove it yourself, it is not '
+                        f'overwritten even with --force')
+    (out / 'logs').mkdir(parents=True, exist_ok=True)
+
+    t_cal = args.calibration_seconds
+    t_takeoff = t_cal + SETTLE_SECONDS
+    t_land = t_takeoff + args.flight_seconds - LANDING_RESERVE_SECONDS
+    t_end = t_takeoff + args.flight_seconds
+    share = {pkg: Path(get_package_share_directory(pkg)) for pkg in
+             ('ufo_estimation', 'ufo_control', 'ufo_sim')}
+    sim_time = ['-p', 'use_sim_time:=true']
+    spin = '[' + ','.join(f"'{s}'" for s in platform.spins) + ']'
+    n = len(platform.spins)
+
+    print(f'[demo] platform {platform.name} ({n} propelling modules, {model.mass:.3f} kg), '
+          f'seed {args.seed}, ROS_DOMAIN_ID {os.environ.get("ROS_DOMAIN_ID", "0")}, '
+          f'output {out}', flush=True)
+    bag = BagRecorder(out / 'flight.mcap', RECORDED_TOPICS)
+    procs = NodeProcesses(out / 'logs')
+    rclpy.init()
+    node = DemoNode(bag)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    summary = {'platform': platform.name, 'seed': args.seed, 'crashed': False,
+               'num_rotors': n, 'mass_kg': round(model.mass, 4)}
+    try:
+        procs.start('ufo_estimation', 'imu_aggregator', [
+            '--params-file', str(share['ufo_estimation'] / 'config' / 'imu_aggregator.yaml'),
+            *sim_time, '-p', f'num_propelling_modules:={n}'])
+        procs.start('ufo_estimation', 'calibration', [
+            '--params-file', str(share['ufo_estimation'] / 'config' / 'calibration.yaml'),
+            *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
+            '-p', f'output_file:={(out / "calibration.yaml").resolve()}'])
+        procs.start('ufo_control', 'controller', [
+            '--params-file', str(share['ufo_control'] / 'config' / 'controller.yaml'),
+            *sim_time])
+        node.call('/ufo/calibration/start')
+        procs.start('ufo_sim', 'sim', [
+            '--params-file', str(share['ufo_sim'] / 'config' / 'sim.yaml'),
+            '-p', f'platform:={platform_path.resolve()}', '-p', f'seed:={args.seed}',
+            '-p', f'calibration_seconds:={t_cal}', '-p', f'lockstep:={not args.real_time}',
+            '-p', f'pause_times:=[{t_cal}, {t_takeoff}, {t_land}, {t_end}]'])
+        print(f'[demo] calibrating: {t_cal:.0f} s of hand motion in the sim', flush=True)
+        wall_start = time.monotonic()
+        _wait_for_sim_time(node, procs, t_cal, t_end, wall_start, 'calibration')
+        try:
+            node.call('/ufo/calibration/finish')
+        except DemoError as err:
+            summary.update(crashed=False, calibration=None, error=str(err))
+            raise
+        node.call('/ufo/sim/resume')
+        deadline = time.monotonic() + 10.0
+        while node.config_matrix is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if node.config_matrix is None:
+            raise DemoError('no A-hat on /ufo/config_matrix after the calibration finished')
+        m = node.config_matrix
+        summary['calibration'] = calibration_errors(
+            np.reshape(m.module_positions, (-1, 3)), model.imu_positions_body,
+            np.reshape(m.module_rotations, (-1, 3, 3)), model.imu_rotations)
+        summary['calibration']['mass_estimate_kg'] = round(m.mass, 4)
+        print(f'[demo] calibrated: position RMSE {summary["calibration"]["position_rmse_cm"]:.2f}'
+              f' cm, rotation RMSE {summary["calibration"]["rotation_rmse_deg"]:.2f} deg, '
+              f'mass {m.mass:.3f} kg (true {model.mass:.3f})', flush=True)
+
+        _wait_for_sim_time(node, procs, t_takeoff, t_end, wall_start, 'settling')
+        node.call('/ufo/arm')
+        node.call('/ufo/takeoff')
+        node.call('/ufo/sim/resume')
+        print(f'[demo] take-off at sim {t_takeoff:.1f} s', flush=True)
+        _wait_for_sim_time(node, procs, t_land, t_end, wall_start, 'flying')
+        try:
+            node.call('/ufo/land')
+        except DemoError as err:
+            print(f'[demo] {err}', flush=True)
+        node.call('/ufo/sim/resume')
+        _wait_for_sim_time(node, procs, t_end, t_end, wall_start, 'landing')
+        wall = time.monotonic() - wall_start
+        summary['real_time_factor'] = round(t_end / wall, 2)
+        summary['sim_seconds'] = t_end
+        summary['wall_seconds'] = round(wall, 1)
+    finally:
+        procs.stop()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        bag.close()
+        if 'calibration' in summary or 'error' in summary:
+            _finish_summary(summary, node, t_takeoff, t_land, out)
+    return 0 if not summary['crashed'] else 1
+
+
+def _finish_summary(summary: dict, node: DemoNode, t_takeoff: float, t_land: float,
+                    out: Path) -> None:
+    truth = np.array(node.truth).reshape(-1, 8)
+    setpoints = np.array(node.setpoints).reshape(-1, 4)
+    t = truth[:, 0] - t_takeoff
+    tilt = tilt_angles(truth[:, 4:8]) if truth.size else np.zeros(0)
+    flight = t >= 0.0
+    if np.any(flight):
+        verdict = crash_verdict(t[flight], truth[flight, 1:4], tilt[flight],
+                                airborne_from_s=8.0, airborne_until_s=t_land - t_takeoff)
+        summary['crashed'] = verdict.crashed
+        summary['crash_reason'] = verdict.reason
+        summary['hover_error_cm'] = hover_errors_cm(
+            t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
+            hover_until_s=t_land - t_takeoff)
+        plot_flight(out, t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
+                    np.array([s[0] for s in node.states]) - t_takeoff,
+                    np.array([s[1] for s in node.states]))
+    (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
+    print_result_table(summary, out)
+
+
+def print_result_table(summary: dict, out: Path) -> None:
+    cal = summary.get('calibration') or {}
+    print('\n  result                      value')
+    print('  --------------------------  ----------------')
+    print(f'  platform                    {summary["platform"]}')
+    if cal:
+        print(f'  calibration position RMSE   {cal["position_rmse_cm"]:.2f} cm')
+        print(f'  calibration rotation RMSE   {cal["rotation_rmse_deg"]:.2f} deg')
+    for window, errors in (summary.get('hover_error_cm') or {}).items():
+        if errors:
+            print(f'  hover error {window:<14}  x {errors["x"]:.2f}  y {errors["y"]:.2f}  '
+                  f'z {errors["z"]:.2f} cm')
+    crashed = summary['crashed']
+    print(f'  crashed                     {crashed}'
+          + (f' ({summary.get("crash_reason")})' if crashed else ''))
+    if 'real_time_factor' in summary:
+        print(f'  lockstep real-time factor   {summary["real_time_factor"]:.1f}x')
+    if 'error' in summary:
+        print(f'  error                       {summary["error"]}')
+    print(f'\n  {out}/summary.json, flight.mcap/, *.png\n', flush=True)
+
+
+def main(argv=None):
+    args = _parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        sys.exit(run(args))
+    except DemoError as err:
+        print(f'demo: {err}', file=sys.stderr, flush=True)
+        sys.exit(1)
+    except KeyboardInterrupt:
+        print('demo: interrupted', file=sys.stderr)
+        sys.exit(130)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,312 @@
+"""sim: the PyBullet simulation of a ufo platform as a ROS 2 node.
+
+Thin node around ufo_sim.core.engine.SimulationEngine. It owns time: it publishes /clock, and in
+lockstep (the default) it advances one control tick only once /ufo/rotor_thrusts stamped with that
+tick's /ufo/imu sample has arrived, so a run is deterministic for a seed and as fast as the graph
+allows. With ``lockstep:=false`` it runs paced at ``real_time_factor`` with the newest command.
+
+It stops advancing at each of ``pause_times`` (sim seconds) until /ufo/sim/resume is called, so a
+mission script can act on exact ticks.
+
+Publishes (frames REP-103: world ENU, body FLU):
+  /clock                     rosgraph_msgs/Clock
+  /ufo/module_<i>/imu        sensor_msgs/Imu, module i frame, 100 Hz
+  /ufo/imu                   sensor_msgs/Imu with orientation, control module, 150 Hz
+  /ufo/mocap/pose            geometry_msgs/PoseStamped, world, 75 Hz, 100-300 ms late
+  /ufo/sim/ground_truth      nav_msgs/Odometry, reference point (GC of the IMUs, body axes)
+"""
+
+import time
+
+import numpy as np
+import rclpy
+from ament_index_python.packages import get_package_share_directory
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu
+from std_srvs.srv import Trigger
+from ufo_msgs.msg import RotorThrusts
+
+from ufo_control.core.rotation import quaternion_to_matrix
+from ufo_estimation.core.modules import ModuleSpecError, load_modules
+from ufo_sim.core.engine import SimConfig, SimulationEngine
+from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
+from ufo_sim.core.sensors import ImuErrorConfig
+
+SENSOR_PUB_QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+IMU_ERROR_PARAMETERS = {  # parameter -> (ImuErrorConfig field, description, upper bound)
+    'imu.gyro_noise_density': ('gyro_noise_density', 'gyro white noise, rad/s/sqrt(Hz)', 1.0),
+    'imu.accel_noise_density': ('accel_noise_density', 'accel white noise, m/s^2/sqrt(Hz)', 1.0),
+    'imu.gyro_bias_sigma': ('gyro_bias_sigma', 'gyro bias 1-sigma, rad/s', 1.0),
+    'imu.accel_bias_sigma': ('accel_bias_sigma', 'accel bias 1-sigma, m/s^2', 5.0),
+    'imu.scale_factor_sigma': ('scale_factor_sigma', 'scale-factor error 1-sigma, fraction', 0.2),
+}
+
+
+def to_time(seconds: float) -> Time:
+    nanoseconds = int(round(seconds * 1e9))
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def _range(description: str, low: float, high: float) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, floating_point_range=[
+        FloatingPointRange(from_value=low, to_value=high)])
+
+
+class SimNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('sim', **kwargs)
+        defaults = SimConfig()
+        self.declare_parameter('platform', 'A', ParameterDescriptor(
+            description='platform A..F of the paper or a platform file path'))
+        self.declare_parameter('modules_file', '', ParameterDescriptor(
+            description="MODULES.yaml of the module hardware (empty: the paper's modules)"))
+        self.declare_parameter('seed', 0, ParameterDescriptor(
+            description='seed of every random draw (sensor errors, hand motion, latency)'))
+        self.declare_parameter('calibration_seconds', 60.0, _range(
+            'hand motion for calibration before the flight phase, s (0: none)', 0.0, 3600.0))
+        self.declare_parameter('still_seconds', defaults.calibration_still_seconds, _range(
+            'still seconds at the start of the hand motion', 0.0, 60.0))
+        self.declare_parameter('lockstep', True, ParameterDescriptor(
+            description='advance only once the command for the tick arrived'))
+        self.declare_parameter('real_time_factor', 1.0, _range(
+            'pace of the real-time mode (lockstep false)', 0.01, 100.0))
+        self.declare_parameter('pause_times', [-1.0], ParameterDescriptor(
+            description='sim times (s) to pause at until /ufo/sim/resume; negative: none'))
+        self.declare_parameter('resend_timeout', 0.25, _range(
+            'lockstep: re-send the tick after this long without its command, s (wall)', 0.01,
+            10.0))
+        self.declare_parameter('ground_truth_divider', 3, ParameterDescriptor(
+            description='publish /ufo/sim/ground_truth every n-th tick'))
+        self.declare_parameter('mocap.latency_min', defaults.mocap_latency_s[0], _range(
+            'mocap latency lower bound, s', 0.0, 2.0))
+        self.declare_parameter('mocap.latency_max', defaults.mocap_latency_s[1], _range(
+            'mocap latency upper bound, s', 0.0, 2.0))
+        self.declare_parameter('mocap.drop_probability', defaults.mocap_drop_probability,
+                               _range('probability a mocap sample is lost', 0.0, 1.0))
+        self.declare_parameter('motor_time_constant', defaults.motor_time_constant_s, _range(
+            'first-order motor lag, s', 0.0, 1.0))
+        imu_defaults = ImuErrorConfig()
+        for name, (field, description, high) in IMU_ERROR_PARAMETERS.items():
+            self.declare_parameter(name, float(getattr(imu_defaults, field)),
+                                   _range(description, 0.0, high))
+
+        platform_spec = self.get_parameter('platform').value
+        platform_path = (paper_platform_path(platform_spec)
+                         if len(platform_spec) == 1 else platform_spec)
+        platform = load_platform(platform_path)
+        modules = load_modules(self.get_parameter('modules_file').value
+                               or _default_modules_file())
+        self.model = build_model(platform, modules)
+        imu_errors = ImuErrorConfig(**{
+            field: self.get_parameter(name).value
+            for name, (field, _, _) in IMU_ERROR_PARAMETERS.items()})
+        config = SimConfig(
+            calibration_seconds=self.get_parameter('calibration_seconds').value,
+            calibration_still_seconds=self.get_parameter('still_seconds').value,
+            imu_errors=imu_errors,
+            mocap_latency_s=(self.get_parameter('mocap.latency_min').value,
+                             self.get_parameter('mocap.latency_max').value),
+            mocap_drop_probability=self.get_parameter('mocap.drop_probability').value,
+            motor_time_constant_s=self.get_parameter('motor_time_constant').value)
+        rng = np.random.default_rng(self.get_parameter('seed').value)
+        self.engine = SimulationEngine(self.model, config, rng)
+        self._lockstep = self.get_parameter('lockstep').value
+        self._rtf = self.get_parameter('real_time_factor').value
+        self._resend_timeout = self.get_parameter('resend_timeout').value
+        self._gt_divider = max(1, self.get_parameter('ground_truth_divider').value)
+        self._pauses = sorted(t for t in self.get_parameter('pause_times').value if t >= 0)
+        self._resumed = False
+        self._ticks = 0
+        self._command = None            # newest RotorThrusts
+        self.commands_received = 0
+
+        n = self.model.num_rotors
+        self._clock_pub = self.create_publisher(Clock, '/clock', 10)
+        self._module_pubs = [self.create_publisher(Imu, f'/ufo/module_{i}/imu', SENSOR_PUB_QOS)
+                             for i in range(n + 1)]
+        self._imu_pub = self.create_publisher(Imu, '/ufo/imu', SENSOR_PUB_QOS)
+        self._mocap_pub = self.create_publisher(PoseStamped, '/ufo/mocap/pose', SENSOR_PUB_QOS)
+        self._truth_pub = self.create_publisher(Odometry, '/ufo/sim/ground_truth', 10)
+        self.create_subscription(RotorThrusts, '/ufo/rotor_thrusts', self._on_command,
+                                 COMMAND_QOS)
+        self.create_service(Trigger, '/ufo/sim/resume', self._on_resume)
+        self._zero = np.zeros(n)
+        self.get_logger().info(
+            f'platform {platform.name}: {n} rotors, {self.model.mass:.3f} kg, '
+            f'{"lockstep" if self._lockstep else f"real time x{self._rtf}"}')
+
+    def _on_command(self, msg: RotorThrusts) -> None:
+        self._command = msg
+        self.commands_received += 1
+
+    def _on_resume(self, _request, response):
+        self._resumed = True
+        response.success, response.message = True, f'resumed at {self.engine.time_s:.3f} s'
+        return response
+
+    # --- publishing ---------------------------------------------------------------------------
+    def publish(self, out) -> None:
+        stamp = to_time(out.time_s)
+        self._clock_pub.publish(Clock(clock=stamp))
+        for sample in out.module_imu:
+            msg = Imu()
+            msg.header.stamp = to_time(sample.stamp_s)
+            msg.header.frame_id = f'module_{sample.module_id}'
+            msg.orientation_covariance[0] = -1.0
+            _fill_vector(msg.angular_velocity, sample.gyro)
+            _fill_vector(msg.linear_acceleration, sample.accel)
+            self._module_pubs[sample.module_id].publish(msg)
+        for sample in out.mocap:
+            msg = PoseStamped()
+            msg.header.stamp = to_time(sample.stamp_s)
+            msg.header.frame_id = 'world'
+            _fill_vector(msg.pose.position, sample.position)
+            _fill_quaternion(msg.pose.orientation, sample.quaternion)
+            self._mocap_pub.publish(msg)
+        if self._ticks % self._gt_divider == 0:
+            truth = out.truth
+            odom = Odometry()
+            odom.header.stamp = stamp
+            odom.header.frame_id = 'world'
+            odom.child_frame_id = 'base_link'
+            _fill_vector(odom.pose.pose.position, truth.position)
+            _fill_quaternion(odom.pose.pose.orientation, truth.quaternion)
+            # nav_msgs/Odometry twist is in child_frame_id: body axes
+            rotation_t = quaternion_to_matrix(*truth.quaternion).T
+            _fill_vector(odom.twist.twist.linear, rotation_t @ truth.velocity)
+            _fill_vector(odom.twist.twist.angular, truth.angular_velocity)
+            self._truth_pub.publish(odom)
+        self._publish_attitude(out.attitude, stamp)
+
+    def _publish_attitude(self, attitude, stamp) -> None:
+        msg = Imu()
+        msg.header.stamp = stamp
+        msg.header.frame_id = 'module_0'
+        _fill_quaternion(msg.orientation, attitude.quaternion)
+        _fill_vector(msg.angular_velocity, attitude.gyro)
+        _fill_vector(msg.linear_acceleration, attitude.accel)
+        self._attitude_msg = msg
+        self._imu_pub.publish(msg)
+
+    # --- the loop -----------------------------------------------------------------------------
+    def wait_for_graph(self, executor) -> None:
+        """Lockstep needs someone to answer /ufo/imu: wait for the controller to appear."""
+        last_log = time.monotonic()
+        while rclpy.ok() and (self.count_subscribers('/ufo/imu') == 0
+                              or self.count_publishers('/ufo/rotor_thrusts') == 0):
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - last_log > 5.0:
+                self.get_logger().info('waiting for a controller on /ufo/imu and '
+                                       '/ufo/rotor_thrusts')
+                last_log = time.monotonic()
+
+    def _wait_for_command(self, executor, stamp) -> np.ndarray:
+        sent = time.monotonic()
+        while rclpy.ok():
+            command = self._command
+            if command is not None and command.header.stamp == stamp:
+                return np.asarray(command.thrust, dtype=float)
+            executor.spin_once(timeout_sec=self._resend_timeout)
+            if time.monotonic() - sent > self._resend_timeout:
+                self.get_logger().warning(
+                    f'no /ufo/rotor_thrusts for t={stamp.sec + stamp.nanosec * 1e-9:.3f} s: '
+                    f'sending the tick again', throttle_duration_sec=5.0)
+                self._clock_pub.publish(Clock(clock=stamp))
+                self._imu_pub.publish(self._attitude_msg)
+                sent = time.monotonic()
+        return self._zero
+
+    def _latest_command(self) -> np.ndarray:
+        if self._command is None:
+            return self._zero
+        return np.asarray(self._command.thrust, dtype=float)
+
+    def _pause_if_due(self, executor, t: float) -> None:
+        if not self._pauses or t < self._pauses[0] - 1e-9:
+            return
+        self._pauses.pop(0)
+        self._resumed = False
+        self.get_logger().info(f'paused at {t:.3f} s: waiting for /ufo/sim/resume')
+        while rclpy.ok() and not self._resumed:
+            executor.spin_once(timeout_sec=0.05)
+
+    def run(self, executor) -> None:
+        if self._lockstep:
+            self.wait_for_graph(executor)
+        out = self.engine.start()
+        self.publish(out)
+        tick_s = self.engine.tick_s
+        wall_start = time.monotonic()
+        while rclpy.ok():
+            self._pause_if_due(executor, out.time_s)
+            if self._lockstep:
+                thrust = self._wait_for_command(executor, to_time(out.time_s))
+            else:
+                executor.spin_once(timeout_sec=0.0)
+                delay = wall_start + out.time_s / self._rtf - time.monotonic()
+                if delay > 0:
+                    executor.spin_once(timeout_sec=delay)
+                thrust = self._latest_command()
+            if thrust.shape != self._zero.shape or not np.all(np.isfinite(thrust)):
+                self.get_logger().error(
+                    f'/ufo/rotor_thrusts with {thrust.size} values (need {self._zero.size}, '
+                    f'finite): motors off for this tick', throttle_duration_sec=1.0)
+                thrust = self._zero
+            out = self.engine.advance(thrust)
+            self._ticks += 1
+            self.publish(out)
+            if not self._lockstep and self._ticks % round(1.0 / tick_s) == 0:
+                wall_start = _resync(wall_start, out.time_s, self._rtf)
+
+
+def _resync(wall_start: float, sim_time: float, rtf: float) -> float:
+    """Real-time mode: never try to catch up more than a tick after a stall."""
+    behind = time.monotonic() - (wall_start + sim_time / rtf)
+    return wall_start + behind if behind > 0.05 else wall_start
+
+
+def _default_modules_file() -> str:
+    return f'{get_package_share_directory("ufo_estimation")}/config/modules_paper.yaml'
+
+
+def _fill_vector(target, values) -> None:
+    """Sets x, y, z of a Vector3 or Point from a 3-sequence."""
+    target.x, target.y, target.z = float(values[0]), float(values[1]), float(values[2])
+
+
+def _fill_quaternion(target, values) -> None:
+    target.x, target.y, target.z, target.w = (float(values[0]), float(values[1]),
+                                              float(values[2]), float(values[3]))
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = SimNode()
+    except (PlatformError, ModuleSpecError) as err:
+        print(f'sim: {err}', flush=True)
+        rclpy.try_shutdown()
+        raise SystemExit(2) from None
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        node.run(executor)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
