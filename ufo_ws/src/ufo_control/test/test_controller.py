@@ -1,0 +1,431 @@
+"""Tests of the adaptive geometric controller (paper Section V): algebra, derivative, closed loop."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from ufo_control.core.controller import (GAIN_NAMES, AdaptiveGeometricController,
+                                         ControllerGains, ControllerInputError,
+                                         SingularConfigurationError, VehicleState)
+from ufo_control.core.trajectory import FlatOutput, HoverMission
+
+G = 9.81
+
+# Paper Table "The configuration matrix A" (CAD) and Table "The inertia tensor I" (CAD), platforms
+# A (plus, N = 4) and C (octo, N = 8).
+A_CAD = {
+    'A': np.array([[1.02, 1.02, 1.02, 1.02], [0.25, -26.21, -0.11, 26.29],
+                   [-26.37, 0.88, 26.39, 0.27], [1.16, -1.23, 1.21, -1.13]]),
+    'C': np.array([[0.61] * 8,
+                   [11.10, 7.98, 0.19, -7.69, -10.90, -7.88, -0.08, 7.67],
+                   [-0.12, -7.65, -10.83, -7.60, 0.11, 7.81, 10.99, 7.64],
+                   [0.40, -0.40, 0.40, -0.40, 0.40, -0.40, 0.40, -0.40]]),
+}
+INERTIA_CAD = {
+    'A': np.array([[7.29e-3, -1.02e-5, -2.52e-5], [-1.02e-5, 7.26e-3, -1.18e-5],
+                   [-2.52e-5, -1.18e-5, 1.36e-2]]),
+    'C': np.array([[2.09e-2, 1.67e-4, 1.77e-5], [1.67e-4, 2.12e-2, -1.82e-5],
+                   [1.77e-5, -1.82e-5, 4.09e-2]]),
+}
+MAX_THRUST = 6.5  # N, paper Table "modules"
+
+
+def rot_z(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_y(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_x(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def skew(w):
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def exp_so3(w, dt):
+    """Rodrigues: the rotation of body rate ``w`` held for ``dt`` (keeps R on SO(3))."""
+    angle = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * dt
+    if angle < 1e-12:
+        return np.eye(3)
+    k = skew(w * (dt / angle))
+    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+
+
+def controller(a_hat=None, gains=None, **kwargs):
+    a_hat = A_CAD['A'] if a_hat is None else a_hat
+    return AdaptiveGeometricController(gains or ControllerGains.hover(), a_hat,
+                                       np.full(a_hat.shape[1], MAX_THRUST), **kwargs)
+
+
+def random_state(rng, tilt=0.3):
+    rotation = rot_z(rng.uniform(-3, 3)) @ rot_y(rng.uniform(-tilt, tilt)) \
+        @ rot_x(rng.uniform(-tilt, tilt))
+    return VehicleState(position=rng.normal(0, 0.2, 3) + [0, 0, 0.8],
+                        velocity=rng.normal(0, 0.2, 3), rotation=rotation,
+                        angular_velocity=rng.normal(0, 0.3, 3))
+
+
+def random_setpoint(rng):
+    return FlatOutput(rng.normal(0, 0.2, 3) + [0, 0, 0.8], rng.normal(0, 0.2, 3),
+                      rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3),
+                      rng.uniform(-3, 3), rng.normal(0, 0.2))
+
+
+# --- gains --------------------------------------------------------------------------------------
+def test_paper_gains():
+    hover, trajectory = ControllerGains.hover(), ControllerGains.trajectory()
+    assert (hover.k_d, hover.k_p, hover.k, hover.k_z) == (4.0, 8.0, 4.0, 2.0)
+    assert (hover.k_phi, hover.k_theta, hover.k_psi) == (9.0, 9.0, 9.0)
+    assert (hover.lambda_z, hover.lambda_phi, hover.lambda_theta, hover.lambda_psi) == \
+        (1.2e-2, 3.5e-2, 3.5e-2, 3.5e-3)
+    assert (trajectory.k_phi, trajectory.lambda_theta, trajectory.lambda_psi) == (10.0, 0.13, 0.01)
+
+
+def test_gains_from_mapping_round_trip_and_errors():
+    values = dataclasses.asdict(ControllerGains.trajectory())
+    assert ControllerGains.from_mapping(values) == ControllerGains.trajectory()
+    with pytest.raises(ControllerInputError, match='k_phi'):
+        ControllerGains.from_mapping({**values, 'k_phi': -1.0})
+    with pytest.raises(ControllerInputError, match='k_theta'):
+        ControllerGains.from_mapping({**values, 'k_theta': math.inf})
+    with pytest.raises(ControllerInputError, match='lambda_z'):
+        ControllerGains.from_mapping({**values, 'lambda_z': 'fast'})
+    with pytest.raises(ControllerInputError, match="missing \\['k_z'\\]"):
+        ControllerGains.from_mapping({n: v for n, v in values.items() if n != 'k_z'})
+    with pytest.raises(ControllerInputError, match='kz'):
+        ControllerGains.from_mapping({**values, 'kz': 2.0})
+    # lambda = 0 is the paper's no-adaptation experiment, a zero k is not
+    assert ControllerGains.from_mapping({**values, 'lambda_psi': 0.0}).lambda_psi == 0.0
+    with pytest.raises(ControllerInputError, match='k_d'):
+        ControllerGains.from_mapping({**values, 'k_d': 0.0})
+
+
+def test_routh_hurwitz_condition():
+    values = dataclasses.asdict(ControllerGains.hover())
+    with pytest.raises(ControllerInputError, match='k, gains.k_p, gains.k_d'):
+        ControllerGains.from_mapping({**values, 'k': 2.0})    # k = k_p / k_d: marginal
+    assert ControllerGains.from_mapping({**values, 'k': 2.01}).k == 2.01
+    assert set(GAIN_NAMES) == set(values)
+
+
+# --- inputs -------------------------------------------------------------------------------------
+def test_vehicle_state_rejects_bad_fields():
+    good = dict(position=np.zeros(3), velocity=np.zeros(3), rotation=np.eye(3),
+                angular_velocity=np.zeros(3))
+    for name, bad in (('position', [math.nan, 0, 0]), ('velocity', [0, math.inf, 0]),
+                      ('angular_velocity', np.zeros(4)), ('rotation', np.eye(3) * 1.01),
+                      ('rotation', np.diag([1.0, 1.0, -1.0]))):
+        with pytest.raises(ControllerInputError, match=name):
+            VehicleState(**{**good, name: bad})
+    state = VehicleState(**good)
+    with pytest.raises(ValueError):
+        state.position[0] = math.nan      # read-only: a frozen state stays finite
+
+
+def test_step_rejects_wrong_types():
+    ctl = controller()
+    state = VehicleState(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3))
+    with pytest.raises(ControllerInputError, match='setpoint'):
+        ctl.step(state, np.zeros(3))
+    with pytest.raises(ControllerInputError, match='state'):
+        ctl.step({'position': np.zeros(3)}, FlatOutput.hold(np.zeros(3), 0.0))
+
+
+def test_step_rejects_yaw_singularity():
+    state = VehicleState(np.zeros(3), np.zeros(3), rot_y(math.pi / 2), np.zeros(3))
+    with pytest.raises(ControllerInputError, match='state.rotation'):
+        controller().step(state, FlatOutput.hold(np.zeros(3), 0.0))
+
+
+def test_constructor_validation():
+    with pytest.raises(ControllerInputError, match='a_hat'):
+        controller(a_hat=np.ones((3, 4)))
+    with pytest.raises(ControllerInputError, match='a_hat'):
+        controller(a_hat=np.where(np.eye(4, dtype=bool), math.nan, A_CAD['A']))
+    with pytest.raises(ControllerInputError, match='max_thrust'):
+        AdaptiveGeometricController(ControllerGains.hover(), A_CAD['A'], np.full(3, 6.5))
+    with pytest.raises(ControllerInputError, match='min_thrust'):
+        controller(min_thrust=7.0)
+    with pytest.raises(ControllerInputError, match='gravity'):
+        controller(gravity=-9.81)
+    # rotors 1 and 3 on one spot: roll, pitch and yaw are not independently reachable
+    collinear = A_CAD['A'].copy()
+    collinear[:, 3] = collinear[:, 1]
+    collinear[1:3, 0] = collinear[1:3, 2] = collinear[1:3, 1]
+    with pytest.raises(SingularConfigurationError, match='cond'):
+        controller(a_hat=collinear)
+
+
+def test_set_a_hat_keeps_the_old_matrix_when_singular():
+    ctl = controller()
+    with pytest.raises(SingularConfigurationError):
+        ctl.set_a_hat(np.outer([1.0, 2.0, 3.0, 4.0], np.ones(4)))
+    np.testing.assert_array_equal(ctl.a_hat, A_CAD['A'])
+    with pytest.raises(ControllerInputError, match='a_hat'):
+        ctl.set_a_hat(np.ones((4, 5)))
+
+
+# --- the control law ----------------------------------------------------------------------------
+def test_thrust_solves_the_control_law_with_minimum_norm():
+    rng = np.random.default_rng(3)
+    gains = ControllerGains.hover()
+    k_matrix = np.diag([gains.k_z, gains.k_phi, gains.k_theta, gains.k_psi])
+    for name in ('A', 'C'):
+        a_hat = A_CAD[name]
+        # a thrust range wide enough that nothing clips
+        ctl = AdaptiveGeometricController(gains, a_hat, np.full(a_hat.shape[1], 100.0),
+                                          min_thrust=-100.0)
+        for _ in range(20):
+            result = ctl.step(random_state(rng), random_setpoint(rng))
+            assert not result.saturated
+            # eqn.controlinput: A_hat u = g_v - h_dot - K s
+            np.testing.assert_allclose(a_hat @ result.thrust,
+                                       [G, 0, 0, 0] - result.h_dot - k_matrix @ result.s,
+                                       rtol=1e-10, atol=1e-9)
+            # minimum norm: u lies in the row space of A_hat
+            coefficients = np.linalg.lstsq(a_hat.T, result.thrust, rcond=None)[0]
+            np.testing.assert_allclose(a_hat.T @ coefficients, result.thrust, atol=1e-9)
+            assert result.v_s == pytest.approx(0.5 * result.s @ result.s)
+
+
+def test_s_is_the_projected_error_at_level_attitude():
+    """eqn.variables vs eqn.s_simplified: identical when i_hat, j_hat are horizontal."""
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        rotation = rot_z(rng.uniform(-3, 3))
+        state = VehicleState(rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3), rotation,
+                             rng.normal(0, 0.3, 3))
+        result = controller().step(state, random_setpoint(rng))
+        i_hat, j_hat, k_hat = rotation.T
+        assert result.s[0] == pytest.approx(result.e @ k_hat, abs=1e-12)
+        assert result.s[1] == pytest.approx(-result.e @ j_hat / G, abs=1e-12)
+        assert result.s[2] == pytest.approx(result.e @ i_hat / G, abs=1e-12)
+        np.testing.assert_allclose(result.s, np.r_[state.velocity[2], state.angular_velocity]
+                                   + result.h, atol=1e-12)
+
+
+def test_h1_follows_the_derivation_not_the_printed_sign():
+    """Climbing exactly with the setpoint is no error: s_1 = (z' - z_d') + k_z (z - z_d) = 0."""
+    setpoint = FlatOutput([0, 0, 0.5], [0, 0, 0.3], np.zeros(3), np.zeros(3), np.zeros(3),
+                          0.0, 0.0)
+    state = VehicleState([0, 0, 0.5], [0, 0, 0.3], np.eye(3), np.zeros(3))
+    result = controller().step(state, setpoint)
+    assert result.s[0] == pytest.approx(0.0, abs=1e-12)
+    assert result.h[0] == pytest.approx(-0.3)
+
+
+def test_yaw_error_is_wrapped():
+    state = VehicleState(np.zeros(3), np.zeros(3), rot_z(3.0), np.zeros(3))
+    result = controller().step(state, FlatOutput.hold(np.zeros(3), -3.0))
+    assert result.yaw_error == pytest.approx(6.0 - 2 * math.pi)
+    assert result.s[3] == pytest.approx(9.0 * (6.0 - 2 * math.pi))
+    state = VehicleState(np.zeros(3), np.zeros(3), rot_z(-3.0) @ rot_y(0.4), np.zeros(3))
+    result = controller().step(state, FlatOutput.hold(np.zeros(3), 3.1))
+    assert result.yaw_error == pytest.approx(-6.1 + 2 * math.pi)
+
+
+def test_saturation_is_flagged_and_clipped():
+    ctl = AdaptiveGeometricController(ControllerGains.hover(), A_CAD['A'], np.full(4, 2.0))
+    state = VehicleState(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3))
+    result = ctl.step(state, FlatOutput.hold(np.zeros(3), 0.0))   # hover needs ~2.4 N each
+    assert result.saturated
+    np.testing.assert_array_equal(result.thrust, 2.0)
+    result = controller().step(state, FlatOutput.hold(np.zeros(3), 0.0))
+    assert not result.saturated
+    np.testing.assert_allclose(result.thrust, controller().hover_thrust())
+
+
+def test_hover_thrust_balances_gravity():
+    for name in ('A', 'C'):
+        ctl = controller(A_CAD[name])
+        np.testing.assert_allclose(A_CAD[name] @ ctl.hover_thrust(), [G, 0, 0, 0], atol=1e-12)
+
+
+# --- h_dot --------------------------------------------------------------------------------------
+def euler_trajectory(t):
+    """Attitude R(t) = Rz(psi) Ry(theta) Rx(phi) and its exact body rate (R^T R')^vee."""
+    phi, dphi = 0.3 * math.sin(1.3 * t), 0.39 * math.cos(1.3 * t)
+    theta, dtheta = 0.2 * math.sin(0.7 * t + 0.5), 0.14 * math.cos(0.7 * t + 0.5)
+    psi, dpsi = 2.5 + 0.8 * math.sin(0.9 * t), 0.72 * math.cos(0.9 * t)
+    rotation = rot_z(psi) @ rot_y(theta) @ rot_x(phi)
+    rate = np.array([dphi - dpsi * math.sin(theta),
+                     dtheta * math.cos(phi) + dpsi * math.cos(theta) * math.sin(phi),
+                     -dtheta * math.sin(phi) + dpsi * math.cos(theta) * math.cos(phi)])
+    return rotation, rate
+
+
+def sinusoid_setpoint(t):
+    amplitude, freq, phase = np.array([0.4, 0.3, 0.2]), np.array([0.8, 1.1, 0.6]), np.array(
+        [0.0, 1.0, 2.0])
+    arg = freq * t + phase
+    derivs = [amplitude * freq ** n * np.sin(arg + n * math.pi / 2) for n in range(5)]
+    return FlatOutput(derivs[0] + [0, 0, 0.8], *derivs[1:], 0.3 * math.sin(0.5 * t),
+                      0.15 * math.cos(0.5 * t))
+
+
+def test_h_dot_matches_finite_difference_of_h():
+    """Along a rigid-body motion whose specific thrust is exactly g k_hat (so the projections
+    eqn.ddP_proj / eqn.dddP_proj are exact), the analytic h_dot is the derivative of h."""
+    dt = 1e-3
+
+    def accel(t):
+        return G * euler_trajectory(t)[0][:, 2] - [0, 0, G]
+
+    # RK4 of P'' = g k_hat(t) + g_vec: position error ~1e-13, far below the FD error.
+    times = np.arange(0.0, 2.0 + dt / 2, dt)
+    position, velocity = np.zeros(3), np.array([0.1, -0.2, 0.05])
+    states = []
+    for t in times:
+        rotation, rate = euler_trajectory(t)
+        states.append(VehicleState(position, velocity, rotation, rate))
+        k1v, k1p = accel(t), velocity
+        k2v, k2p = accel(t + dt / 2), velocity + dt / 2 * k1v
+        k3v, k3p = accel(t + dt / 2), velocity + dt / 2 * k2v
+        k4v, k4p = accel(t + dt), velocity + dt * k3v
+        position = position + dt / 6 * (k1p + 2 * k2p + 2 * k3p + k4p)
+        velocity = velocity + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+    ctl = controller()
+    results = [ctl.step(state, sinusoid_setpoint(t)) for state, t in zip(states, times)]
+    h = np.array([r.h for r in results])
+    h_dot = np.array([r.h_dot for r in results])
+    finite_difference = (h[2:] - h[:-2]) / (2 * dt)
+    scale = np.abs(h_dot[1:-1]).max(axis=0)
+    assert (scale > 0.1).all()           # every component of h moves
+    np.testing.assert_allclose(finite_difference, h_dot[1:-1], atol=1e-5 * scale.max())
+
+
+# --- adaptation ---------------------------------------------------------------------------------
+def test_adapt_integrates_the_mean_of_s_u_transpose():
+    rng = np.random.default_rng(7)
+    gains = ControllerGains.trajectory()
+    ctl = controller(gains=gains)
+    before = ctl.a_hat
+    products = []
+    for _ in range(6):
+        result = ctl.step(random_state(rng, tilt=0.1), random_setpoint(rng))
+        products.append(np.outer(result.s, result.thrust))
+    after = ctl.adapt(0.04)
+    lam = np.diag([gains.lambda_z, gains.lambda_phi, gains.lambda_theta, gains.lambda_psi])
+    np.testing.assert_allclose(after - before, 0.04 * lam @ np.mean(products, axis=0),
+                               rtol=1e-12, atol=1e-15)
+    assert not np.allclose(after, before)
+    np.testing.assert_array_equal(ctl.adapt(0.04), after)    # accumulator consumed
+    ctl.step(random_state(rng), random_setpoint(rng))
+    ctl.reset_accumulator()
+    np.testing.assert_array_equal(ctl.adapt(0.04), after)
+    with pytest.raises(ControllerInputError, match='dt'):
+        ctl.adapt(0.0)
+
+
+def test_adapt_uses_the_clipped_thrust():
+    ctl = AdaptiveGeometricController(ControllerGains.hover(), A_CAD['A'], np.full(4, 2.0))
+    state = VehicleState(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3))
+    result = ctl.step(state, FlatOutput.hold([0, 0, 0.2], 0.0))
+    assert result.saturated
+    step = ctl.adapt(0.04) - A_CAD['A']
+    np.testing.assert_allclose(step[0], 0.04 * 1.2e-2 * result.s[0] * 2.0)
+
+
+# --- closed loop --------------------------------------------------------------------------------
+def perturbed_a_hat(a_true, rng):
+    """The IMU estimate stand-in: mass 5 % low, rows 2-4 off by 10-20 % element-wise."""
+    factors = 1.0 + rng.choice([-1.0, 1.0], size=(3, a_true.shape[1])) \
+        * rng.uniform(0.10, 0.20, size=(3, a_true.shape[1]))
+    a_hat = a_true.copy()
+    a_hat[0] /= 0.95
+    a_hat[1:] *= factors
+    return a_hat
+
+
+def fly(platform, a_hat, gains, duration_s):
+    """Take-off to 0.8 m and hover of a rigid body with the true A and inertia of ``platform``.
+
+    Physics: Euler at 1200 Hz (rotation by the exponential map), ground at z = 0 that holds the
+    vehicle until thrust exceeds weight; control at 150 Hz with perfect state feedback, adaptation
+    at 25 Hz. Returns times (K,), position errors (K, 3), V_s (K,) and the final A_hat.
+    """
+    a_true, inertia = A_CAD[platform], INERTIA_CAD[platform]
+    inertia_inv = np.linalg.inv(inertia)
+    ctl = AdaptiveGeometricController(gains, a_hat, np.full(a_true.shape[1], MAX_THRUST))
+    mission = HoverMission(takeoff_duration_s=5.0, landing_duration_s=6.0,
+                           hover_position=[0.0, 0.0, 0.8])
+    position, velocity, rotation, rate = np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)
+    mission.takeoff(0.0, position, yaw=0.0)
+    physics_dt = 1.0 / 1200.0
+    steps = int(duration_s * 150)
+    times, errors, v_s = np.arange(steps) / 150.0, np.empty((steps, 3)), np.empty(steps)
+    for tick, t in enumerate(times):
+        setpoint = mission.sample(t)
+        result = ctl.step(VehicleState(position, velocity, rotation, rate), setpoint)
+        errors[tick], v_s[tick] = position - setpoint.position, result.v_s
+        if tick % 6 == 5:
+            ctl.adapt(1.0 / 25.0)
+        specific_thrust = a_true[0] @ result.thrust
+        angular_accel_control = a_true[1:] @ result.thrust
+        for _ in range(8):
+            accel = specific_thrust * rotation[:, 2] - [0.0, 0.0, G]
+            if position[2] <= 0.0 and accel[2] <= 0.0:
+                continue                   # resting on the ground
+            momentum = inertia @ rate
+            gyroscopic = inertia_inv @ np.array([
+                rate[1] * momentum[2] - rate[2] * momentum[1],
+                rate[2] * momentum[0] - rate[0] * momentum[2],
+                rate[0] * momentum[1] - rate[1] * momentum[0]])
+            velocity = velocity + accel * physics_dt
+            position = position + velocity * physics_dt
+            rate = rate + (angular_accel_control - gyroscopic) * physics_dt
+            rotation = rotation @ exp_so3(rate, physics_dt)
+    return times, errors, v_s, ctl.a_hat
+
+
+@pytest.fixture(scope='module')
+def platform_a_flights():
+    rng = np.random.default_rng(1)
+    a_hat = perturbed_a_hat(A_CAD['A'], rng)
+    gains = ControllerGains.hover()
+    frozen = dataclasses.replace(gains, lambda_z=0.0, lambda_phi=0.0, lambda_theta=0.0,
+                                 lambda_psi=0.0)
+    return {'adaptive': fly('A', a_hat, gains, 60.0), 'fixed': fly('A', a_hat, frozen, 30.0)}
+
+
+def test_adaptive_hover_converges(platform_a_flights):
+    times, errors, _, a_hat = platform_a_flights['adaptive']
+    distance = np.linalg.norm(errors, axis=1)
+    late = times >= 50.0
+    assert distance[late].max() < 0.02
+    assert np.isfinite(a_hat).all()
+    assert np.linalg.cond(a_hat @ a_hat.T) < 1e4
+
+
+def test_without_adaptation_the_same_estimate_hovers_off_target(platform_a_flights):
+    """Lambda = 0 (the paper's no-adaptation flights): no integral action, a steady offset."""
+    times, errors, _, _ = platform_a_flights['fixed']
+    fixed_error = np.linalg.norm(errors[times >= 20.0], axis=1).mean()
+    adaptive_times, adaptive_errors, _, _ = platform_a_flights['adaptive']
+    adaptive_error = np.linalg.norm(adaptive_errors[adaptive_times >= 50.0], axis=1).mean()
+    assert fixed_error > 0.10
+    assert fixed_error > 10 * adaptive_error
+
+
+def test_lyapunov_partial_v_s_decreases_on_average(platform_a_flights):
+    times, _, v_s, _ = platform_a_flights['adaptive']
+    means = [v_s[(times >= start) & (times < start + 10.0)].mean() for start in (10, 20, 30, 40, 50)]
+    assert all(later < earlier for earlier, later in zip(means, means[1:]))
+    assert means[-1] < 0.05 * means[0]
+
+
+def test_octocopter_adaptive_hover_converges():
+    rng = np.random.default_rng(12)
+    times, errors, _, a_hat = fly('C', perturbed_a_hat(A_CAD['C'], rng),
+                                  ControllerGains.trajectory(), 30.0)
+    assert np.linalg.norm(errors[times >= 25.0], axis=1).max() < 0.02
+    assert np.isfinite(a_hat).all()
