@@ -1,0 +1,24 @@
+# Parameters of the controller node (ufo_control/controller_node.py), ROS 2 params file.
+controller:
+  ros__parameters:
+    # Paper Table "Controller gains" (tab.parameters_tuning), hovering flights; the same values as
+    # ControllerGains.hover(). For the trajectory-tracking flights the paper used
+    # k_phi = k_theta = k_psi = 10.0, lambda_z = 3.5e-2, lambda_phi = 1.1e-1, lambda_theta = 1.3e-1,
+    # lambda_psi = 1.0e-2 (ControllerGains.trajectory()). Routh-Hurwitz needs k > k_p / k_d.
+    gains.k_d: 4.0
+    gains.k_p: 8.0
+    gains.k: 4.0
+    gains.k_z: 2.0              # both in K0 (altitude error) and in K = diag(k_z, k_phi, ...)
+    gains.k_phi: 9.0
+    gains.k_theta: 9.0
+    gains.k_psi: 9.0            # also the yaw-error gain of eqn.variables
+    gains.lambda_z: 1.2e-2      # 0 on every lambda: the paper's no-adaptation flights
+    gains.lambda_phi: 3.5e-2
+    gains.lambda_theta: 3.5e-2
+    gains.lambda_psi: 3.5e-3
+
+    # Hover mission (HoverMission): take-off from where the vehicle stands to the hover point,
+    # landing straight down to the take-off height.
+    mission.takeoff_duration: 5.0            # s
+    mission.landing_duration: 6.0            # s
+    mission.hover_position: [0.0, 0.0, 0.8]  # m, world ENU (paper: hover setpoint 0.8 m)
