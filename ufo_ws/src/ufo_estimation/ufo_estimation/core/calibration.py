@@ -1,0 +1,441 @@
+"""IMU-based geometry calibration of a ufo platform (paper Section IV).
+
+While the user turns the assembled platform by hand, every module's IMU records its angular
+rate and specific force. From these we estimate the modules' rotations R_i (module i frame ->
+body frame, body = module 0's frame), the IMU positions r_i relative to the geometric centre (GC)
+of all M = N + 1 IMUs, and from those and the known module hardware (:class:`ModuleSpec`) the
+mass, the inertia tensor and the 4 x N configuration matrix A.
+
+Units: s, rad/s, m/s^2 (specific force, about +9.81 on the up axis at rest), m, kg, kg m^2.
+Input arrays are indexed (sample k, module i, axis), each module in its own frame.
+
+Extension over the paper (``CalibrationOptions.estimate_biases``, on by default): constant
+gyro and accelerometer biases enter the two least-squares problems as extra unknowns; with it off
+the paper's plain equations are solved.
+"""
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+from .modules import ModuleSpec, ModuleSpecError, parse_spin
+
+AXES = ('x', 'y', 'z')
+MIN_IMUS = 5
+
+
+class CalibrationInputError(ValueError):
+    """The recording, the spin list or the options are unusable; the message names which."""
+
+
+class InsufficientExcitationError(ValueError):
+    """The hand motion did not rotate the platform enough about every body axis.
+
+    ``axes`` lists the axis names ('x', 'y', 'z') that fell short, ``excitation_rad_s`` (3,) is
+    the measured RMS body rate per axis.
+    """
+
+    def __init__(self, message: str, axes: tuple, excitation_rad_s: np.ndarray):
+        super().__init__(message)
+        self.axes = axes
+        self.excitation_rad_s = excitation_rad_s
+
+
+@dataclass(frozen=True)
+class CalibrationOptions:
+    """Settings of :func:`solve_calibration`.
+
+    gyro_lowpass_hz: cutoff of the zero-phase Butterworth low-pass on the gyros (paper: 4 Hz).
+    accel_lowpass_hz: cutoff for the accelerometers and the regressor of eqn.imualgorithm;
+        None = gyro_lowpass_hz, so both sides of that equation see the same filter.
+    filter_order: Butterworth order (applied forward and backward, so the attenuation doubles).
+    sample_rate_hz: rate of the uniform grid the samples are interpolated onto; None = the
+        inverse of the median stamp spacing.
+    min_excitation_rad_s: the RMS body rate each body axis must reach, rad/s.
+    estimate_biases: solve for constant gyro/accel bias differences (our extension); False
+        solves the paper's plain equations.
+    min_samples: fewest samples accepted (the paper used more than 200 per IMU).
+    max_gap_s: longest accepted gap between consecutive stamps, s (gaps are interpolated over).
+    """
+    gyro_lowpass_hz: float = 4.0
+    accel_lowpass_hz: Optional[float] = None
+    filter_order: int = 2
+    sample_rate_hz: Optional[float] = None
+    min_excitation_rad_s: float = 0.3
+    estimate_biases: bool = True
+    min_samples: int = 200
+    max_gap_s: float = 0.1
+
+    def __post_init__(self):
+        for name in ('gyro_lowpass_hz', 'accel_lowpass_hz', 'sample_rate_hz',
+                     'min_excitation_rad_s', 'max_gap_s'):
+            value = getattr(self, name)
+            if value is not None and not (np.isfinite(value) and value > 0.0):
+                raise CalibrationInputError(f'options.{name}: must be a positive number, '
+                                            f'got {value!r}')
+        for name in ('filter_order', 'min_samples'):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise CalibrationInputError(f'options.{name}: must be a positive integer, '
+                                            f'got {value!r}')
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationResult:
+    """Estimated geometry and dynamics of the platform (read-only arrays).
+
+    positions (M, 3) m: IMU positions relative to the GC of all M IMUs (sum zero), body axes.
+    rotations (M, 3, 3): module i frame -> body frame; rotations[0] = I.
+    mass kg; inertia (3, 3) kg m^2 about the estimated CM (= the GC), body axes.
+    config_matrix (4, N): A = diag(m, I)^-1 A_u, column k = propelling module k + 1.
+    drag_torque_ratios (N,) m, signed by spin; max_thrust (N,) N.
+    excitation_rad_s (3,): RMS body rate per body axis.
+    position_sigma (M,) m: predicted 1-sigma error of each position (root of the trace of its
+        least-squares covariance).
+    accel_biases (M, 3) m/s^2, gyro_biases (M, 3) rad/s: constant offsets of each module in body
+        axes relative to their mean over modules (only differences are observable); zeros when
+        not estimated.
+    accel_residual_rms m/s^2, gyro_residual_rms rad/s: RMS residuals of eqn.imualgorithm and
+        eqn.modulerationmatrix.
+    """
+    positions: np.ndarray
+    rotations: np.ndarray
+    mass: float
+    inertia: np.ndarray
+    config_matrix: np.ndarray
+    drag_torque_ratios: np.ndarray
+    max_thrust: np.ndarray
+    excitation_rad_s: np.ndarray
+    position_sigma: np.ndarray
+    accel_biases: np.ndarray
+    gyro_biases: np.ndarray
+    accel_residual_rms: float
+    gyro_residual_rms: float
+
+    def __post_init__(self):
+        for value in vars(self).values():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+
+
+def skew(vectors: np.ndarray) -> np.ndarray:
+    """Cross-product matrices: (..., 3) -> (..., 3, 3), skew(a) @ b = a x b."""
+    x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
+    zero = np.zeros_like(x)
+    return np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1),
+                     np.stack([-y, x, zero], -1)], -2)
+
+
+def project_to_so3(matrices: np.ndarray) -> np.ndarray:
+    """Nearest rotations (Frobenius norm) to (..., 3, 3) matrices: SVD with det = +1."""
+    u, _, vt = np.linalg.svd(matrices)
+    column_signs = np.ones(matrices.shape[:-1])
+    column_signs[..., -1] = np.sign(np.linalg.det(u @ vt))
+    return (u * column_signs[..., None, :]) @ vt
+
+
+def parallel_axis(inertia: np.ndarray, mass: float, offset: np.ndarray) -> np.ndarray:
+    """Inertia (3, 3) kg m^2 about a point, from the inertia about the CM and the CM's
+    ``offset`` (3,) m from that point: I + m (|d|^2 E - d d^T)."""
+    return inertia + mass * (offset @ offset * np.eye(3) - np.outer(offset, offset))
+
+
+def polygon_inertia(vertices: np.ndarray, mass: float):
+    """Thin flat uniform polygon (the payload model of Section IV-C).
+
+    vertices (V, 3) m in boundary order (V >= 3), mass kg. The polygon is fanned into triangles
+    from the vertex mean; each triangle (a, b, c) of area A has the second moment
+    A/12 (a a^T + b b^T + c c^T + s s^T), s = a + b + c, and the mass is spread by area.
+    Returns (centroid (3,) m, inertia (3, 3) kg m^2 about the centroid, in the vertices' axes).
+    """
+    vertices = np.asarray(vertices, dtype=float)
+    apex = vertices.mean(axis=0)
+    a = vertices - apex
+    b = np.roll(a, -1, axis=0)
+    areas = 0.5 * np.linalg.norm(np.cross(a, b), axis=1)
+    density = mass / areas.sum()
+    # Triangles (apex, a, b) with the apex at the origin of this local frame.
+    centroid_local = (areas[:, None] * (a + b) / 3.0).sum(axis=0) / areas.sum()
+    s = a + b
+    second_moment = density * np.einsum('t,tij->ij', areas / 12.0,
+                                        np.einsum('ti,tj->tij', a, a)
+                                        + np.einsum('ti,tj->tij', b, b)
+                                        + np.einsum('ti,tj->tij', s, s))
+    about_apex = np.trace(second_moment) * np.eye(3) - second_moment
+    # Parallel axis theorem backwards: from the apex to the polygon's own centroid.
+    inertia = parallel_axis(about_apex, -mass, centroid_local)
+    return apex + centroid_local, inertia
+
+
+def central_derivative(samples: np.ndarray, step_s: float) -> np.ndarray:
+    """Time derivative of uniformly sampled (K, ...) data, K >= 5: fourth-order central
+    differences (f(-2) - 8 f(-1) + 8 f(1) - f(2)) / 12h inside, second order at the two samples
+    at either end. Units: those of the samples per second."""
+    derivative = np.gradient(samples, step_s, axis=0, edge_order=2)
+    derivative[2:-2] = (samples[:-4] - 8.0 * samples[1:-3] + 8.0 * samples[3:-1]
+                        - samples[4:]) / (12.0 * step_s)
+    return derivative
+
+
+def _checked_recording(stamps, gyro, accel, options: CalibrationOptions):
+    stamps = np.asarray(stamps, dtype=float)
+    gyro = np.asarray(gyro, dtype=float)
+    accel = np.asarray(accel, dtype=float)
+    if stamps.ndim != 1:
+        raise CalibrationInputError(f'stamps: expected shape (K,), got {stamps.shape}')
+    if gyro.ndim != 3 or gyro.shape[0] != stamps.size or gyro.shape[2] != 3:
+        raise CalibrationInputError(f'gyro: expected shape (K={stamps.size}, M, 3), '
+                                    f'got {gyro.shape}')
+    if accel.shape != gyro.shape:
+        raise CalibrationInputError(f'accel: expected the shape of gyro {gyro.shape}, '
+                                    f'got {accel.shape}')
+    if gyro.shape[1] < MIN_IMUS:
+        raise CalibrationInputError(f'gyro: {gyro.shape[1]} IMUs; the calibration needs at '
+                                    f'least {MIN_IMUS} (a control module and 4 propelling)')
+    if stamps.size < options.min_samples:
+        raise CalibrationInputError(f'stamps: {stamps.size} samples, fewer than '
+                                    f'options.min_samples = {options.min_samples}')
+    for name, values in (('stamps', stamps), ('gyro', gyro), ('accel', accel)):
+        if not np.all(np.isfinite(values)):
+            first = np.argwhere(~np.isfinite(values))[0]
+            raise CalibrationInputError(f'{name}: non-finite value at index {tuple(first)}')
+    steps = np.diff(stamps)
+    if np.any(steps <= 0.0):
+        k = int(np.argmax(steps <= 0.0))
+        raise CalibrationInputError(f'stamps: not strictly increasing at index {k + 1} '
+                                    f'({stamps[k]!r} then {stamps[k + 1]!r})')
+    if steps.max() > options.max_gap_s:
+        k = int(np.argmax(steps))
+        raise CalibrationInputError(f'stamps: gap of {steps[k]:.3f} s after t = {stamps[k]:.3f}'
+                                    f' s exceeds options.max_gap_s = {options.max_gap_s} s')
+    return stamps, gyro, accel
+
+
+def _signed_drag_ratios(modules: ModuleSpec, spin, num_rotors: int) -> np.ndarray:
+    spins = modules.spin if spin is None else tuple(spin)
+    if spins is None:
+        raise CalibrationInputError('spin: not given and the modules file has no spin list')
+    if len(spins) != num_rotors:
+        raise CalibrationInputError(f'spin: {len(spins)} entries for {num_rotors} propelling '
+                                    f'modules (one cw/ccw per module 1..N)')
+    try:
+        signs = np.array([parse_spin(s, f'spin[{k}]') for k, s in enumerate(spins)])
+    except ModuleSpecError as err:
+        raise CalibrationInputError(str(err)) from None
+    return signs * modules.propelling.drag_torque_ratio
+
+
+def _resample_uniform(stamps: np.ndarray, samples: np.ndarray, rate_hz: float):
+    """Linear interpolation of (K, ...) samples onto t0 + n / rate_hz; the Butterworth filter
+    and the differentiator assume uniform sampling, and an aggregator may skip ticks."""
+    count = int(np.floor((stamps[-1] - stamps[0]) * rate_hz + 1e-6)) + 1
+    grid = stamps[0] + np.arange(count) / rate_hz
+    left = np.clip(np.searchsorted(stamps, grid, side='right') - 1, 0, stamps.size - 2)
+    weight = ((grid - stamps[left]) / (stamps[left + 1] - stamps[left])).reshape(
+        (-1,) + (1,) * (samples.ndim - 1))
+    return (1.0 - weight) * samples[left] + weight * samples[left + 1]
+
+
+def _noise_correlation_factor(sos: np.ndarray, length: int) -> float:
+    """Variance inflation of a least-squares fit to zero-phase filtered white noise:
+    (sum h)^2 / sum h^2 for the filter's impulse response h (about the samples per
+    independent sample)."""
+    impulse = np.zeros(length)
+    impulse[length // 2] = 1.0
+    response = sosfiltfilt(sos, impulse)
+    return float(response.sum() ** 2 / (response ** 2).sum())
+
+
+def _estimate_rotations(gyro: np.ndarray, estimate_biases: bool):
+    """eqn.modulerationmatrix: R_i w_i = w_0 for every sample, linear least squares.
+
+    gyro (K, M, 3) low-passed rates. Stacking the nine elements of R_i, the rows of the problem
+    are w_0(t)^T = w_i(t)^T R_i^T (+ c_i^T), i.e. one small regression per module with the
+    regressor [w_i^T, 1]. Extension: the constant column absorbs c_i = b_0 - R_i b_i, the gyro
+    bias difference, which would otherwise tilt R_i. Returns rotations (M, 3, 3) projected onto
+    SO(3), offsets c (M, 3) rad/s (body axes) and the residual RMS, rad/s.
+    """
+    count, num_imus, _ = gyro.shape
+    regressor = gyro
+    if estimate_biases:
+        regressor = np.concatenate([gyro, np.ones((count, num_imus, 1))], axis=2)
+    normal = np.einsum('kmi,kmj->mij', regressor, regressor)
+    rhs = np.einsum('kmi,kj->mij', regressor, gyro[:, 0])
+    solution = np.linalg.solve(normal, rhs)                         # (M, 3 or 4, 3)
+    # "numerically scaled to impose the special orthogonality condition": nearest rotation.
+    rotations = project_to_so3(np.swapaxes(solution[:, :3], 1, 2))
+    rotations[0] = np.eye(3)
+    body = np.einsum('mij,kmj->kmi', rotations, gyro)
+    offsets = np.zeros((num_imus, 3))
+    if estimate_biases:
+        offsets = (gyro[:, :1] - body).mean(axis=0)
+    residual = gyro[:, :1] - body - offsets
+    return rotations, offsets, float(np.sqrt((residual[:, 1:] ** 2).mean()))
+
+
+def _estimate_positions(regressor: np.ndarray, body_accel: np.ndarray, estimate_biases: bool,
+                        correlation: float):
+    """eqn.imualgorithm: (w_bar_x w_bar_x + w_bar_dot_x) r_i = R_i a_i - mean_j R_j a_j.
+
+    regressor (K, 3, 3) W(t) = w_bar_x w_bar_x + w_bar_dot_x; body_accel (K, M, 3) R_i a_i, both
+    through the same low-pass. All modules share the regressor, so one normal matrix serves M
+    right-hand sides.
+
+    Extension (estimate_biases): a constant unknown d_i per module, the body-frame accelerometer
+    bias difference b_i - mean_j b_j, solved jointly: rows W(t) r_i + d_i. It is identifiable
+    because W(t) changes with the motion while d_i does not: a constant cannot be written as
+    W(t) r for a fixed r once the body rate varies about all axes (the still seconds, W = 0,
+    pin d_i directly). Without it the bias leaks into r_i through the mean of W(t), which is
+    -|w|^2-sized and far from zero.
+
+    Returns positions (M, 3), offsets d (M, 3), position covariances (M, 3, 3) and the RMS
+    residual.
+    """
+    count = regressor.shape[0]
+    target = body_accel - body_accel.mean(axis=1, keepdims=True)
+    normal = np.einsum('kji,kjl->il', regressor, regressor)
+    rhs = np.einsum('kji,kmj->mi', regressor, target)
+    if estimate_biases:
+        regressor_sum = regressor.sum(axis=0)
+        normal = np.block([[normal, regressor_sum.T], [regressor_sum, count * np.eye(3)]])
+        rhs = np.concatenate([rhs, target.sum(axis=0)], axis=1)
+    normal_inverse = np.linalg.inv(normal)
+    solution = rhs @ normal_inverse                                 # (M, 3 or 6), symmetric
+    positions = solution[:, :3]
+    offsets = solution[:, 3:] if estimate_biases else np.zeros_like(positions)
+    residual = target - np.einsum('kij,mj->kmi', regressor, positions) - offsets
+    dof = 3 * count - normal.shape[0]
+    variance = (residual ** 2).sum(axis=(0, 2)) / dof                # (M,)
+    covariance = correlation * variance[:, None, None] * normal_inverse[:3, :3]
+    return positions, offsets, covariance, float(np.sqrt((residual ** 2).mean()))
+
+
+def _total_inertia(positions, rotations, modules: ModuleSpec, payload_mass: float):
+    """eqn.inertia_estimation0: I = sum_i I_i + I_p about the estimated CM (the GC, origin).
+
+    Each module: its CM in body axes is r_i + R_i cm_offset, its inertia R_i I_own R_i^T moved
+    there by the parallel-axis theorem. Payload: a thin flat uniform N-gon whose vertices are the
+    mount points r_i + R_i mount_offset (i = 1..N) sorted by angle about the GC in the xy plane.
+    """
+    control, propelling = modules.control, modules.propelling
+    masses = np.array([control.mass] + [propelling.mass] * (len(positions) - 1))
+    own = np.stack([control.inertia] + [propelling.inertia] * (len(positions) - 1))
+    cm_offsets = np.stack([control.cm_offset] + [propelling.cm_offset] * (len(positions) - 1))
+    cms = positions + np.einsum('mij,mj->mi', rotations, cm_offsets)
+    inertia = np.zeros((3, 3))
+    for rotation, mass, own_inertia, cm in zip(rotations, masses, own, cms):
+        inertia += parallel_axis(rotation @ own_inertia @ rotation.T, mass, cm)
+    mounts = positions[1:] + rotations[1:] @ propelling.mount_offset
+    order = np.argsort(np.arctan2(mounts[:, 1], mounts[:, 0]))
+    payload_centroid, payload_inertia = polygon_inertia(mounts[order], payload_mass)
+    return inertia + parallel_axis(payload_inertia, payload_mass, payload_centroid)
+
+
+def configuration_matrix(rotor_positions: np.ndarray, drag_torque_ratios: np.ndarray,
+                         mass: float, inertia: np.ndarray) -> np.ndarray:
+    """eqn.stateAprime / eqn.dynamicmodel2: A = diag(m, I)^-1 A_u, (4, N).
+
+    rotor_positions (N, 3) m relative to the CM, body axes; drag_torque_ratios (N,) m signed;
+    mass kg; inertia (3, 3) kg m^2. A_u has the columns [1; r_y; -r_x; c_i].
+    """
+    thrust_torque = np.vstack([np.ones(len(rotor_positions)), rotor_positions[:, 1],
+                               -rotor_positions[:, 0], drag_torque_ratios])
+    return np.vstack([thrust_torque[:1] / mass, np.linalg.solve(inertia, thrust_torque[1:])])
+
+
+def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
+                      spin: Optional[Sequence[str]] = None,
+                      options: Optional[CalibrationOptions] = None) -> CalibrationResult:
+    """Estimate the platform's geometry, mass, inertia and configuration matrix (Section IV).
+
+    stamps (K,) s strictly increasing; gyro (K, M, 3) rad/s and accel (K, M, 3) m/s^2 specific
+    force, module i in its own frame, M = N + 1 >= 5 (module 0 = control module); modules: the
+    hardware the user knows; spin: 'cw'/'ccw' for modules 1..N (None = ``modules.spin``).
+
+    Raises CalibrationInputError for unusable input and InsufficientExcitationError (naming the
+    axes) when the RMS body rate of an axis is below options.min_excitation_rad_s.
+    """
+    options = CalibrationOptions() if options is None else options
+    stamps, gyro, accel = _checked_recording(stamps, gyro, accel, options)
+    num_imus = gyro.shape[1]
+    drag_torque_ratios = _signed_drag_ratios(modules, spin, num_imus - 1)
+    rate_hz = (options.sample_rate_hz if options.sample_rate_hz is not None
+               else 1.0 / float(np.median(np.diff(stamps))))
+    accel_cutoff = (options.gyro_lowpass_hz if options.accel_lowpass_hz is None
+                    else options.accel_lowpass_hz)
+    for name, cutoff in (('gyro_lowpass_hz', options.gyro_lowpass_hz),
+                         ('accel_lowpass_hz', accel_cutoff)):
+        if cutoff >= 0.5 * rate_hz:
+            raise CalibrationInputError(f'options.{name}: {cutoff} Hz is not below the Nyquist '
+                                        f'frequency {0.5 * rate_hz:.3g} Hz of the samples')
+    gyro = _resample_uniform(stamps, gyro, rate_hz)
+    accel = _resample_uniform(stamps, accel, rate_hz)
+    gyro_sos = butter(options.filter_order, options.gyro_lowpass_hz, fs=rate_hz, output='sos')
+    accel_sos = butter(options.filter_order, accel_cutoff, fs=rate_hz, output='sos')
+    # Drop one cutoff period at either end, where the zero-phase filter sees its padding.
+    edge = int(np.ceil(rate_hz / min(options.gyro_lowpass_hz, accel_cutoff)))
+    if gyro.shape[0] < 4 * edge:
+        raise CalibrationInputError(f'stamps: {stamps[-1] - stamps[0]:.2f} s of data is too '
+                                    f'short for a {min(options.gyro_lowpass_hz, accel_cutoff)} '
+                                    f'Hz low-pass')
+    trim = slice(edge, gyro.shape[0] - edge)
+
+    # eqn.modulerationmatrix on the low-passed gyros (the paper's 4 Hz).
+    gyro_filtered = sosfiltfilt(gyro_sos, gyro, axis=0)
+    rotations, gyro_offsets, gyro_residual_rms = _estimate_rotations(
+        gyro_filtered[trim], options.estimate_biases)
+
+    # eqn.averagedangularvelocity: w_bar = mean_i R_i w_i.
+    body_rate_filtered = np.einsum('mij,kmj->ki', rotations, gyro_filtered[trim]) / num_imus
+    excitation = np.sqrt((body_rate_filtered ** 2).mean(axis=0))
+    weak = tuple(axis for axis, value in zip(AXES, excitation)
+                 if value < options.min_excitation_rad_s)
+    if weak:
+        detail = ', '.join(f'{axis}: {excitation[AXES.index(axis)]:.3f} rad/s' for axis in weak)
+        raise InsufficientExcitationError(
+            f'insufficient rotation about the {"/".join(weak)} axis ({detail} RMS body rate, '
+            f'need {options.min_excitation_rad_s} rad/s); turn the platform about every axis',
+            weak, excitation)
+
+    # Regressor of eqn.imualgorithm. Deviation: W is built from the unfiltered w_bar and then
+    # low-passed with the accelerometers' filter. W is quadratic in w, and LPF(w)xLPF(w)x !=
+    # LPF(wxwx), so filtering w first biases r_i (0.1-0.5 mm on 0.2 m arms for 0.05-3 Hz hand
+    # motion); filtering W and R_i a_i with one linear zero-phase filter keeps the equation
+    # exact for noise-free data (< 0.01 mm). w_bar_dot: fourth-order central differences of
+    # w_bar; differentiation commutes with the filter, so this is the derivative of the
+    # filtered rate (second-order differences alone cost up to 0.8 mm at 3 Hz).
+    body_rate = np.einsum('mij,kmj->ki', rotations, gyro) / num_imus
+    body_angular_accel = central_derivative(body_rate, 1.0 / rate_hz)
+    rate_skew = skew(body_rate)
+    regressor = rate_skew @ rate_skew + skew(body_angular_accel)
+    regressor = sosfiltfilt(accel_sos, regressor.reshape(-1, 9), axis=0).reshape(-1, 3, 3)
+    body_accel = np.einsum('mij,kmj->kmi', rotations, sosfiltfilt(accel_sos, accel, axis=0))
+    positions, accel_offsets, covariance, accel_residual_rms = _estimate_positions(
+        regressor[trim], body_accel[trim], options.estimate_biases,
+        _noise_correlation_factor(accel_sos, 20 * edge + 1))
+    # The r_i sum to zero by construction (the targets do); re-centre against round-off.
+    positions = positions - positions.mean(axis=0)
+
+    # eqn.mass_estimation: m = m_0 + N m_prop + m_p.
+    num_rotors = num_imus - 1
+    payload_mass = modules.estimated_payload_mass(num_rotors)
+    mass = modules.control.mass + num_rotors * modules.propelling.mass + payload_mass
+    # eqn.inertia_estimation0 about the CM, estimated at the GC (r_cm ~ r_gc).
+    inertia = _total_inertia(positions, rotations, modules, payload_mass)
+    # eqn.stateAprime / eqn.dynamicmodel2 with the propelling IMUs as rotor positions.
+    config_matrix = configuration_matrix(positions[1:], drag_torque_ratios, mass, inertia)
+
+    gyro_biases = np.zeros((num_imus, 3))
+    if options.estimate_biases:
+        # c_i = b_0 - R_i b_i, so R_i b_i - mean_j R_j b_j = mean_j c_j - c_i.
+        gyro_biases = gyro_offsets.mean(axis=0) - gyro_offsets
+    return CalibrationResult(
+        positions=positions, rotations=rotations, mass=float(mass), inertia=inertia,
+        config_matrix=config_matrix, drag_torque_ratios=drag_torque_ratios,
+        max_thrust=np.full(num_rotors, modules.propelling.max_thrust),
+        excitation_rad_s=excitation,
+        position_sigma=np.sqrt(np.trace(covariance, axis1=1, axis2=2)),
+        accel_biases=accel_offsets, gyro_biases=gyro_biases,
+        accel_residual_rms=accel_residual_rms, gyro_residual_rms=gyro_residual_rms)
