@@ -1,4 +1,4 @@
-"""Tests of the adaptive geometric controller (paper Section V): algebra, derivative, closed loop."""
+"""Tests of the adaptive geometric controller (paper Section V): law, h_dot, closed loop."""
 
 import dataclasses
 import math
@@ -418,7 +418,8 @@ def test_without_adaptation_the_same_estimate_hovers_off_target(platform_a_fligh
 
 def test_lyapunov_partial_v_s_decreases_on_average(platform_a_flights):
     times, _, v_s, _ = platform_a_flights['adaptive']
-    means = [v_s[(times >= start) & (times < start + 10.0)].mean() for start in (10, 20, 30, 40, 50)]
+    means = [v_s[(times >= start) & (times < start + 10.0)].mean()
+             for start in (10, 20, 30, 40, 50)]
     assert all(later < earlier for earlier, later in zip(means, means[1:]))
     assert means[-1] < 0.05 * means[0]
 

@@ -2,7 +2,7 @@
 
 Frames and units: world ENU (z up, gravity [0, 0, -g]), body FLU (the control module's IMU axes),
 R = [i_hat, j_hat, k_hat] world-from-body, omega = [w_x, w_y, w_z] body rad/s; SI units throughout.
-The vehicle model is eqn.dynamicmodel2: [z'' + g; omega'] = A u with A (4, N), u (N,) rotor thrusts N.
+The vehicle model is eqn.dynamicmodel2: [z'' + g; omega'] = A u, A (4, N), u (N,) rotor thrusts N.
 
 Control law, per step (150 Hz):
 
@@ -67,7 +67,7 @@ class ControllerGains:
     Routh-Hurwitz (e -> 0 implies P -> P_d) needs k > k_p / k_d.
     k_z: altitude gain, 1/s, used both in K0 = diag(.., .., k_z) and in K = diag(k_z, ...) (the
     paper writes the same symbol for both). k_phi, k_theta, k_psi: 1/s, the rest of K; k_psi is
-    also the yaw-error gain of eqn.variables. lambda_*: adaptation rates of Lambda (eqn.adaptivelaw).
+    also the yaw-error gain of eqn.variables. lambda_*: the rates of Lambda (eqn.adaptivelaw).
     All finite; the k's > 0; the lambdas >= 0 (0 switches adaptation off on that row, as in the
     paper's no-adaptation flights). Invalid gains raise ControllerInputError naming them.
     """
@@ -185,7 +185,8 @@ class ControlStep:
 
     thrust (N,) N, the applied command, clipped into [min_thrust, max_thrust];
     s (4,) [m/s, rad/s, rad/s, rad/s] (eqn.variables); h (4,) same units, h_dot (4,) their rates
-    [m/s^2, rad/s^2, rad/s^2, rad/s^2] (eqn.s_simplified); e (3,) m/s, world ENU (eqn.variablee);
+    [m/s^2, rad/s^2, rad/s^2, rad/s^2] (eqn.s_simplified); e (3,) world ENU (eqn.variablee),
+    x and y in m/s^3 (jerk-level, K3 = 1), z in m/s;
     v_s = s^T s / 2; yaw_error = psi - psi_d wrapped to [-pi, pi), rad; saturated: whether any
     thrust was clipped.
     """
@@ -206,7 +207,7 @@ def _frozen(values) -> np.ndarray:
 
 
 class AdaptiveGeometricController:
-    """The adaptive geometric controller of eqn.controlinput and eqn.adaptivelaw (module docstring).
+    """The adaptive geometric controller, eqn.controlinput and eqn.adaptivelaw (module docstring).
 
     gains: ControllerGains. a_hat: (4, N) the initial configuration-matrix estimate, N >= 4, rows
     [1/m; I^-1 [r_y; -r_x; c]] (1/kg, 1/(kg m), 1/(kg m)) acting on thrusts in N. max_thrust: (N,)
@@ -234,9 +235,9 @@ class AdaptiveGeometricController:
         self._max_thrust = _read_only(max_thrust, 'max_thrust', (num_rotors,))
         if not (self._max_thrust > 0.0).all():
             raise ControllerInputError(f'max_thrust: must be > 0, got {self._max_thrust.tolist()}')
-        if np.ndim(min_thrust) == 0:
-            min_thrust = np.full(num_rotors, min_thrust, dtype=float)
-        self._min_thrust = _read_only(min_thrust, 'min_thrust', (num_rotors,))
+        self._min_thrust = _read_only(
+            np.broadcast_to(min_thrust, (num_rotors,)) if np.ndim(min_thrust) == 0
+            else min_thrust, 'min_thrust', (num_rotors,))
         if not (self._min_thrust < self._max_thrust).all():
             raise ControllerInputError(
                 f'min_thrust: must be below max_thrust, got {self._min_thrust.tolist()}')
@@ -281,7 +282,7 @@ class AdaptiveGeometricController:
         self._su_count = 0
 
     def hover_thrust(self) -> np.ndarray:
-        """Min-norm u (N,) N with A_hat u = g_v, clipped into the thrust range (trim, eqn.trim0)."""
+        """Min-norm u (N,) N with A_hat u = g_v, clipped into the thrust range (eqn.trim0)."""
         return np.clip(self._gravity * self._pseudo_inverse[:, 0],
                        self._min_thrust, self._max_thrust)
 

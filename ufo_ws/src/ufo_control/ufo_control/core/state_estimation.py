@@ -19,6 +19,23 @@ class NoMocapSampleError(RuntimeError):
     """An estimate was asked for before any valid mocap sample arrived."""
 
 
+def _number(value, name: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise MocapInputError(f'{name}: not a number: {value!r}') from None
+
+
+def _vector(value, name: str, size: int) -> np.ndarray:
+    try:
+        array = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise MocapInputError(f'{name}: not numeric: {value!r}') from None
+    if array.shape != (size,):
+        raise MocapInputError(f'{name}: expected shape ({size},), got {array.shape}')
+    return array
+
+
 class MocapTracker:
     """Keeps the newest mocap samples; gives position, velocity and the age of the newest sample.
 
@@ -37,10 +54,7 @@ class MocapTracker:
                  latency_compensation: bool = False):
         if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 2:
             raise MocapInputError(f'window: must be an integer >= 2, got {window!r}')
-        try:
-            max_age_s = float(max_age_s)
-        except (TypeError, ValueError):
-            raise MocapInputError(f'max_age_s: not a number: {max_age_s!r}') from None
+        max_age_s = _number(max_age_s, 'max_age_s')
         if not math.isfinite(max_age_s) or max_age_s <= 0.0:
             raise MocapInputError(f'max_age_s: must be finite and > 0, got {max_age_s}')
         if not isinstance(latency_compensation, (bool, np.bool_)):
@@ -58,16 +72,9 @@ class MocapTracker:
     def add(self, stamp_s: float, position, quaternion) -> bool:
         """Add a sample: capture time s, position (3,) m world ENU, quaternion (4,) [x, y, z, w]
         world-from-body. Returns whether it was kept."""
-        try:
-            stamp = float(stamp_s)
-        except (TypeError, ValueError):
-            raise MocapInputError(f'stamp_s: not a number: {stamp_s!r}') from None
-        position = np.array(position, dtype=float)
-        quaternion = np.array(quaternion, dtype=float)
-        if position.shape != (3,):
-            raise MocapInputError(f'position: expected shape (3,), got {position.shape}')
-        if quaternion.shape != (4,):
-            raise MocapInputError(f'quaternion: expected shape (4,), got {quaternion.shape}')
+        stamp = _number(stamp_s, 'stamp_s')
+        position = _vector(position, 'position', 3)
+        quaternion = _vector(quaternion, 'quaternion', 4)
         norm = float(np.linalg.norm(quaternion))
         if not (math.isfinite(stamp) and np.isfinite(position).all() and math.isfinite(norm)
                 and norm > 1e-9):
@@ -99,7 +106,7 @@ class MocapTracker:
         position is the newest sample (extrapolated to t_now with latency_compensation); velocity
         the line-fit slope; age_s = t_now - newest capture time. NoMocapSampleError if none yet.
         """
-        t_now = float(t_now)
+        t_now = _number(t_now, 't_now')
         if not math.isfinite(t_now):
             raise MocapInputError(f't_now: not finite: {t_now}')
         if not self._stamps:
@@ -119,5 +126,6 @@ class MocapTracker:
         return self._quaternion.copy()
 
     def is_stale(self, t_now: float, timeout_s: float) -> bool:
-        """Whether no sample was captured within ``timeout_s`` s before ``t_now`` (True if none)."""
-        return not self._stamps or float(t_now) - self._stamps[-1] > float(timeout_s)
+        """Whether the newest sample is older than ``timeout_s`` s at ``t_now`` (True if none)."""
+        return not self._stamps or \
+            _number(t_now, 't_now') - self._stamps[-1] > _number(timeout_s, 'timeout_s')

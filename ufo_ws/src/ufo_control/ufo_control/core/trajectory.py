@@ -2,7 +2,7 @@
 
 The flat outputs of a multirotor are its position P and yaw psi (paper Section V); the controller
 needs P_d and its derivatives up to snap (h_dot of eqn.s_simplified contains the snap). Everything
-here is kinematics in the world frame (ENU, z up), SI units, times in seconds of the caller's clock.
+here is kinematics in the world frame (ENU, z up), SI units, times in s of the caller's clock.
 """
 
 import math
@@ -19,7 +19,7 @@ class MissionPhaseError(RuntimeError):
 
 
 def _finite_vector(value, name: str, size: int = 3) -> np.ndarray:
-    """Read-only float copy of ``value`` with shape (size,); TrajectoryInputError naming ``name``."""
+    """Read-only float copy of ``value``, shape (size,); TrajectoryInputError naming ``name``."""
     try:
         array = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -48,7 +48,7 @@ class FlatOutput:
 
     position (3,) m, velocity (3,) m/s, acceleration (3,) m/s^2, jerk (3,) m/s^3, snap (3,) m/s^4,
     all world frame; yaw rad about world z (ZYX convention), yaw_rate rad/s. The arrays are
-    read-only copies; non-finite or wrongly shaped values raise TrajectoryInputError naming the field.
+    read-only copies; non-finite or misshapen values raise TrajectoryInputError naming the field.
     """
     position: np.ndarray
     velocity: np.ndarray
