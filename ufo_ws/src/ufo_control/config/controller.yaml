@@ -22,3 +22,16 @@ controller:
     mission.takeoff_duration: 5.0            # s
     mission.landing_duration: 6.0            # s
     mission.hover_position: [0.0, 0.0, 0.8]  # m, world ENU (paper: hover setpoint 0.8 m)
+
+    # Loop timing: one control step per /ufo/imu sample (150 Hz), A-hat update at 25 Hz
+    # (every 6th step, in sample time: deterministic in lockstep).
+    control_rate: 150.0                      # Hz, the rate of /ufo/imu
+    adaptation_rate: 25.0                    # Hz; 0 disables adaptation
+    state_divider: 3                         # /ufo/controller/state and /ufo/setpoint at 50 Hz
+
+    # Position feedback: the paper's mocap (75 Hz, 100-300 ms late, occasional drops).
+    mocap_timeout: 0.5                       # s since capture; older -> failsafe landing
+    imu_timeout: 0.1                         # s
+    mocap_velocity_window: 5                 # samples in the velocity line fit
+    mocap_latency_compensation: false        # true: extrapolate over the latency (not in the paper)
+    failsafe.disarm_after: 1.0               # s after the failsafe landing segment ends

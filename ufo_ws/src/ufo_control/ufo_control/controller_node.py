@@ -29,7 +29,8 @@ from std_srvs.srv import Trigger
 from ufo_msgs.msg import ConfigurationMatrix, ControllerState, FlatSetpoint, RotorThrusts
 
 from ufo_control.core.controller import (AdaptiveGeometricController, ControllerGains,
-                                         SingularConfigurationError, VehicleState)
+                                         ControllerInputError, SingularConfigurationError,
+                                         VehicleState)
 from ufo_control.core.failsafe import InertialDeadReckoning
 from ufo_control.core.rotation import quaternion_to_matrix
 from ufo_control.core.state_estimation import MocapTracker
@@ -112,6 +113,7 @@ class ControllerNode(Node):
         self._last_command = None        # RotorThrusts answering the newest /ufo/imu sample
         self._dead_reckoning = None
         self._failsafe_end = None
+        self._last_state = None          # the VehicleState of the newest control step
         self.failsafe_count = 0
 
         self._thrust_pub = self.create_publisher(RotorThrusts, '/ufo/rotor_thrusts', COMMAND_QOS)
@@ -180,15 +182,21 @@ class ControllerNode(Node):
         step = None
         setpoint = None
         if self._mode in ('takeoff', 'hover', 'landing', 'failsafe'):
-            state = self._vehicle_state(t, dt, rotation, omega, accel)
             setpoint = self._mission.sample(t)
-            step = self._controller.step(state, setpoint)
-            thrust = step.thrust
-            self._steps += 1
-            if self._adapt_every and self._steps % self._adapt_every == 0 \
-                    and self._mode != 'failsafe':
-                self._controller.adapt(self._adapt_dt)
-            self._advance_mode(t)
+            try:
+                step = self._controller.step(
+                    self._vehicle_state(t, dt, rotation, omega, accel), setpoint)
+            except ControllerInputError as err:
+                self.get_logger().error(f'control step impossible ({err}): motors stopped, '
+                                        f'disarmed')
+                self._mode = 'disarmed'
+            else:
+                thrust = step.thrust
+                self._steps += 1
+                if self._adapt_every and self._steps % self._adapt_every == 0 \
+                        and self._mode != 'failsafe':
+                    self._adapt()
+                self._advance_mode(t)
         if not np.all(np.isfinite(thrust)):
             self.get_logger().error('non-finite thrust computed: motors stopped, disarmed')
             self._mode = 'disarmed'
@@ -210,8 +218,16 @@ class ControllerNode(Node):
             position, velocity = self._dead_reckoning.propagate(dt, rotation, accel)
         else:
             position, velocity, _ = self._tracker.estimate(t)
-        return VehicleState(position=position, velocity=velocity, rotation=rotation,
-                            angular_velocity=omega)
+        self._last_state = VehicleState(position=position, velocity=velocity, rotation=rotation,
+                                        angular_velocity=omega)
+        return self._last_state
+
+    def _adapt(self) -> None:
+        try:
+            self._controller.adapt(self._adapt_dt)
+        except SingularConfigurationError as err:
+            self.get_logger().warning(f'adaptation step skipped, A-hat kept: {err}',
+                                      throttle_duration_sec=1.0)
 
     def _enter_failsafe(self, t: float) -> None:
         position, velocity, age = self._tracker.estimate(t)
@@ -241,7 +257,8 @@ class ControllerNode(Node):
         state.mode = self._mode
         state.s = step.s.tolist()
         state.v_s = float(step.v_s)
-        position, velocity, age = self._tracker.estimate(t)
+        _, _, age = self._tracker.estimate(t)
+        position, velocity = self._last_state.position, self._last_state.velocity
         state.position_error = (position - setpoint.position).tolist()
         state.velocity_error = (velocity - setpoint.velocity).tolist()
         state.yaw_error = float(step.yaw_error)

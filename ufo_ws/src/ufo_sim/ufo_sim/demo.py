@@ -40,7 +40,8 @@ from ufo_msgs.msg import ConfigurationMatrix
 
 from ufo_estimation.bag import BagRecorder
 from ufo_estimation.core.modules import ModuleSpecError, load_modules
-from ufo_sim.core.metrics import calibration_errors, crash_verdict, hover_errors_cm, tilt_angles
+from ufo_sim.core.metrics import (calibration_errors, crash_verdict, hover_errors_cm, max_error_cm,
+                                  tilt_angles)
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
 from ufo_sim.plots import plot_flight
 
@@ -343,6 +344,9 @@ def _finish_summary(summary: dict, node: DemoNode, t_takeoff: float, t_land: flo
         summary['hover_error_cm'] = hover_errors_cm(
             t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
             hover_until_s=t_land - t_takeoff)
+        summary['max_error_cm'] = max_error_cm(
+            t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
+            start_s=8.0, end_s=t_land - t_takeoff)
         plot_flight(out, t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
                     np.array([s[0] for s in node.states]) - t_takeoff,
                     np.array([s[1] for s in node.states]))

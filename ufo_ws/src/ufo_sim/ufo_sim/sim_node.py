@@ -85,6 +85,8 @@ class SimNode(Node):
         self.declare_parameter('resend_timeout', 0.25, _range(
             'lockstep: re-send the tick after this long without its command, s (wall)', 0.01,
             10.0))
+        self.declare_parameter('duration', 0.0, _range(
+            'stop after this many sim seconds (0: run until shut down)', 0.0, 1e6))
         self.declare_parameter('ground_truth_divider', 3, ParameterDescriptor(
             description='publish /ufo/sim/ground_truth every n-th tick'))
         self.declare_parameter('mocap.latency_min', defaults.mocap_latency_s[0], _range(
@@ -124,6 +126,7 @@ class SimNode(Node):
         self._rtf = self.get_parameter('real_time_factor').value
         self._resend_timeout = self.get_parameter('resend_timeout').value
         self._gt_divider = max(1, self.get_parameter('ground_truth_divider').value)
+        self._duration = self.get_parameter('duration').value
         self._pauses = sorted(t for t in self.get_parameter('pause_times').value if t >= 0)
         self._resumed = False
         self._ticks = 0
@@ -247,7 +250,7 @@ class SimNode(Node):
         self.publish(out)
         tick_s = self.engine.tick_s
         wall_start = time.monotonic()
-        while rclpy.ok():
+        while rclpy.ok() and not (self._duration and out.time_s >= self._duration - 1e-9):
             self._pause_if_due(executor, out.time_s)
             if self._lockstep:
                 thrust = self._wait_for_command(executor, to_time(out.time_s))

@@ -96,6 +96,21 @@ def hover_errors_cm(times: np.ndarray, positions: np.ndarray, setpoint_times: np
     return result
 
 
+def max_error_cm(times: np.ndarray, positions: np.ndarray, setpoint_times: np.ndarray,
+                 setpoints: np.ndarray, start_s: float, end_s: float) -> Optional[float]:
+    """Largest distance, cm, between the truth and the setpoint between ``start_s`` and
+    ``end_s`` of flight (same array conventions as :func:`hover_errors_cm`); None if empty."""
+    times, positions = np.asarray(times, float), np.asarray(positions, float)
+    setpoint_times, setpoints = np.asarray(setpoint_times, float), np.asarray(setpoints, float)
+    selected = (times >= start_s) & (times <= end_s)
+    if not np.any(selected) or setpoint_times.size == 0:
+        return None
+    index = np.clip(np.searchsorted(setpoint_times, times[selected], side='right') - 1,
+                    0, setpoint_times.size - 1)
+    distance = np.linalg.norm(positions[selected] - setpoints[index], axis=1)
+    return round(float(distance.max()) * 100.0, 3)
+
+
 def calibration_errors(positions_estimated: np.ndarray, positions_true: np.ndarray,
                        rotations_estimated: np.ndarray, rotations_true: np.ndarray) -> dict:
     """RMS position error (cm) over all M IMUs and RMS rotation error (deg) over the propelling

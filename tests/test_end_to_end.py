@@ -1,0 +1,52 @@
+"""Sim in the loop: the real demo (four node processes over DDS, PyBullet) on a short mission."""
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope='module')
+def short_demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp('demo') / 'run'
+    env = dict(os.environ)
+    result = subprocess.run(
+        [str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', '--platform', 'A',
+         '--calibration-seconds', '20', '--flight-seconds', '30', '--seed', '3',
+         '--out', str(out)],
+        capture_output=True, text=True, timeout=600, env=env)
+    return out, result
+
+
+def test_demo_exits_cleanly_and_reports(short_demo):
+    out, result = short_demo
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['platform'] == 'A'
+    assert summary['crashed'] is False
+    assert summary['real_time_factor'] > 1.0
+    for name in ('position.png', 'error.png', 'lyapunov.png', 'calibration.yaml'):
+        assert (out / name).stat().st_size > 0, name
+
+
+def test_demo_calibrates_and_stays_near_the_setpoint(short_demo):
+    out, result = short_demo
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['calibration']['position_rmse_cm'] < 3.0
+    assert summary['calibration']['rotation_rmse_deg'] < 5.0
+    # 8 s after the take-off command until landing: within 25 cm of the setpoint throughout
+    assert summary['max_error_cm'] < 25.0
+
+
+def test_demo_bag_is_complete(short_demo):
+    from rosbags.rosbag2 import Reader
+    out, _ = short_demo
+    with Reader(out / 'flight.mcap') as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    for topic in ('/ufo/sim/ground_truth', '/ufo/mocap/pose', '/ufo/rotor_thrusts',
+                  '/ufo/controller/state'):
+        assert counts.get(topic, 0) > 100, (topic, counts)
