@@ -1,0 +1,155 @@
+"""imu_aggregator and calibration nodes in-process over real DDS, fed synthetic module IMUs."""
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu
+from std_srvs.srv import Trigger
+from ufo_msgs.msg import ConfigurationMatrix, ImuSet
+
+from ufo_estimation.calibration_node import CalibrationNode
+from ufo_estimation.imu_aggregator_node import ImuAggregatorNode
+
+sys.path.insert(0, str(Path(__file__).parent))
+from synthetic import (MPU9250_ACCEL_NOISE_STD, MPU9250_GYRO_NOISE_STD, ImuErrors,  # noqa: E402
+                       plus_platform, simulate_recording)
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SPIN = ['cw', 'ccw', 'cw', 'ccw']
+
+
+class Harness(Node):
+    def __init__(self):
+        super().__init__('estimation_test_harness')
+        self.imu_pubs = [self.create_publisher(Imu, f'/ufo/module_{i}/imu', 100) for i in range(5)]
+        self.sets = []
+        self.create_subscription(ImuSet, '/ufo/imu_set', self.sets.append, 500)
+        self.clients_ = {name: self.create_client(Trigger, name)
+                         for name in ('/ufo/calibration/start', '/ufo/calibration/finish')}
+
+
+@pytest.fixture()
+def graph(tmp_path):
+    rclpy.init()
+    output = tmp_path / 'calibration.yaml'
+    calibration = CalibrationNode(parameter_overrides=[
+        Parameter('spin', value=SPIN), Parameter('output_file', value=str(output))])
+    aggregator = ImuAggregatorNode(parameter_overrides=[
+        Parameter('num_propelling_modules', value=4)])
+    harness = Harness()
+    executor = SingleThreadedExecutor()
+    for node in (calibration, aggregator, harness):
+        executor.add_node(node)
+    yield harness, executor, output, aggregator
+    executor.shutdown()
+    for node in (calibration, aggregator, harness):
+        node.destroy_node()
+    rclpy.shutdown()
+
+
+def spin_until(executor, condition, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.01)
+    return condition()
+
+
+def call(executor, harness, name):
+    client = harness.clients_[name]
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    assert spin_until(executor, future.done, timeout=30.0)
+    return future.result()
+
+
+def imu_msg(module_id, t, gyro, accel):
+    msg = Imu()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int(round((t % 1) * 1e9))
+    msg.header.frame_id = f'module_{module_id}'
+    msg.orientation_covariance[0] = -1.0
+    msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = map(float, gyro)
+    msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = \
+        map(float, accel)
+    return msg
+
+
+def play(executor, harness, recording):
+    for k, t in enumerate(recording.stamps):
+        for i in range(5):
+            harness.imu_pubs[i].publish(imu_msg(i, t, recording.gyro[k, i], recording.accel[k, i]))
+        # the aggregator's sensor-data subscriptions keep 5 samples: let it keep up
+        spin_until(executor, lambda: len(harness.sets) >= k - 1, timeout=0.2)
+    expected = recording.stamps.size - 2
+    spin_until(executor, lambda: len(harness.sets) >= expected)
+
+
+def test_calibration_over_dds_publishes_a_latched_a_hat_and_writes_the_file(graph):
+    harness, executor, output, _ = graph
+    platform = plus_platform(0.19)
+    recording = simulate_recording(platform, np.random.default_rng(4), duration_s=30.0,
+                                   errors=ImuErrors(
+        gyro_noise_std=MPU9250_GYRO_NOISE_STD, accel_noise_std=MPU9250_ACCEL_NOISE_STD,
+        gyro_bias=np.deg2rad(0.5), accel_bias=0.05, scale_factor=0.005))
+    assert call(executor, harness, '/ufo/calibration/start').success
+    play(executor, harness, recording)
+    assert len(harness.sets) > 0.95 * recording.stamps.size
+    response = call(executor, harness, '/ufo/calibration/finish')
+    assert response.success, response.message
+    received = []
+    late = harness.create_subscription(ConfigurationMatrix, '/ufo/config_matrix',
+                                       received.append, LATCHED)
+    assert spin_until(executor, lambda: received)
+    harness.destroy_subscription(late)
+    msg = received[0]
+    positions = np.reshape(msg.module_positions, (5, 3))
+    assert np.sqrt(np.mean(np.sum((positions - platform.positions) ** 2, axis=1))) < 0.01
+    assert msg.num_rotors == 4 and len(msg.matrix) == 16 and np.all(np.isfinite(msg.matrix))
+    assert output.is_file()
+    # a second window must not overwrite the file
+    assert not call(executor, harness, '/ufo/calibration/start').success
+
+
+def test_calibration_without_rotation_about_z_is_refused_and_nothing_published(graph):
+    harness, executor, output, _ = graph
+    recording = simulate_recording(plus_platform(0.19), np.random.default_rng(5),
+                                   duration_s=20.0, rate_rms_rad_s=(1.0, 1.0, 0.02))
+    assert call(executor, harness, '/ufo/calibration/start').success
+    play(executor, harness, recording)
+    response = call(executor, harness, '/ufo/calibration/finish')
+    assert not response.success
+    assert "'z'" in response.message or ' z' in response.message
+    received = []
+    harness.create_subscription(ConfigurationMatrix, '/ufo/config_matrix', received.append,
+                                LATCHED)
+    spin_until(executor, lambda: received, timeout=1.0)
+    assert not received
+    assert not output.exists()
+
+
+def test_aggregator_drops_and_counts_non_finite_and_duplicate_samples(graph):
+    harness, executor, _, aggregator = graph
+    gyro, accel = np.zeros(3), np.array([0.0, 0.0, 9.81])
+    for k in range(20):
+        t = 1.0 + k * 0.01
+        for i in range(5):
+            bad_gyro = np.array([np.nan, 0.0, 0.0]) if (i == 2 and k == 5) else gyro
+            harness.imu_pubs[i].publish(imu_msg(i, t, bad_gyro, accel))
+        if k == 7:
+            harness.imu_pubs[3].publish(imu_msg(3, t, gyro, accel))
+        for _ in range(12):
+            executor.spin_once(timeout_sec=0.01)
+    spin_until(executor, lambda: len(harness.sets) >= 15)
+    counts = aggregator._aligner.drop_counts
+    assert counts['non_finite'] == 1
+    assert counts['duplicate'] == 1
+    assert all(len(s.imus) == 5 for s in harness.sets)
+    assert all(np.all(np.isfinite([i.angular_velocity.x for i in s.imus])) for s in harness.sets)
