@@ -128,8 +128,9 @@ class ImuAligner:
     def _decide_ticks(self):
         if any(not buffer for buffer in self._buffers):
             return
-        # Tiny slack so a stamp of exactly k * period_s counts as reaching tick k.
-        slack = 1e-9 * self.period_s
+        # Slack of a millionth of a tick so a stamp of k * period_s, after float round-off,
+        # counts as reaching tick k.
+        slack = 1e-6
         last_decidable = int(np.floor(min(self._last_stamp) / self.period_s + slack))
         # Before the latest module's oldest kept sample no tick can be complete.
         first_possible = int(np.ceil((max(buffer[0][0] for buffer in self._buffers)

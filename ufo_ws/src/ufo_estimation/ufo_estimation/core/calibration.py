@@ -91,11 +91,12 @@ class CalibrationResult:
     mass kg; inertia (3, 3) kg m^2 about the estimated CM (= the GC), body axes.
     config_matrix (4, N): A = diag(m, I)^-1 A_u, column k = propelling module k + 1.
     drag_torque_ratios (N,) m, signed by spin; max_thrust (N,) N.
-    excitation_rad_s (3,): RMS body rate per body axis.
+    excitation_rad_s (3,): RMS body rate per body axis (module 0's low-passed gyro).
     position_sigma (M,) m: predicted 1-sigma error of each position (root of the trace of its
         least-squares covariance).
     accel_biases (M, 3) m/s^2, gyro_biases (M, 3) rad/s: constant offsets of each module in body
-        axes relative to their mean over modules (only differences are observable); zeros when
+        axes relative to their mean over modules (only differences are observable; the accel
+        offsets also take up the constant part of scale-factor errors on gravity); zeros when
         not estimated.
     accel_residual_rms m/s^2, gyro_residual_rms rad/s: RMS residuals of eqn.imualgorithm and
         eqn.modulerationmatrix.
@@ -382,14 +383,10 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
                                     f'Hz low-pass')
     trim = slice(edge, gyro.shape[0] - edge)
 
-    # eqn.modulerationmatrix on the low-passed gyros (the paper's 4 Hz).
     gyro_filtered = sosfiltfilt(gyro_sos, gyro, axis=0)
-    rotations, gyro_offsets, gyro_residual_rms = _estimate_rotations(
-        gyro_filtered[trim], options.estimate_biases)
-
-    # eqn.averagedangularvelocity: w_bar = mean_i R_i w_i.
-    body_rate_filtered = np.einsum('mij,kmj->ki', rotations, gyro_filtered[trim]) / num_imus
-    excitation = np.sqrt((body_rate_filtered ** 2).mean(axis=0))
+    # Module 0's frame is the body frame, so its gyro measures the body rate before any R_i is
+    # known; refusing here keeps a motionless recording away from singular least squares.
+    excitation = np.sqrt((gyro_filtered[trim, 0] ** 2).mean(axis=0))
     weak = tuple(axis for axis, value in zip(AXES, excitation)
                  if value < options.min_excitation_rad_s)
     if weak:
@@ -399,6 +396,11 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
             f'need {options.min_excitation_rad_s} rad/s); turn the platform about every axis',
             weak, excitation)
 
+    # eqn.modulerationmatrix on the low-passed gyros (the paper's 4 Hz).
+    rotations, gyro_offsets, gyro_residual_rms = _estimate_rotations(
+        gyro_filtered[trim], options.estimate_biases)
+
+    # eqn.averagedangularvelocity: w_bar = mean_i R_i w_i, here of the unfiltered rates.
     # Regressor of eqn.imualgorithm. Deviation: W is built from the unfiltered w_bar and then
     # low-passed with the accelerometers' filter. W is quadratic in w, and LPF(w)xLPF(w)x !=
     # LPF(wxwx), so filtering w first biases r_i (0.1-0.5 mm on 0.2 m arms for 0.05-3 Hz hand
