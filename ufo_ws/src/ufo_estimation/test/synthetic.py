@@ -12,6 +12,7 @@ fourth-order Magnus step, accurate to ~1e-9 rad over 90 s. Each IMU measures
 
 with g = [0, 0, -9.81] m/s^2 (ENU) and a_gc the analytic acceleration of the GC (hand translation).
 Optional IMU errors: white noise, constant biases, scale factors and a per-IMU delay.
+Nothing here imports ufo_estimation, so a bug there cannot hide in the truth.
 """
 
 from dataclasses import dataclass

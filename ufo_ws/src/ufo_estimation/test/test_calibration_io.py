@@ -133,3 +133,14 @@ def test_unreadable_or_invalid_yaml_is_reported_with_the_path(tmp_path):
     broken.write_text('modules: [\n')
     with pytest.raises(CalibrationFileError, match='broken.yaml: not valid YAML'):
         read_calibration(broken)
+
+
+def test_results_hold_read_only_copies_of_their_arrays(tmp_path, result):
+    positions = np.array(result.positions)
+    copy = CalibrationResult(**{**vars(result), 'positions': positions})
+    positions[0, 0] += 1.0
+    np.testing.assert_array_equal(copy.positions, result.positions)
+    stored = read_calibration(write_calibration(tmp_path / 'calibration.yaml', result))
+    for array in (copy.positions, stored.rotations):
+        with pytest.raises(ValueError):
+            array[0, 0] = 0.5

@@ -66,9 +66,12 @@ class StoredCalibration:
     metadata: Optional[dict] = None
 
     def __post_init__(self):
-        for value in vars(self).values():
+        # Own read-only copies, so neither the caller's arrays nor the result can change later.
+        for name, value in vars(self).items():
             if isinstance(value, np.ndarray):
-                value.setflags(write=False)
+                frozen = np.array(value, dtype=float)
+                frozen.setflags(write=False)
+                object.__setattr__(self, name, frozen)
 
 
 def _array(value, key: str, shape: tuple) -> np.ndarray:
