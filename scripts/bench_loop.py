@@ -1,0 +1,190 @@
+#!/usr/bin/env python3
+"""Benchmarks of the flight loop, printed as a table:
+
+1. the controller's step compute time (core only; median and p99; target <= 50 us),
+2. the latency from a /ufo/imu sample to the /ufo/rotor_thrusts it causes, through DDS, with the
+   controller node running as its own process in real time (p50 and p99; target <= 2 ms p99),
+3. the lockstep real-time factor of the whole demo graph for N = 4 (platform A) and N = 8 (C).
+
+Run: . scripts/env.sh && python scripts/bench_loop.py [--skip-rtf]
+"""
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu
+from std_srvs.srv import Trigger
+from ufo_msgs.msg import ConfigurationMatrix, RotorThrusts
+
+from ufo_control.core.controller import AdaptiveGeometricController, ControllerGains, VehicleState
+from ufo_control.core.trajectory import HoverMission
+from ufo_estimation.core.modules import load_modules
+from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
+
+ROOT = Path(__file__).resolve().parents[1]
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def paper_model(name: str):
+    modules = load_modules(Path(get_package_share_directory('ufo_estimation')) / 'config'
+                           / 'modules_paper.yaml')
+    return build_model(load_platform(paper_platform_path(name)), modules)
+
+
+def bench_step(name: str, steps: int = 20000) -> dict:
+    model = paper_model(name)
+    controller = AdaptiveGeometricController(ControllerGains.hover(), model.config_matrix,
+                                             model.max_thrust)
+    mission = HoverMission(takeoff_duration_s=5.0, landing_duration_s=6.0,
+                           hover_position=np.array([0.0, 0.0, 0.8]))
+    mission.takeoff(0.0, np.array([0.0, 0.0, 0.05]), yaw=0.0)
+    rng = np.random.default_rng(0)
+    states = [VehicleState(position=rng.normal(0, 0.05, 3) + [0, 0, 0.7],
+                           velocity=rng.normal(0, 0.1, 3), rotation=np.eye(3),
+                           angular_velocity=rng.normal(0, 0.2, 3)) for _ in range(64)]
+    setpoints = [mission.sample(t) for t in np.linspace(0.0, 8.0, 64)]
+    durations = np.empty(steps)
+    for k in range(steps):
+        state, setpoint = states[k % 64], setpoints[k % 64]
+        start = time.perf_counter()
+        controller.step(state, setpoint)
+        durations[k] = time.perf_counter() - start
+        if k % 6 == 5:
+            controller.adapt(1.0 / 25.0)
+    return {'median_us': np.median(durations) * 1e6, 'p99_us': np.percentile(durations, 99) * 1e6}
+
+
+class LatencyProbe(Node):
+    def __init__(self):
+        super().__init__('bench_latency_probe')
+        self.imu_pub = self.create_publisher(Imu, '/ufo/imu', QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.mocap_pub = self.create_publisher(PoseStamped, '/ufo/mocap/pose', 10)
+        self.config_pub = self.create_publisher(ConfigurationMatrix, '/ufo/config_matrix', LATCHED)
+        self.sent = {}
+        self.latencies = []
+        self.create_subscription(RotorThrusts, '/ufo/rotor_thrusts', self._on_thrust, 10)
+
+    def _on_thrust(self, msg):
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        sent = self.sent.pop(key, None)
+        if sent is not None:
+            self.latencies.append(time.perf_counter() - sent)
+
+
+def _call(executor, node, name):
+    client = node.create_client(Trigger, name)
+    if not client.wait_for_service(timeout_sec=10.0):
+        raise RuntimeError(f'{name} not available')
+    future = client.call_async(Trigger.Request())
+    while not future.done():
+        executor.spin_once(timeout_sec=0.01)
+    if not future.result().success:
+        raise RuntimeError(f'{name}: {future.result().message}')
+
+
+def bench_latency(samples: int = 1500) -> dict:
+    """The controller node as a process; the probe plays the sim in real time at 150 Hz."""
+    exe = Path(get_package_prefix('ufo_control')) / 'lib' / 'ufo_control' / 'controller'
+    config = Path(get_package_share_directory('ufo_control')) / 'config' / 'controller.yaml'
+    proc = subprocess.Popen([str(exe), '--ros-args', '--params-file', str(config)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    rclpy.init()
+    probe = LatencyProbe()
+    executor = SingleThreadedExecutor()
+    executor.add_node(probe)
+    try:
+        model = paper_model('A')
+        msg = ConfigurationMatrix(num_rotors=4, matrix=model.config_matrix.ravel().tolist(),
+                                  mass=model.mass, max_thrust=model.max_thrust.tolist())
+        probe.config_pub.publish(msg)
+        deadline = time.monotonic() + 20.0
+        while probe.count_subscribers('/ufo/imu') == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        period = 1.0 / 150.0
+        armed = False
+        start = time.monotonic()
+        for k in range(samples + 300):
+            now_ns = time.time_ns()
+            stamp = (now_ns // 1_000_000_000, now_ns % 1_000_000_000)
+            if k % 2 == 0:
+                pose = PoseStamped()
+                pose.header.stamp.sec, pose.header.stamp.nanosec = stamp
+                pose.pose.position.z, pose.pose.orientation.w = 0.05, 1.0
+                probe.mocap_pub.publish(pose)
+            imu = Imu()
+            imu.header.stamp.sec, imu.header.stamp.nanosec = stamp
+            imu.orientation.w, imu.linear_acceleration.z = 1.0, 9.81
+            if k == 300:
+                probe.latencies.clear()  # measure while flying: the full control step runs
+            probe.sent[stamp] = time.perf_counter()
+            probe.imu_pub.publish(imu)
+            if k == 30 and not armed:
+                _call(executor, probe, '/ufo/arm')
+                _call(executor, probe, '/ufo/takeoff')
+                armed = True
+            next_tick = start + (k + 1) * period
+            while time.monotonic() < next_tick:
+                executor.spin_once(timeout_sec=max(0.0, next_tick - time.monotonic()))
+        lat = np.array(probe.latencies)
+        return {'p50_ms': np.median(lat) * 1e3, 'p99_ms': np.percentile(lat, 99) * 1e3,
+                'samples': lat.size}
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        rclpy.try_shutdown()
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=10)
+
+
+def bench_rtf(platform: str) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / 'run'
+        subprocess.run([str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', '--platform', platform,
+                        '--calibration-seconds', '20', '--flight-seconds', '40', '--out', str(out)],
+                       check=True, stdout=subprocess.DEVNULL)
+        return json.loads((out / 'summary.json').read_text())['real_time_factor']
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--skip-rtf', action='store_true', help='skip the demo runs (slow)')
+    args = parser.parse_args()
+    rows = []
+    for name, n in (('A', 4), ('C', 8)):
+        step = bench_step(name)
+        rows.append((f'controller step, N={n}', f'median {step["median_us"]:.1f} us',
+                     f'p99 {step["p99_us"]:.1f} us', '<= 50 us'))
+    latency = bench_latency()
+    rows.append(('/ufo/imu -> /ufo/rotor_thrusts (DDS)', f'p50 {latency["p50_ms"]:.2f} ms',
+                 f'p99 {latency["p99_ms"]:.2f} ms', '<= 2 ms p99'))
+    if not args.skip_rtf:
+        for name, n in (('A', 4), ('C', 8)):
+            rows.append((f'lockstep real-time factor, N={n}', f'{bench_rtf(name):.1f}x', '',
+                         '>= 5x (aim 10x)'))
+    width = max(len(r[0]) for r in rows)
+    print(f'\n{"benchmark":<{width}}  {"value":<16}  {"":<14}  target')
+    print(f'{"-" * width}  {"-" * 16}  {"-" * 14}  {"-" * 15}')
+    for row in rows:
+        print(f'{row[0]:<{width}}  {row[1]:<16}  {row[2]:<14}  {row[3]}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
