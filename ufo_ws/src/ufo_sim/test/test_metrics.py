@@ -1,0 +1,71 @@
+"""summary.json figures: hover windows, crash verdicts, calibration errors."""
+
+import numpy as np
+import pytest
+
+from ufo_sim.core.metrics import (calibration_errors, crash_verdict, hover_errors_cm,
+                                  max_error_cm, tilt_angles)
+
+
+def _level(k):
+    return np.tile([0.0, 0.0, 0.0, 1.0], (k, 1))
+
+
+def test_hover_windows_average_the_absolute_error_and_stop_at_landing():
+    t = np.arange(0.0, 120.0, 0.02)
+    truth = np.column_stack([np.full_like(t, 0.03), -0.01 * np.ones_like(t), 0.8 + 0.0 * t])
+    truth[t > 50.0, 0] = -0.01
+    sp_t = np.arange(0.0, 120.0, 0.1)
+    sp = np.tile([0.0, 0.0, 0.8], (sp_t.size, 1))
+    errors = hover_errors_cm(t, truth, sp_t, sp, hover_until_s=110.0)
+    assert errors['t20_50'] == pytest.approx({'x': 3.0, 'y': 1.0, 'z': 0.0}, abs=0.05)
+    assert errors['t50_110'] == pytest.approx({'x': 1.0, 'y': 1.0, 'z': 0.0}, abs=0.05)
+    short = hover_errors_cm(t, truth, sp_t, sp, hover_until_s=20.0)
+    assert short['t20_50'] is None and short['t50_110'] is None
+
+
+def test_max_error_is_the_largest_distance_in_the_window():
+    t = np.linspace(0.0, 10.0, 101)
+    truth = np.zeros((101, 3))
+    truth[50] = [0.3, 0.4, 0.0]
+    truth[95] = [3.0, 0.0, 0.0]          # outside the window
+    assert max_error_cm(t, truth, t, np.zeros((101, 3)), 2.0, 8.0) == pytest.approx(50.0)
+    assert max_error_cm(t, truth, t, np.zeros((101, 3)), 20.0, 30.0) is None
+
+
+def test_crash_verdicts_name_the_first_violation():
+    t = np.linspace(0.0, 30.0, 301)
+    flying = np.column_stack([np.zeros(301), np.zeros(301), np.full(301, 0.8)])
+    assert not crash_verdict(t, flying, np.zeros(301), 8.0, 25.0).crashed
+    dropped = flying.copy()
+    dropped[150:, 2] = 0.05
+    verdict = crash_verdict(t, dropped, np.zeros(301), 8.0, 25.0)
+    assert verdict.crashed and verdict.reason == 'hit the ground' and verdict.time_s == 15.0
+    tilted = np.zeros(301)
+    tilted[100:] = np.deg2rad(90.0)
+    assert crash_verdict(t, flying, tilted, 8.0, 25.0).reason == 'tilted past 75 deg'
+    away = flying.copy()
+    away[200:, 0] = 2.0
+    assert crash_verdict(t, away, np.zeros(301), 8.0, 25.0).reason == 'left the arena'
+
+
+def test_tilt_of_a_quarter_turn_about_x():
+    q = np.array([[np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)]])
+    assert tilt_angles(q)[0] == pytest.approx(np.pi / 2)
+    assert tilt_angles(_level(3)) == pytest.approx(np.zeros(3))
+    with pytest.raises(ValueError):
+        tilt_angles(np.zeros((3, 3)))
+
+
+def test_calibration_errors_in_cm_and_degrees():
+    positions = np.array([[0.0, 0.0, 0.0], [0.19, 0.0, 0.0], [-0.19, 0.0, 0.0]])
+    shifted = positions + [[0.0, 0.0, 0.0], [0.0, 0.02, 0.0], [0.0, 0.0, 0.0]]
+    c, s = np.cos(np.deg2rad(3.0)), np.sin(np.deg2rad(3.0))
+    yawed = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    rotations = np.stack([np.eye(3)] * 3)
+    estimated = np.stack([np.eye(3), yawed, np.eye(3)])
+    errors = calibration_errors(shifted, positions, estimated, rotations)
+    assert errors['position_rmse_cm'] == pytest.approx(2.0 / np.sqrt(3.0), abs=1e-3)
+    assert errors['rotation_rmse_deg'] == pytest.approx(3.0 / np.sqrt(2.0), abs=1e-3)
+    with pytest.raises(ValueError):
+        calibration_errors(positions[:2], positions, estimated, rotations)
