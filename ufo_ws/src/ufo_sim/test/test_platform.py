@@ -206,7 +206,8 @@ def _broken(change):
     (lambda d: d['payload'].update(shape='sphere'), r"payload\.shape: unknown shape 'sphere'"),
     (lambda d: d['payload'].update(size=[0.1, 0.1, 0.1]), r'payload\.size: expected shape \(2,\)'),
     (lambda d: d['payload'].update(mass=-1.0), r'payload\.mass: must be positive'),
-    (lambda d: d['control_module'].update(tilt=0.1), r"control_module: unknown key\(s\) \['tilt'\]"),
+    (lambda d: d['control_module'].update(tilt=0.1),
+     r"control_module: unknown key\(s\) \['tilt'\]"),
 ])
 def test_bad_files_name_the_problem(change, message):
     with pytest.raises(PlatformError, match=message):

@@ -32,7 +32,7 @@ _PROPELLING_KEYS = {'position', 'yaw', 'spin'}
 
 
 class PlatformError(ValueError):
-    """A platform file is malformed or its layout cannot fly; the message names the key or reason."""
+    """A platform file is malformed or its layout cannot fly; the message names key or reason."""
 
 
 def _read_only(array) -> np.ndarray:

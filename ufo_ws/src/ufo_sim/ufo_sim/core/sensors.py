@@ -1,0 +1,192 @@
+"""Seeded sensor models: MEMS IMU errors (noise, bias, scale factor, read delay, jitter) and the
+motion-capture link (rate, latency, drops, noise).
+
+Every random draw comes from the np.random.Generator passed in, so a seed fixes every output.
+"""
+
+from collections import deque
+from dataclasses import dataclass, fields
+from typing import List, Tuple
+
+import numpy as np
+
+from ufo_sim.core.hand_motion import quaternion_multiply, rotation_vector_quaternion
+
+STANDARD_GRAVITY = 9.80665   # m/s^2 per g, for datasheet micro-g figures
+
+
+class SensorConfigError(ValueError):
+    """A sensor parameter is out of range; the message names it."""
+
+
+@dataclass(frozen=True)
+class ImuErrorConfig:
+    """Error model of one MEMS IMU (defaults: MPU9250-class part after the usual factory trim).
+
+    gyro_noise_density: rad/s/sqrt(Hz); accel_noise_density: m/s^2/sqrt(Hz); gyro_bias_sigma:
+    rad/s; accel_bias_sigma: m/s^2 (per axis, drawn once per sensor); scale_factor_sigma:
+    fraction, per axis and sensor; time_jitter_sigma_s: s, per sample, between the stamp and the
+    instant measured; read_delay_max_s: s, each sensor reads the state a constant delay, drawn
+    uniformly in [0, max], before its stamp.
+    """
+    gyro_noise_density: float = float(np.radians(0.01))
+    accel_noise_density: float = 300e-6 * STANDARD_GRAVITY
+    gyro_bias_sigma: float = float(np.radians(0.5))
+    accel_bias_sigma: float = 0.05
+    scale_factor_sigma: float = 0.005
+    time_jitter_sigma_s: float = 0.0
+    read_delay_max_s: float = 0.0
+
+    def __post_init__(self):
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0.0:
+                raise SensorConfigError(
+                    f'{field.name}: must be a finite number >= 0, got {value!r}')
+
+    @classmethod
+    def ideal(cls) -> 'ImuErrorConfig':
+        """No noise, bias, scale error, jitter or delay: measurements equal the truth."""
+        return cls(**{field.name: 0.0 for field in fields(cls)})
+
+
+class ImuSensor:
+    """One IMU: draws its biases, scale factors and read delay once from ``rng``.
+
+    config: ImuErrorConfig; sample_rate_hz: sample rate, Hz (sets the white-noise sigma =
+    density * sqrt(rate)); rng: np.random.Generator owned by this sensor from here on.
+    """
+
+    def __init__(self, config: ImuErrorConfig, sample_rate_hz: float, rng: np.random.Generator):
+        if not isinstance(config, ImuErrorConfig):
+            raise SensorConfigError('config: expected an ImuErrorConfig')
+        if not np.isfinite(sample_rate_hz) or sample_rate_hz <= 0.0:
+            raise SensorConfigError(f'sample_rate_hz: must be positive, got {sample_rate_hz}')
+        if not isinstance(rng, np.random.Generator):
+            raise SensorConfigError('rng: a np.random.Generator is required')
+        self.config = config
+        self._rng = rng
+        self.gyro_bias = rng.normal(0.0, config.gyro_bias_sigma, 3)          # rad/s
+        self.accel_bias = rng.normal(0.0, config.accel_bias_sigma, 3)        # m/s^2
+        self.gyro_scale = 1.0 + rng.normal(0.0, config.scale_factor_sigma, 3)
+        self.accel_scale = 1.0 + rng.normal(0.0, config.scale_factor_sigma, 3)
+        self.read_delay_s = float(rng.uniform(0.0, config.read_delay_max_s))
+        self.gyro_sigma = config.gyro_noise_density * np.sqrt(sample_rate_hz)    # rad/s
+        self.accel_sigma = config.accel_noise_density * np.sqrt(sample_rate_hz)  # m/s^2
+        self._noisy = self.gyro_sigma > 0.0 or self.accel_sigma > 0.0
+
+    def time_offset_s(self) -> float:
+        """Stamp minus measured instant for the next sample, s: read delay + jitter draw."""
+        if self.config.time_jitter_sigma_s == 0.0:
+            return self.read_delay_s
+        return self.read_delay_s + float(self._rng.normal(0.0, self.config.time_jitter_sigma_s))
+
+    def measure(self, gyro_true: np.ndarray,
+                accel_true: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """(gyro rad/s, accel m/s^2) readings of true (3,) angular velocity and specific force,
+        both in the sensor's frame: scale factor, bias and white noise applied."""
+        gyro_true = np.asarray(gyro_true, dtype=float)
+        accel_true = np.asarray(accel_true, dtype=float)
+        if gyro_true.shape != (3,):
+            raise SensorConfigError(f'gyro_true: expected shape (3,), got {gyro_true.shape}')
+        if accel_true.shape != (3,):
+            raise SensorConfigError(f'accel_true: expected shape (3,), got {accel_true.shape}')
+        gyro = self.gyro_scale * gyro_true + self.gyro_bias
+        accel = self.accel_scale * accel_true + self.accel_bias
+        if self._noisy:
+            noise = self._rng.standard_normal(6)
+            gyro = gyro + self.gyro_sigma * noise[:3]
+            accel = accel + self.accel_sigma * noise[3:]
+        return gyro, accel
+
+
+@dataclass(frozen=True, eq=False)
+class MocapSample:
+    """One motion-capture pose: stamp_s = capture time (s); position (3,) m, world ENU;
+    quaternion (4,) xyzw world-from-body."""
+    stamp_s: float
+    position: np.ndarray
+    quaternion: np.ndarray
+
+
+class MocapModel:
+    """Motion capture over a delayed wireless link.
+
+    rate_hz: capture rate, Hz (captures due at k / rate_hz); latency_s: (low, high) s, drawn
+    uniformly per sample; drop_probability: chance a capture is never delivered;
+    position_noise_m: white noise sigma per axis, m; orientation_noise_rad: white rotation-vector
+    noise sigma per axis, rad; rng: np.random.Generator owned by this model. Deliveries keep
+    stamp order: a sample whose drawn latency would overtake an older one waits for it.
+    """
+
+    def __init__(self, rate_hz: float = 75.0, latency_s: Tuple[float, float] = (0.1, 0.3),
+                 drop_probability: float = 0.02, position_noise_m: float = 0.0005,
+                 orientation_noise_rad: float = 0.0, *, rng: np.random.Generator):
+        if not np.isfinite(rate_hz) or rate_hz <= 0.0:
+            raise SensorConfigError(f'rate_hz: must be positive, got {rate_hz}')
+        low, high = (float(v) for v in latency_s)
+        if not (np.isfinite(low) and np.isfinite(high) and 0.0 <= low <= high):
+            raise SensorConfigError(f'latency_s: expected 0 <= low <= high, got {latency_s!r}')
+        if not 0.0 <= drop_probability < 1.0:
+            raise SensorConfigError(f'drop_probability: must be in [0, 1), got {drop_probability}')
+        for key, value in (('position_noise_m', position_noise_m),
+                           ('orientation_noise_rad', orientation_noise_rad)):
+            if not np.isfinite(value) or value < 0.0:
+                raise SensorConfigError(f'{key}: must be >= 0, got {value}')
+        if not isinstance(rng, np.random.Generator):
+            raise SensorConfigError('rng: a np.random.Generator is required')
+        self.rate_hz = float(rate_hz)
+        self.latency_s = (low, high)
+        self.drop_probability = float(drop_probability)
+        self.position_noise_m = float(position_noise_m)
+        self.orientation_noise_rad = float(orientation_noise_rad)
+        self._rng = rng
+        self._next_index = 0
+        self._queue = deque()           # (delivery time, MocapSample), delivery times ascending
+        self._last_delivery_s = -np.inf
+        self.captured = 0
+        self.dropped = 0
+
+    @property
+    def next_capture_s(self) -> float:
+        """Time (s) at or after which the next capture is due."""
+        return self._next_index / self.rate_hz
+
+    def due_times(self, until_s: float) -> List[float]:
+        """Capture instants k / rate_hz (s) from the next due one up to ``until_s``."""
+        last = int(np.floor(until_s * self.rate_hz + 1e-6))
+        return [k / self.rate_hz for k in range(self._next_index, last + 1)]
+
+    def capture(self, t: float, position: np.ndarray, quaternion: np.ndarray) -> None:
+        """Capture the true pose at time t (s, >= next_capture_s): position (3,) m world,
+        quaternion (4,) xyzw world-from-body. The sample is queued for delivery, or dropped."""
+        position = np.asarray(position, dtype=float)
+        quaternion = np.asarray(quaternion, dtype=float)
+        if position.shape != (3,):
+            raise SensorConfigError(f'position: expected shape (3,), got {position.shape}')
+        if quaternion.shape != (4,):
+            raise SensorConfigError(f'quaternion: expected shape (4,), got {quaternion.shape}')
+        if t < self.next_capture_s - 1e-9:
+            raise SensorConfigError(
+                f't: capture at {t} s is not due before {self.next_capture_s} s')
+        # Index-based schedule: no drift from summing periods, skipped slots stay skipped.
+        self._next_index = int(np.floor(t * self.rate_hz + 1e-6)) + 1
+        self.captured += 1
+        if self._rng.random() < self.drop_probability:
+            self.dropped += 1
+            return
+        delivery = max(t + self._rng.uniform(*self.latency_s), self._last_delivery_s)
+        self._last_delivery_s = delivery
+        if self.position_noise_m > 0.0:
+            position = position + self._rng.normal(0.0, self.position_noise_m, 3)
+        if self.orientation_noise_rad > 0.0:
+            quaternion = quaternion_multiply(quaternion, rotation_vector_quaternion(
+                self._rng.normal(0.0, self.orientation_noise_rad, 3)))
+        self._queue.append((delivery, MocapSample(float(t), position, quaternion)))
+
+    def deliveries(self, t: float) -> List[MocapSample]:
+        """Samples whose latency has elapsed by time t (s), oldest first; each delivered once."""
+        delivered = []
+        while self._queue and self._queue[0][0] <= t:
+            delivered.append(self._queue.popleft()[1])
+        return delivered
