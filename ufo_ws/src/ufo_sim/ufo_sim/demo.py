@@ -47,6 +47,10 @@ from ufo_sim.plots import plot_flight
 
 SETTLE_SECONDS = 2.0          # on the ground after calibration, so mocap is fresh before arming
 LANDING_RESERVE_SECONDS = 10.0  # the paper's last 10 s of a flight are for landing
+AIRBORNE_AFTER_TAKEOFF_S = 8.0  # take-off takes 5 s: from here on, touching the ground is a crash
+# At a pause, messages of the last tick may still be in flight between nodes; acting only after
+# they arrived keeps the run deterministic.
+IN_FLIGHT_DRAIN_SECONDS = 0.3
 
 RECORDED_TOPICS = {
     '/ufo/sim/ground_truth': 'nav_msgs/msg/Odometry',
@@ -220,6 +224,7 @@ def _wait_for_sim_time(node: DemoNode, procs: NodeProcesses, target: float, tota
                   f'{rate:4.1f}x real time  ETA {eta:4.0f} s', flush=True)
             last_print = now
         time.sleep(0.02)
+    time.sleep(IN_FLIGHT_DRAIN_SECONDS)
 
 
 def run(args) -> int:
@@ -338,7 +343,7 @@ def _finish_summary(summary: dict, node: DemoNode, t_takeoff: float, t_land: flo
     flight = t >= 0.0
     if np.any(flight):
         verdict = crash_verdict(t[flight], truth[flight, 1:4], tilt[flight],
-                                airborne_from_s=8.0, airborne_until_s=t_land - t_takeoff)
+                                airborne_from_s=AIRBORNE_AFTER_TAKEOFF_S, airborne_until_s=t_land - t_takeoff)
         summary['crashed'] = verdict.crashed
         summary['crash_reason'] = verdict.reason
         summary['hover_error_cm'] = hover_errors_cm(
@@ -346,7 +351,7 @@ def _finish_summary(summary: dict, node: DemoNode, t_takeoff: float, t_land: flo
             hover_until_s=t_land - t_takeoff)
         summary['max_error_cm'] = max_error_cm(
             t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
-            start_s=8.0, end_s=t_land - t_takeoff)
+            start_s=AIRBORNE_AFTER_TAKEOFF_S, end_s=t_land - t_takeoff)
         plot_flight(out, t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
                     np.array([s[0] for s in node.states]) - t_takeoff,
                     np.array([s[1] for s in node.states]))
