@@ -14,7 +14,7 @@ What the tables do not give is chosen here, deterministically:
 - module yaw = atan2 of the rotor from the payload centre (module x axis outward along the arm);
 - fitted by least squares to the CAD inertia (all six components, which is the same as fitting
   rows 2-4 of A because the rotor arms are fixed): the payload centre (which must put the CM at
-  the origin), the disc thickness (1-5 cm), the height of the propelling modules' mount (one
+  the origin), the disc thickness (2-5 cm), the height of the propelling modules' mount (one
   level for A-D, which the paper has at one height; per module for E and F, which it has at
   different heights), and the control module's offset from the payload centre (within 2 cm for
   A-E, "near the centre"; anywhere on the top face of F's block, where the paper does not say).
@@ -48,11 +48,11 @@ CM_WEIGHT = 1.0e3                 # residual weight per metre of CM offset from 
 # or 'free' (each its own); how far mounts may leave the payload's faces (m, brackets); the
 # control module's offset bound from the payload centre (m) and the x offsets to start from.
 CHOICES = {
-    'A': dict(thickness=(0.01, 0.05), heights='one', bracket=0.0, control_offset=(0.02, 0.02)),
-    'B': dict(thickness=(0.01, 0.05), heights='one', bracket=0.0, control_offset=(0.02, 0.02)),
-    'C': dict(thickness=(0.01, 0.05), heights='one', bracket=0.0, control_offset=(0.02, 0.02)),
-    'D': dict(thickness=(0.01, 0.05), heights='one', bracket=0.0, control_offset=(0.02, 0.02)),
-    'E': dict(thickness=(0.01, 0.05), heights='alternate', bracket=0.06,
+    'A': dict(thickness=(0.02, 0.05), heights='one', bracket=0.0, control_offset=(0.02, 0.02)),
+    'B': dict(thickness=(0.02, 0.05), heights='one', bracket=0.0, control_offset=(0.02, 0.02)),
+    'C': dict(thickness=(0.02, 0.05), heights='one', bracket=0.0, control_offset=(0.02, 0.02)),
+    'D': dict(thickness=(0.02, 0.05), heights='one', bracket=0.0, control_offset=(0.02, 0.02)),
+    'E': dict(thickness=(0.02, 0.05), heights='alternate', bracket=0.06,
               control_offset=(0.02, 0.02)),
     'F': dict(thickness=None, heights='free', bracket=0.0, control_offset=(0.20, 0.07),
               control_starts=(-0.12, 0.0, 0.12)),
@@ -87,11 +87,11 @@ class PlatformFit:
         self.num_heights = 1 if self.choices['heights'] == 'one' else self.num_rotors
 
     def starts_and_bounds(self):
-        """Start vectors and (lower, upper) bounds: [centre x, y, thickness, dx, dy, heights...]."""
+        """Start vectors and (lower, upper) bounds: [centre x, y, thickness, dx, dy, heights...];
+        heights are fractions of (thickness / 2 + bracket) above the payload's mid-plane."""
         thickness = self.choices['thickness'] or (BLOCK_SIZE[2], BLOCK_SIZE[2] + 1e-9)
-        half = thickness[1] / 2.0 + self.choices['bracket']
-        lower_heights = np.full(self.num_heights, -half)
-        upper_heights = np.full(self.num_heights, half)
+        lower_heights = np.full(self.num_heights, -1.0)
+        upper_heights = np.full(self.num_heights, 1.0)
         if self.choices['heights'] == 'alternate':
             upper_heights[1::2] = 0.0
             lower_heights[0::2] = 0.0
@@ -108,8 +108,9 @@ class PlatformFit:
     def mapping(self, params: np.ndarray) -> dict:
         """The platform file mapping for ``params`` (payload centre z = 0 before re-centring)."""
         centre = params[0:2]
-        thickness = float(params[2])
-        heights = np.broadcast_to(params[5:], (self.num_rotors,))
+        thickness = float(params[2]) if self.choices['thickness'] else BLOCK_SIZE[2]
+        reach = thickness / 2.0 + self.choices['bracket']
+        heights = reach * np.broadcast_to(params[5:], (self.num_rotors,))
         yaws = np.arctan2(self.rotors[:, 1] - centre[1], self.rotors[:, 0] - centre[0])
         if self.choices['thickness'] is None:
             shape, size = 'box', list(BLOCK_SIZE)
@@ -142,7 +143,7 @@ class PlatformFit:
     def fitted_mapping(self) -> dict:
         """Least-squares fit, then the origin moved to the CM and numbers rounded to 0.1 mm."""
         starts, bounds = self.starts_and_bounds()
-        fits = [least_squares(self.residuals, start, bounds=bounds, x_scale=0.01, xtol=1e-10,
+        fits = [least_squares(self.residuals, start, bounds=bounds, x_scale='jac', xtol=1e-10,
                               ftol=1e-10, gtol=1e-10, max_nfev=1500) for start in starts]
         data = self.mapping(min(fits, key=lambda fit: fit.cost).x)
         cm = build_model(load_platform(data), self.modules).cm_platform

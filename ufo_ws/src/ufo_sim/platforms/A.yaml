@@ -4,21 +4,21 @@ description: 'Paper platform A: 4 propelling modules, 3D-printed disc, 13-16 cm 
 payload:
   mass: 0.2075
   shape: cylinder
-  size: [0.153, 0.01]
-  center: [0.0011, -0.0002, -0.0301]
+  size: [0.153, 0.02]
+  center: [0.0017, -0.0004, -0.026]
 control_module:
-  position: [0.0022, -0.0005, 0.0049]
+  position: [0.0016, -0.0002, 0.014]
   yaw: 0.0
 propelling_modules:
-- position: [0.1915, 0.0021, 0.01]
-  yaw: 0.012
+- position: [0.1915, 0.0021, 0.004]
+  yaw: 0.0132
   spin: cw
-- position: [-0.0067, -0.191, 0.01]
-  yaw: -1.6114
+- position: [-0.0067, -0.191, 0.004]
+  yaw: -1.6145
   spin: ccw
-- position: [-0.1916, -0.0011, 0.01]
-  yaw: -3.137
+- position: [-0.1916, -0.0011, 0.004]
+  yaw: -3.1382
   spin: cw
-- position: [-0.0017, 0.1917, 0.01]
-  yaw: 1.5853
+- position: [-0.0017, 0.1917, 0.004]
+  yaw: 1.5883
   spin: ccw

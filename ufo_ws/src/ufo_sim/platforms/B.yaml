@@ -4,27 +4,27 @@ description: 'Paper platform B: 6 propelling modules, 3D-printed disc, 13-16 cm 
 payload:
   mass: 0.2353
   shape: cylinder
-  size: [0.1518, 0.01]
-  center: [-0.0016, -0.0039, -0.0282]
+  size: [0.1518, 0.02]
+  center: [-0.0012, -0.0026, -0.0242]
 control_module:
-  position: [0.0016, 0.0015, 0.0068]
+  position: [0.001, -0.0002, 0.0158]
   yaw: 0.0
 propelling_modules:
-- position: [-0.1913, 0.0028, 0.0099]
-  yaw: 3.1063
+- position: [-0.1913, 0.0028, 0.0058]
+  yaw: 3.1131
   spin: cw
-- position: [-0.094, 0.1676, 0.0099]
-  yaw: 2.0649
+- position: [-0.094, 0.1676, 0.0058]
+  yaw: 2.0699
   spin: ccw
-- position: [0.097, 0.1654, 0.0099]
-  yaw: 1.0437
+- position: [0.097, 0.1654, 0.0058]
+  yaw: 1.0421
   spin: cw
-- position: [0.1914, -0.0008, 0.0099]
-  yaw: 0.0165
+- position: [0.1914, -0.0008, 0.0058]
+  yaw: 0.0098
   spin: ccw
-- position: [0.0939, -0.1656, 0.0099]
-  yaw: -1.0372
+- position: [0.0939, -0.1656, 0.0058]
+  yaw: -1.0425
   spin: cw
-- position: [-0.0959, -0.1617, 0.0099]
-  yaw: -2.1097
+- position: [-0.0959, -0.1617, 0.0058]
+  yaw: -2.108
   spin: ccw

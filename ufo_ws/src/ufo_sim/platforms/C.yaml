@@ -4,33 +4,33 @@ description: 'Paper platform C: 8 propelling modules, 3D-printed disc, 13-16 cm 
 payload:
   mass: 0.3613
   shape: cylinder
-  size: [0.16, 0.01]
-  center: [0.0083, -0.0084, -0.0142]
+  size: [0.16, 0.02]
+  center: [0.0083, -0.0084, -0.0217]
 control_module:
-  position: [-0.0117, 0.0116, 0.0208]
+  position: [-0.0117, 0.0116, 0.0183]
   yaw: 0.0
 propelling_modules:
-- position: [0.0007, 0.232, 0.0051]
+- position: [0.0007, 0.232, 0.0083]
   yaw: 1.6022
   spin: cw
-- position: [0.1608, 0.1655, 0.0051]
+- position: [0.1608, 0.1655, 0.0083]
   yaw: 0.8505
   spin: ccw
-- position: [0.2296, 0.0022, 0.0051]
+- position: [0.2296, 0.0022, 0.0083]
   yaw: 0.0475
   spin: cw
-- position: [0.1624, -0.162, 0.0051]
+- position: [0.1624, -0.162, 0.0083]
   yaw: -0.7838
   spin: ccw
-- position: [-0.0005, -0.2278, 0.0051]
+- position: [-0.0005, -0.2278, 0.0083]
   yaw: -1.6107
   spin: cw
-- position: [-0.1643, -0.1634, 0.0051]
+- position: [-0.1643, -0.1634, 0.0083]
   yaw: -2.4095
   spin: ccw
-- position: [-0.233, 0.0002, 0.0051]
+- position: [-0.233, 0.0002, 0.0083]
   yaw: 3.1063
   spin: cw
-- position: [-0.1633, 0.1616, 0.0051]
+- position: [-0.1633, 0.1616, 0.0083]
   yaw: 2.3608
   spin: ccw

@@ -4,21 +4,21 @@ description: 'Paper platform D: 4 propelling modules, 3D-printed disc, 13-16 cm 
 payload:
   mass: 0.228
   shape: cylinder
-  size: [0.1549, 0.01]
-  center: [-0.0116, -0.023, -0.029]
+  size: [0.1545, 0.02]
+  center: [-0.0115, -0.0221, -0.0255]
 control_module:
-  position: [-0.0028, -0.004, 0.006]
+  position: [-0.0029, -0.005, 0.0145]
   yaw: 0.0
 propelling_modules:
-- position: [-0.1065, -0.1861, 0.0102]
-  yaw: -2.0977
+- position: [-0.1065, -0.1861, 0.0045]
+  yaw: -2.096
   spin: cw
-- position: [-0.1093, 0.1452, 0.0102]
-  yaw: 2.0968
+- position: [-0.1093, 0.1452, 0.0045]
+  yaw: 2.0997
   spin: ccw
-- position: [0.0829, 0.1473, 0.0102]
-  yaw: 1.0638
+- position: [0.0829, 0.1473, 0.0045]
+  yaw: 1.0623
   spin: cw
-- position: [0.1802, -0.0178, 0.0102]
-  yaw: 0.0272
+- position: [0.1802, -0.0178, 0.0045]
+  yaw: 0.0226
   spin: ccw

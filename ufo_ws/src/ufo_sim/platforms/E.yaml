@@ -4,27 +4,27 @@ description: 'Paper platform E: 6 propelling modules, 3D-printed disc, 13-16 cm 
 payload:
   mass: 0.3168
   shape: cylinder
-  size: [0.13, 0.0329]
-  center: [-0.0005, 0.0005, -0.0179]
+  size: [0.13, 0.0471]
+  center: [-0.0005, 0.0005, -0.0192]
 control_module:
-  position: [-0.0006, 0.0005, 0.0286]
+  position: [-0.0006, 0.0005, 0.0343]
   yaw: 0.0
 propelling_modules:
-- position: [-0.1598, 0.0078, 0.0476]
+- position: [-0.1598, 0.0078, 0.0439]
   yaw: 3.0955
   spin: cw
-- position: [-0.0813, 0.1377, -0.0473]
+- position: [-0.0813, 0.1377, -0.046]
   yaw: 2.1028
   spin: ccw
-- position: [0.0715, 0.1437, 0.0505]
+- position: [0.0715, 0.1437, 0.0462]
   yaw: 1.1049
   spin: cw
-- position: [0.1631, -0.005, -0.0451]
+- position: [0.1631, -0.005, -0.0431]
   yaw: -0.0332
   spin: ccw
-- position: [0.083, -0.1403, 0.0513]
+- position: [0.083, -0.1403, 0.0466]
   yaw: -1.0349
   spin: cw
-- position: [-0.0739, -0.1455, -0.0467]
+- position: [-0.0739, -0.1455, -0.0454]
   yaw: -2.0364
   spin: ccw

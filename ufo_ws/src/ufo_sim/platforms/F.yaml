@@ -6,32 +6,32 @@ payload:
   mass: 0.7912
   shape: box
   size: [0.5, 0.2, 0.11]
-  center: [-0.0221, 0.0103, -0.0176]
+  center: [-0.0337, 0.0109, -0.0263]
 control_module:
-  position: [0.0894, 0.0113, 0.0674]
+  position: [0.1313, 0.0092, 0.0587]
   yaw: 0.0
 propelling_modules:
-- position: [-0.0886, 0.1778, 0.0019]
-  yaw: 1.9485
+- position: [-0.0886, 0.1778, 0.0007]
+  yaw: 1.8883
   spin: cw
-- position: [0.0798, 0.1776, 0.0019]
-  yaw: 1.0239
+- position: [0.0798, 0.1776, -0.0042]
+  yaw: 0.9732
   spin: ccw
-- position: [0.2955, 0.0647, 0.0021]
-  yaw: 0.1695
+- position: [0.2955, 0.0647, -0.0037]
+  yaw: 0.1619
   spin: cw
-- position: [0.274, -0.1375, 0.0027]
-  yaw: -0.4632
+- position: [0.274, -0.1375, 0.0124]
+  yaw: -0.4495
   spin: ccw
-- position: [0.0724, -0.1598, 0.0027]
-  yaw: -1.0638
+- position: [0.0724, -0.1598, 0.019]
+  yaw: -1.0146
   spin: cw
-- position: [-0.096, -0.1609, 0.0028]
-  yaw: -1.9784
+- position: [-0.096, -0.1609, 0.0232]
+  yaw: -1.9187
   spin: ccw
-- position: [-0.27, -0.1402, 0.0028]
-  yaw: -2.5958
+- position: [-0.27, -0.1402, 0.0282]
+  yaw: -2.5725
   spin: cw
-- position: [-0.2914, 0.0666, 0.0022]
-  yaw: 2.9356
+- position: [-0.2914, 0.0666, 0.0135]
+  yaw: 2.9288
   spin: ccw

@@ -41,8 +41,8 @@ PAPER = {
 }
 # Reported in docs/platforms.md: relative error of the inertia diagonal, and of A's torque rows
 # (max |A - A_cad| over the row's largest |A_cad|).
-INERTIA_TOLERANCE = {'A': 0.02, 'B': 0.02, 'C': 0.02, 'D': 0.02, 'E': 0.01, 'F': 0.06}
-ARM_ROW_TOLERANCE = {'A': 0.02, 'B': 0.02, 'C': 0.02, 'D': 0.025, 'E': 0.01, 'F': 0.06}
+INERTIA_TOLERANCE = {'A': 0.03, 'B': 0.03, 'C': 0.015, 'D': 0.04, 'E': 0.01, 'F': 0.055}
+ARM_ROW_TOLERANCE = {'A': 0.03, 'B': 0.03, 'C': 0.02, 'D': 0.04, 'E': 0.01, 'F': 0.055}
 
 
 def plus_layout(arm=0.19, payload_mass=0.2, payload_center=(0.0, 0.0, 0.0)):
@@ -72,7 +72,7 @@ def test_paper_platforms_match_the_tables(name):
     for row in (1, 2):
         error = np.abs(model.config_matrix[row] - config_cad[row]).max()
         assert error <= ARM_ROW_TOLERANCE[name] * np.abs(config_cad[row]).max(), (row, error)
-    assert np.abs(model.config_matrix[3] - config_cad[3]).max() < 0.2
+    assert np.abs(model.config_matrix[3] - config_cad[3]).max() < 0.25
     # Spins alternate around every prototype; where the inertia products are small (A-E) they
     # are the signs of the paper's yaw row. |c| comes from MODULES.yaml.
     spins = np.sign(model.drag_torque_ratios)
