@@ -87,6 +87,9 @@ class SimConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise SimConfigError(f'{name}: must be a finite number >= 0, got {value!r}')
+        if self.mocap_rate_hz > self.physics_rate_hz:
+            raise SimConfigError(f'mocap_rate_hz: must not exceed physics_rate_hz '
+                                 f'({self.physics_rate_hz}), got {self.mocap_rate_hz}')
         for name in ('control_rate_hz', 'module_imu_rate_hz'):
             ratio = self.physics_rate_hz / getattr(self, name)
             if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -217,9 +220,8 @@ class SimulationEngine:
         self._imu_rotations_t = np.transpose(model.imu_rotations, (0, 2, 1))  # body -> module
         half_yaw = config.initial_yaw_rad / 2.0
         self._yaw_quaternion = np.array([0.0, 0.0, math.sin(half_yaw), math.cos(half_yaw)])
-        self._yaw_rotation = quaternion_to_matrix(self._yaw_quaternion)
         gc_xy = np.asarray(config.initial_xy_m, dtype=float)
-        cm_xy = gc_xy - (self._yaw_rotation @ model.gc_from_cm)[:2]
+        cm_xy = gc_xy - (quaternion_to_matrix(self._yaw_quaternion) @ model.gc_from_cm)[:2]
         self._ground_cm = np.r_[cm_xy, self._physics.resting_cm_height]
         if config.calibration_seconds > 0.0:
             ticks = math.ceil(config.calibration_seconds / self.tick_s - _TIME_EPS)

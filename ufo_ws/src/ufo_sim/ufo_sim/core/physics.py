@@ -66,6 +66,8 @@ class RigidBodySim:
 
     def __init__(self, model: RigidBodyModel, dt: float = DEFAULT_DT,
                  motor_time_constant_s: float = 0.03):
+        if not isinstance(model, RigidBodyModel):
+            raise PhysicsError('model: expected a RigidBodyModel (platform.build_model)')
         if not np.isfinite(dt) or dt <= 0.0:
             raise PhysicsError(f'dt: must be positive, got {dt}')
         if not np.isfinite(motor_time_constant_s) or motor_time_constant_s < 0.0:
@@ -214,7 +216,9 @@ class RigidBodySim:
         command is clipped to [0, max_thrust], lagged, and applied as thrust along body z at the
         rotors plus the drag torque about body z."""
         command = np.clip(self._checked_thrust(thrust_cmd, 'thrust_cmd'), 0.0, self._max_thrust)
-        if num_steps < 1:
+        if not isinstance(num_steps, (int, np.integer)) or num_steps < 0:
+            raise PhysicsError(f'num_steps: expected an integer >= 0, got {num_steps!r}')
+        if num_steps == 0:
             return
         # The lag under a held command in closed form: T_k = cmd + (T_0 - cmd) (1 - gain)^k,
         # so the whole run's forces and torques come from two matrix products.
