@@ -151,5 +151,5 @@ def test_aggregator_drops_and_counts_non_finite_and_duplicate_samples(graph):
     counts = aggregator._aligner.drop_counts
     assert counts['non_finite'] == 1
     assert counts['duplicate'] == 1
-    assert all(len(s.imus) == 5 for s in harness.sets)
-    assert all(np.all(np.isfinite([i.angular_velocity.x for i in s.imus])) for s in harness.sets)
+    assert all(len(s.stamps) == 5 and len(s.angular_velocity) == 15 for s in harness.sets)
+    assert all(np.all(np.isfinite(s.angular_velocity)) for s in harness.sets)

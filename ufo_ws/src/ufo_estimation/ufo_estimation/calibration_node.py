@@ -116,10 +116,8 @@ class CalibrationNode(Node):
         if self._stamps and stamp - self._stamps[0] > self._max_duration:
             return
         self._stamps.append(stamp)
-        self._gyro.append([(i.angular_velocity.x, i.angular_velocity.y, i.angular_velocity.z)
-                           for i in msg.imus])
-        self._accel.append([(i.linear_acceleration.x, i.linear_acceleration.y,
-                             i.linear_acceleration.z) for i in msg.imus])
+        self._gyro.append(np.reshape(msg.angular_velocity, (-1, 3)))
+        self._accel.append(np.reshape(msg.linear_acceleration, (-1, 3)))
 
     def _on_start(self, _request, response):
         if self._output.exists() and not self._overwrite:

@@ -10,13 +10,19 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import (QoSHistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
 from sensor_msgs.msg import Imu
 from ufo_msgs.msg import ImuSet
 
 from ufo_estimation.core.aggregator import ImuAligner
 
 IMU_SET_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+# Sensor-data QoS (best effort, volatile) with a deeper queue: N+1 streams arrive in bursts when the
+# CPU is busy, and a sample lost from one module costs the whole set of its tick.
+MODULE_IMU_QOS = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
+                            reliability=qos_profile_sensor_data.reliability,
+                            durability=qos_profile_sensor_data.durability)
 
 
 def imu_topic(module_id: int) -> str:
@@ -48,7 +54,7 @@ class ImuAggregatorNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for module_id in range(self._num_modules):
             self.create_subscription(Imu, imu_topic(module_id),
-                                     self._on_sample(module_id), qos_profile_sensor_data)
+                                     self._on_sample(module_id), MODULE_IMU_QOS)
         self.create_timer(1.0, self._publish_diagnostics)
 
     def _on_sample(self, module_id: int):
@@ -69,17 +75,9 @@ class ImuAggregatorNode(Node):
         msg = ImuSet()
         msg.header.stamp = _to_time(imu_set.stamp_s)
         msg.header.frame_id = 'base_link'
-        for module_id in range(self._num_modules):
-            imu = Imu()
-            imu.header.stamp = _to_time(imu_set.stamps[module_id])
-            imu.header.frame_id = f'module_{module_id}'
-            imu.orientation_covariance[0] = -1.0
-            g, a = imu_set.gyro[module_id], imu_set.accel[module_id]
-            imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = \
-                float(g[0]), float(g[1]), float(g[2])
-            imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = \
-                float(a[0]), float(a[1]), float(a[2])
-            msg.imus.append(imu)
+        msg.stamps = imu_set.stamps.tolist()
+        msg.angular_velocity = imu_set.gyro.ravel().tolist()
+        msg.linear_acceleration = imu_set.accel.ravel().tolist()
         return msg
 
     def _publish_diagnostics(self) -> None:

@@ -260,7 +260,9 @@ class SimNode(Node):
                 if delay > 0:
                     executor.spin_once(timeout_sec=delay)
                 thrust = self._latest_command()
-            if thrust.shape != self._zero.shape or not np.all(np.isfinite(thrust)):
+            if thrust.size == 0:
+                thrust = self._zero       # a controller without an A-hat commands no rotor
+            elif thrust.shape != self._zero.shape or not np.all(np.isfinite(thrust)):
                 self.get_logger().error(
                     f'/ufo/rotor_thrusts with {thrust.size} values (need {self._zero.size}, '
                     f'finite): motors off for this tick', throttle_duration_sec=1.0)
