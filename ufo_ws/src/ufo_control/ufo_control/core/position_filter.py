@@ -1,0 +1,308 @@
+"""Position and velocity of the reference point NOW, from delayed mocap and the control module's IMU.
+
+Why: the paper flew on raw mocap positions (75 Hz, ~100-300 ms wireless latency, Section VI) and
+had no position filter. With the hover gains (ControllerGains.hover()) the horizontal loop is
+s^3 + 4 s^2 + 16 s + 32 (zeta ~0.21 at 3.6 rad/s); in our sim, feeding it the delayed position of
+MocapTracker, it is stable at 50 ms of latency and diverges at 100 ms. This filter is our
+extension: a delayed-measurement Kalman filter whose state lags at the newest capture time and is
+pushed to t_now through the buffered IMU accelerations.
+
+Model, per world axis (x, y, z of world ENU, decoupled), state [p, v, b]:
+    p' = v,  v' = a_imu - b + w_a,  b' = w_b,
+p the reference-point position (m), v its velocity (m/s), b the accelerometer bias expressed in
+world axes (m/s^2), a_imu = R f + [0, 0, -g] the world acceleration from the control module's IMU
+(R (3, 3) world-from-body, f (3,) specific force in body axes, m/s^2). w_a: white acceleration
+error of density accel_noise (m/s^2/sqrt(Hz): sensor noise, attitude noise, the neglected lever
+arm), w_b: bias random walk of density bias_walk (m/s^2/sqrt(s)). The IMU acceleration is a
+zero-order hold: a sample holds from its stamp to the next one (the newest holds beyond). The mocap
+measures p (H = [1, 0, 0]) with white noise position_noise_m at its capture stamp.
+
+A sample taken at capture time t_c arrives 100-300 ms later: the lagged state (at the previous
+capture time t_L <= t_c) is propagated to t_c with the buffered IMU samples (exact double
+integration of the held accelerations with the bias), its covariance with F(t_c - t_L) and
+Q(t_c - t_L) (exact for the constant-coefficient model, whatever the IMU intervals), then the KF
+update. estimate(t_now) pushes the lagged state on to t_now the same way without touching it.
+With no mocap the lagged state keeps being propagated on the IMU alone (dead reckoning) whenever
+its IMU samples are about to leave the history_s buffer, so the estimate never runs out of data.
+
+F, Q, H and the noises are the same on the three axes and every mocap sample updates all three,
+so one 3 x 3 covariance serves all axes and the state is a (3, 3) array: rows p, v, b; columns the
+world axes x, y, z.
+
+Limits. The bias is estimated in world axes, so it is constant only while the attitude is: fine
+near hover (a yaw turn of the body rotates a body-axis bias; the bias walk absorbs slow turns).
+The accelerometer sits on the control module, not at the reference point (GC of the IMUs): the
+terms alpha x r + omega x (omega x r) of the offset r are neglected. For r = 3 cm, omega x
+(omega x r) is 3 mm/s^2 at 0.3 rad/s, 0.03 m/s^2 at 1 rad/s and 0.27 m/s^2 at 3 rad/s; alpha x r is
+0.03 m/s^2 per 1 rad/s^2 of angular acceleration (platform A: |r| = 8.5 mm). Out-of-order mocap
+samples (older than the lagged state) are dropped rather than replayed.
+"""
+
+import math
+
+import numpy as np
+
+GRAVITY = 9.81  # m/s^2
+
+
+class PositionFilterInputError(ValueError):
+    """A filter argument is malformed (type, shape, range, non-finite); the message names it."""
+
+
+class NoMocapError(RuntimeError):
+    """An estimate or age was asked for before the first accepted mocap sample."""
+
+
+def _number(value, name: str) -> float:
+    if isinstance(value, bool):
+        raise PositionFilterInputError(f'{name}: not a number: {value!r}')
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise PositionFilterInputError(f'{name}: not a number: {value!r}') from None
+
+
+def _positive(value, name: str) -> float:
+    number = _number(value, name)
+    if not math.isfinite(number) or number <= 0.0:
+        raise PositionFilterInputError(f'{name}: must be finite and > 0, got {number}')
+    return number
+
+
+def _array(value, name: str, shape: tuple) -> np.ndarray:
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise PositionFilterInputError(f'{name}: not numeric: {value!r}') from None
+    if array.shape != shape:
+        raise PositionFilterInputError(f'{name}: expected shape {shape}, got {array.shape}')
+    return array
+
+
+def _transition(duration_s: float) -> np.ndarray:
+    """F (3, 3) of [p, v, b] over duration_s with v' = a - b (b constant)."""
+    return np.array([[1.0, duration_s, -0.5 * duration_s * duration_s],
+                     [0.0, 1.0, -duration_s],
+                     [0.0, 0.0, 1.0]])
+
+
+class InertialMocapFilter:
+    """Delayed-measurement Kalman filter of the reference point's position and velocity (module
+    docstring: model, frames, limits). World ENU, metres, seconds; stamps on the controller's
+    clock (IMU stamps and mocap capture stamps must share it).
+
+    position_noise_m: mocap position noise sigma per axis, m. accel_noise: white acceleration
+    error density, m/s^2/sqrt(Hz). bias_walk: accelerometer-bias random walk, m/s^2/sqrt(s).
+    history_s: IMU history kept, s: mocap captured earlier than it is dropped (must exceed the
+    mocap latency). gravity: g, m/s^2. initial_velocity_sigma (m/s) and initial_bias_sigma
+    (m/s^2): the prior of the first mocap sample, which sets p (v = b = 0). max_imu_rate_hz:
+    sizes the preallocated buffer, ceil(history_s * max_imu_rate_hz) + 1 samples; a faster IMU
+    just shortens the history. Bad arguments raise PositionFilterInputError naming them.
+
+    Counters: dropped_imu_out_of_order (stamp not after the newest), dropped_mocap_non_finite,
+    dropped_mocap_out_of_order (capture not after the lagged state's time),
+    dropped_mocap_outside_history (captured before the oldest buffered IMU sample), mocap_used.
+    """
+
+    def __init__(self, position_noise_m: float = 0.002, accel_noise: float = 0.3,
+                 bias_walk: float = 0.01, history_s: float = 1.0, gravity: float = GRAVITY,
+                 initial_velocity_sigma: float = 1.0, initial_bias_sigma: float = 0.5,
+                 max_imu_rate_hz: float = 400.0):
+        self._measurement_variance = _positive(position_noise_m, 'position_noise_m') ** 2
+        self._accel_density2 = _positive(accel_noise, 'accel_noise') ** 2
+        self._bias_density2 = _positive(bias_walk, 'bias_walk') ** 2
+        self._history_s = _positive(history_s, 'history_s')
+        self._gravity = np.array([0.0, 0.0, -_positive(gravity, 'gravity')])
+        self._initial_covariance = np.diag([
+            self._measurement_variance,
+            _positive(initial_velocity_sigma, 'initial_velocity_sigma') ** 2,
+            _positive(initial_bias_sigma, 'initial_bias_sigma') ** 2])
+        self._capacity = math.ceil(self._history_s * _positive(max_imu_rate_hz,
+                                                               'max_imu_rate_hz')) + 1
+        # Live samples are [head, tail) of twice the capacity; when tail reaches the end they are
+        # moved to the front, so every window is a contiguous view (amortised O(1) appends).
+        # Stamps from tail on are +inf: the sentinel that ends every search.
+        self._stamps = np.full(2 * self._capacity + 1, np.inf)
+        self._accels = np.zeros((2 * self._capacity, 3))   # world acceleration, m/s^2
+        self._head = 0
+        self._tail = 0
+        self._state = np.zeros((3, 3))        # rows p, v, b; columns world x, y, z
+        self._covariance = np.zeros((3, 3))   # of [p, v, b], shared by the three axes
+        self._lagged_time = None              # s, time of _state; None before the first mocap
+        self._newest_capture = None
+        self.dropped_imu_out_of_order = 0
+        self.dropped_mocap_non_finite = 0
+        self.dropped_mocap_out_of_order = 0
+        self.dropped_mocap_outside_history = 0
+        self.mocap_used = 0
+
+    # --- inputs -------------------------------------------------------------------------------
+    def add_imu(self, stamp_s: float, rotation, specific_force) -> bool:
+        """Buffer one control-module IMU sample: stamp_s, s; rotation (3, 3) world-from-body;
+        specific_force (3,) m/s^2, body axes (about +g on the up axis at rest). Returns False
+        (and counts it) if stamp_s is not after the newest buffered stamp.
+        PositionFilterInputError naming the field for a wrong shape or a non-finite value."""
+        stamp = _number(stamp_s, 'stamp_s')
+        rotation = _array(rotation, 'rotation', (3, 3))
+        specific_force = _array(specific_force, 'specific_force', (3,))
+        for name, value in (('stamp_s', stamp), ('rotation', rotation),
+                            ('specific_force', specific_force)):
+            if not np.isfinite(value).all():
+                raise PositionFilterInputError(f'{name}: not finite: {np.ravel(value).tolist()}')
+        if self._tail > self._head and stamp <= self._stamps[self._tail - 1]:
+            self.dropped_imu_out_of_order += 1
+            return False
+        if self._tail == self._accels.shape[0]:
+            count = self._tail - self._head
+            self._stamps[:count] = self._stamps[self._head:self._tail]
+            self._stamps[count:] = np.inf
+            self._accels[:count] = self._accels[self._head:self._tail]
+            self._head, self._tail = 0, count
+        self._stamps[self._tail] = stamp
+        self._accels[self._tail] = rotation @ specific_force + self._gravity
+        self._tail += 1
+        self._evict(stamp)
+        return True
+
+    def _evict(self, newest_stamp: float) -> None:
+        """Drop the oldest samples until the buffer spans just history_s (and fits); the lagged
+        state is first predicted past a sample it still needs (dead reckoning without mocap)."""
+        while self._tail - self._head >= 2 and (
+                self._stamps[self._head + 1] <= newest_stamp - self._history_s
+                or self._tail - self._head > self._capacity):
+            next_stamp = self._stamps[self._head + 1]
+            if self._lagged_time is not None and self._lagged_time < next_stamp:
+                self._predict(next_stamp)
+            self._head += 1
+
+    def add_mocap(self, capture_stamp_s: float, position) -> bool:
+        """Fuse one mocap position (3,) m, world ENU, captured at capture_stamp_s s (it arrives
+        later). Returns whether it was used; a non-finite sample, one not after the lagged
+        state's time or one captured before the IMU history is dropped and counted. The first
+        used sample initialises p (v = b = 0). PositionFilterInputError for a wrong shape."""
+        stamp = _number(capture_stamp_s, 'capture_stamp_s')
+        position = _array(position, 'position', (3,))
+        if not (math.isfinite(stamp) and np.isfinite(position).all()):
+            self.dropped_mocap_non_finite += 1
+            return False
+        if self._tail == self._head or stamp < self._stamps[self._head]:
+            self.dropped_mocap_outside_history += 1
+            return False
+        if self._lagged_time is None:
+            self._state[:] = 0.0
+            self._state[0] = position
+            self._covariance = self._initial_covariance.copy()
+            self._lagged_time = stamp
+        elif stamp <= self._lagged_time:
+            self.dropped_mocap_out_of_order += 1
+            return False
+        else:
+            self._predict(stamp)
+            self._correct(position)
+        self._newest_capture = stamp
+        self.mocap_used += 1
+        return True
+
+    # --- filter -------------------------------------------------------------------------------
+    def _imu_increments(self, t_from: float, t_to: float):
+        """(dp (3,) m, dv (3,) m/s): double integral of the held IMU acceleration over
+        [t_from, t_to], t_from at or after the oldest buffered stamp: the bias-free part of the
+        propagation. With r(s) = t_to - s, segment j = [tau_j, tau_j+1) holding a_j adds
+            dv_j = a_j (r_j - r_j+1),  dp_j = a_j (r_j^2 - r_j+1^2) / 2."""
+        stamps = self._stamps[self._head:self._tail + 1]       # ends with the +inf sentinel
+        first, end = stamps.searchsorted((t_from, t_to), side='right')
+        first -= 1
+        # r at the segment bounds: t_from, the stamps in (t_from, t_to], then one at or past
+        # t_to (0 remaining); a stamp equal to t_to makes an empty last segment.
+        remaining = np.empty((2, end - first + 1))
+        np.maximum(t_to - stamps[first:end + 1], 0.0, out=remaining[0])
+        remaining[0, 0] = t_to - t_from
+        np.multiply(remaining[0], remaining[0], out=remaining[1])
+        remaining[1] *= 0.5
+        increments = (remaining[:, :-1] - remaining[:, 1:]) @ self._accels[
+            self._head + first:self._head + end]
+        return increments[1], increments[0]
+
+    def _propagated(self, t_to: float):
+        """(position (3,) m, velocity (3,) m/s) of the lagged state pushed to t_to (>= its
+        time) with the buffered IMU: F(t_to - t_L) [p; v; b] plus the IMU increments."""
+        duration = t_to - self._lagged_time
+        position_increment, velocity_increment = self._imu_increments(self._lagged_time, t_to)
+        position, velocity, bias = self._state
+        return (position + duration * velocity - (0.5 * duration * duration) * bias
+                + position_increment,
+                velocity - duration * bias + velocity_increment)
+
+    def _predict(self, t_to: float) -> None:
+        """Move the lagged state and its covariance to t_to (F P F^T + Q, exact over the span)."""
+        duration = t_to - self._lagged_time
+        self._state[0], self._state[1] = self._propagated(t_to)
+        transition = _transition(duration)
+        d2, d3 = duration * duration, duration ** 3
+        d4, d5 = d2 * d2, d2 * d3
+        qa, qb = self._accel_density2, self._bias_density2
+        # Q of white w_a on v' and random-walk w_b on b' (b enters v' with a minus sign).
+        process = np.array([
+            [qa * d3 / 3.0 + qb * d5 / 20.0, qa * d2 / 2.0 - qb * d4 / 8.0, qb * d3 / 6.0],
+            [qa * d2 / 2.0 - qb * d4 / 8.0, qa * duration + qb * d3 / 3.0, -qb * d2 / 2.0],
+            [qb * d3 / 6.0, -qb * d2 / 2.0, qb * duration]])
+        self._covariance = transition @ self._covariance @ transition.T + process
+        self._lagged_time = t_to
+
+    def _correct(self, position: np.ndarray) -> None:
+        """KF update with H = [1, 0, 0] on all three axes (Joseph form keeps P symmetric PSD)."""
+        innovation_variance = self._covariance[0, 0] + self._measurement_variance
+        gain = self._covariance[:, 0] / innovation_variance                # (3,)
+        self._state += np.outer(gain, position - self._state[0])
+        keep = np.eye(3)
+        keep[:, 0] -= gain
+        self._covariance = (keep @ self._covariance @ keep.T
+                            + self._measurement_variance * np.outer(gain, gain))
+
+    # --- outputs ------------------------------------------------------------------------------
+    def estimate(self, t_now: float):
+        """(position (3,) m, velocity (3,) m/s) of the reference point at t_now s, world ENU.
+
+        t_now must not precede the newest used capture stamp (PositionFilterInputError);
+        beyond the newest IMU sample its acceleration is held. NoMocapError before any mocap."""
+        t_now = _number(t_now, 't_now')
+        if self._lagged_time is None:
+            raise NoMocapError('estimate: no mocap sample used yet')
+        if not t_now >= self._lagged_time:
+            raise PositionFilterInputError(
+                f't_now: {t_now} s precedes the filter state at {self._lagged_time} s')
+        return self._propagated(t_now)
+
+    def age(self, t_now: float) -> float:
+        """t_now - the newest used capture stamp, s. NoMocapError before any mocap."""
+        if self._newest_capture is None:
+            raise NoMocapError('age: no mocap sample used yet')
+        return _number(t_now, 't_now') - self._newest_capture
+
+    def is_stale(self, t_now: float, timeout_s: float) -> bool:
+        """Whether the newest used mocap sample is older than timeout_s s at t_now (True if
+        none): the estimate is then dead reckoning."""
+        return self._newest_capture is None or \
+            _number(t_now, 't_now') - self._newest_capture > _number(timeout_s, 'timeout_s')
+
+    @property
+    def bias(self) -> np.ndarray:
+        """Estimated accelerometer bias (3,) m/s^2, world axes (a_imu = a_true + bias)."""
+        return self._state[2].copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Covariance (3, 3) of [p, v, b] at the lagged time (m, m/s, m/s^2), every axis."""
+        return self._covariance.copy()
+
+    @property
+    def lagged_time_s(self) -> float:
+        """Time of the lagged state, s (the newest capture, or later when dead reckoning)."""
+        if self._lagged_time is None:
+            raise NoMocapError('lagged_time_s: no mocap sample used yet')
+        return self._lagged_time
+
+    @property
+    def buffered_imu_samples(self) -> int:
+        """IMU samples in the buffer (at most ceil(history_s * max_imu_rate_hz) + 1)."""
+        return self._tail - self._head
