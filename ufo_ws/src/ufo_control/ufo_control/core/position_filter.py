@@ -1,4 +1,4 @@
-"""Position and velocity of the reference point NOW, from delayed mocap and the control module's IMU.
+"""Position and velocity of the reference point NOW from delayed mocap and the control-module IMU.
 
 Why: the paper flew on raw mocap positions (75 Hz, ~100-300 ms wireless latency, Section VI) and
 had no position filter. With the hover gains (ControllerGains.hover()) the horizontal loop is
