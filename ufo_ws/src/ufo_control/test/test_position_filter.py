@@ -173,6 +173,8 @@ def test_bad_inputs_raise_named_errors():
     assert position_filter.add_mocap(0.08, np.zeros(3))
     with pytest.raises(PositionFilterInputError, match='t_now'):
         position_filter.estimate(0.07)                                  # before the state
+    with pytest.raises(PositionFilterInputError, match='t_now'):
+        position_filter.estimate(math.nan)
     for name, value in (('position_noise_m', 0.0), ('accel_noise', -1.0), ('bias_walk', True),
                         ('history_s', math.inf), ('gravity', math.nan),
                         ('max_imu_rate_hz', 'fast'), ('initial_bias_sigma', 0.0)):

@@ -1,7 +1,7 @@
 """Position and velocity of the reference point NOW from delayed mocap and the control-module IMU.
 
-Why: the paper flew on raw mocap positions (75 Hz, ~100-300 ms wireless latency, Section VI) and
-had no position filter. With the hover gains (ControllerGains.hover()) the horizontal loop is
+Why: the paper flew on raw mocap positions (75 Hz, ~100-300 ms wireless latency; sec.experiments,
+"Experimental setup") and had no position filter. With the hover gains (ControllerGains.hover()) the horizontal loop is
 s^3 + 4 s^2 + 16 s + 32 (zeta ~0.21 at 3.6 rad/s); in our sim, feeding it the delayed position of
 MocapTracker, it is stable at 50 ms of latency and diverges at 100 ms. This filter is our
 extension: a delayed-measurement Kalman filter whose state lags at the newest capture time and is
@@ -14,7 +14,8 @@ world axes (m/s^2), a_imu = R f + [0, 0, -g] the world acceleration from the con
 (R (3, 3) world-from-body, f (3,) specific force in body axes, m/s^2). w_a: white acceleration
 error of density accel_noise (m/s^2/sqrt(Hz): sensor noise, attitude noise, the neglected lever
 arm), w_b: bias random walk of density bias_walk (m/s^2/sqrt(s)). The IMU acceleration is a
-zero-order hold: a sample holds from its stamp to the next one (the newest holds beyond). The mocap
+zero-order hold: a sample holds from its stamp to the next one (the newest holds beyond), a lag of
+half an IMU period (3.3 ms at 150 Hz) on the acceleration. The mocap
 measures p (H = [1, 0, 0]) with white noise position_noise_m at its capture stamp.
 
 A sample taken at capture time t_c arrives 100-300 ms later: the lagged state (at the previous
@@ -263,14 +264,15 @@ class InertialMocapFilter:
     def estimate(self, t_now: float):
         """(position (3,) m, velocity (3,) m/s) of the reference point at t_now s, world ENU.
 
-        t_now must not precede the newest used capture stamp (PositionFilterInputError);
-        beyond the newest IMU sample its acceleration is held. NoMocapError before any mocap."""
+        t_now must be finite and not before lagged_time_s (PositionFilterInputError); beyond
+        the newest IMU sample its acceleration is held. NoMocapError before any mocap."""
         t_now = _number(t_now, 't_now')
         if self._lagged_time is None:
             raise NoMocapError('estimate: no mocap sample used yet')
-        if not t_now >= self._lagged_time:
+        if not (math.isfinite(t_now) and t_now >= self._lagged_time):
             raise PositionFilterInputError(
-                f't_now: {t_now} s precedes the filter state at {self._lagged_time} s')
+                f't_now: must be finite and not before the filter state at '
+                f'{self._lagged_time} s, got {t_now}')
         return self._propagated(t_now)
 
     def age(self, t_now: float) -> float:
