@@ -33,5 +33,6 @@ controller:
     mocap_timeout: 0.5                       # s since capture; older -> failsafe landing
     imu_timeout: 0.1                         # s
     mocap_velocity_window: 5                 # samples in the velocity line fit
-    mocap_latency_compensation: false        # true: extrapolate over the latency (not in the paper)
+    position_source: filter                  # filter: mocap + IMU over the latency; mocap: the paper's line fit
+    mocap_latency_compensation: false        # position_source mocap: extrapolate the fit over the latency
     failsafe.disarm_after: 1.0               # s after the failsafe landing segment ends

@@ -9,10 +9,17 @@ Modes: disarmed -> armed (arm service: needs an A-hat, mocap and IMU) -> takeoff
 landing -> disarmed (automatically once landed). Every /ufo/imu sample is answered; the thrusts are
 zero unless flying.
 
-Failsafe (mocap stale for ``mocap_timeout`` s while flying): the vehicle lands where it is. Its
-position is dead-reckoned from the last mocap fix with the control module's accelerometer, the
-landing segment starts from there, and the motors stop ``failsafe.disarm_after`` s after the landing
-segment ends, whatever the mocap does meanwhile.
+Position feedback (``position_source``): ``filter`` (default) fuses the delayed mocap with the
+control module's accelerometer and predicts over the latency (core.position_filter). The paper had
+no position filter; ``mocap`` is its way (a line fit through the latest mocap samples), kept for
+comparison. In our sim the paper's hover gains are unstable with its 100-300 ms of mocap latency
+without the filter (the horizontal loop s^3 + 4 s^2 + 16 s + 32 has a damping ratio of 0.21 at
+3.6 rad/s; 100 ms of delay takes the rest).
+
+Failsafe (mocap stale for ``mocap_timeout`` s while flying): the vehicle lands where it is. The
+filter dead-reckons its position on the IMU alone, the landing segment starts from there, and the
+motors stop ``failsafe.disarm_after`` s after the landing segment ends, whatever the mocap does
+meanwhile.
 """
 
 import math
@@ -21,6 +28,7 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
@@ -31,7 +39,7 @@ from ufo_msgs.msg import ConfigurationMatrix, ControllerState, FlatSetpoint, Rot
 from ufo_control.core.controller import (AdaptiveGeometricController, ControllerGains,
                                          ControllerInputError, SingularConfigurationError,
                                          VehicleState)
-from ufo_control.core.failsafe import InertialDeadReckoning
+from ufo_control.core.position_filter import InertialMocapFilter, NoMocapError
 from ufo_control.core.rotation import quaternion_to_matrix
 from ufo_control.core.state_estimation import MocapTracker
 from ufo_control.core.trajectory import HoverMission
@@ -73,7 +81,10 @@ class ControllerNode(Node):
         self.declare_parameter('mocap_velocity_window', 5, ParameterDescriptor(
             description='mocap samples in the velocity line fit'))
         self.declare_parameter('mocap_latency_compensation', False, ParameterDescriptor(
-            description='extrapolate the delayed mocap position to the IMU time (not in the paper)'))
+            description='position_source mocap: extrapolate the line fit to the IMU time'))
+        self.declare_parameter('position_source', 'filter', ParameterDescriptor(
+            description='filter: mocap fused with the IMU over the latency; mocap: the paper '
+                        '(line fit through the delayed mocap)'))
         self.declare_parameter('mission.takeoff_duration', 5.0, _descriptor(
             'take-off segment duration, s', 0.5, 60.0))
         self.declare_parameter('mission.landing_duration', 6.0, _descriptor(
@@ -96,6 +107,11 @@ class ControllerNode(Node):
         self._imu_timeout = self.get_parameter('imu_timeout').value
         self._state_divider = max(1, self.get_parameter('state_divider').value)
         self._disarm_after = self.get_parameter('failsafe.disarm_after').value
+        self._position_source = self.get_parameter('position_source').value
+        if self._position_source not in ('filter', 'mocap'):
+            raise ValueError(f"position_source: 'filter' or 'mocap', got "
+                             f"{self._position_source!r}")
+        self._filter = InertialMocapFilter()
         self._tracker = MocapTracker(
             window=self.get_parameter('mocap_velocity_window').value,
             max_age_s=self._mocap_timeout,
@@ -111,7 +127,6 @@ class ControllerNode(Node):
         self._steps = 0
         self._last_imu_time = None
         self._last_command = None        # RotorThrusts answering the newest /ufo/imu sample
-        self._dead_reckoning = None
         self._failsafe_end = None
         self._last_state = None          # the VehicleState of the newest control step
         self.failsafe_count = 0
@@ -155,8 +170,9 @@ class ControllerNode(Node):
 
     def _on_mocap(self, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
-        self._tracker.add(stamp_seconds(msg.header.stamp), np.array([p.x, p.y, p.z]),
-                          np.array([q.x, q.y, q.z, q.w]))
+        stamp, position = stamp_seconds(msg.header.stamp), np.array([p.x, p.y, p.z])
+        if self._tracker.add(stamp, position, np.array([q.x, q.y, q.z, q.w])):
+            self._filter.add_mocap(stamp, position)
 
     def _on_imu(self, msg: Imu) -> None:
         t = stamp_seconds(msg.header.stamp)
@@ -176,17 +192,16 @@ class ControllerNode(Node):
             self.get_logger().warning('/ufo/imu sample with a non-finite or invalid value '
                                       'dropped', throttle_duration_sec=1.0)
             return
-        dt = t - self._last_imu_time if self._last_imu_time is not None else 0.0
         self._last_imu_time = t
+        self._filter.add_imu(t, rotation, accel)
         thrust = np.zeros(self._num_rotors)
         step = None
         setpoint = None
         if self._mode in ('takeoff', 'hover', 'landing', 'failsafe'):
             setpoint = self._mission.sample(t)
             try:
-                step = self._controller.step(
-                    self._vehicle_state(t, dt, rotation, omega, accel), setpoint)
-            except ControllerInputError as err:
+                step = self._controller.step(self._vehicle_state(t, rotation, omega), setpoint)
+            except (ControllerInputError, NoMocapError) as err:
                 self.get_logger().error(f'control step impossible ({err}): motors stopped, '
                                         f'disarmed')
                 self._mode = 'disarmed'
@@ -211,13 +226,16 @@ class ControllerNode(Node):
             self._publish_state(msg.header.stamp, t, step, setpoint, thrust)
 
     # --- state and modes ----------------------------------------------------------------------
-    def _vehicle_state(self, t, dt, rotation, omega, accel) -> VehicleState:
+    def _position_velocity(self, t: float):
+        if self._position_source == 'filter' or self._mode == 'failsafe':
+            return self._filter.estimate(t)
+        position, velocity, _ = self._tracker.estimate(t)
+        return position, velocity
+
+    def _vehicle_state(self, t, rotation, omega) -> VehicleState:
         if self._mode != 'failsafe' and self._tracker.is_stale(t, self._mocap_timeout):
             self._enter_failsafe(t)
-        if self._mode == 'failsafe':
-            position, velocity = self._dead_reckoning.propagate(dt, rotation, accel)
-        else:
-            position, velocity, _ = self._tracker.estimate(t)
+        position, velocity = self._position_velocity(t)
         self._last_state = VehicleState(position=position, velocity=velocity, rotation=rotation,
                                         angular_velocity=omega)
         return self._last_state
@@ -230,13 +248,12 @@ class ControllerNode(Node):
                                       throttle_duration_sec=1.0)
 
     def _enter_failsafe(self, t: float) -> None:
-        position, velocity, age = self._tracker.estimate(t)
-        self.get_logger().error(f'mocap stale ({age:.2f} s): failsafe landing by dead reckoning')
+        self.get_logger().error(f'mocap stale ({self._filter.age(t):.2f} s): failsafe landing '
+                                f'by dead reckoning')
         self.failsafe_count += 1
-        self._dead_reckoning = InertialDeadReckoning(position, velocity)
-        self._mission.land(t, position)
-        self._failsafe_end = t + self._mission.landing_duration_s + self._disarm_after
         self._mode = 'failsafe'
+        self._mission.land(t, self._filter.estimate(t)[0])
+        self._failsafe_end = t + self._mission.landing_duration_s + self._disarm_after
 
     def _advance_mode(self, t: float) -> None:
         phase = self._mission.phase(t)
@@ -257,7 +274,7 @@ class ControllerNode(Node):
         state.mode = self._mode
         state.s = step.s.tolist()
         state.v_s = float(step.v_s)
-        _, _, age = self._tracker.estimate(t)
+        age = self._filter.age(t)
         position, velocity = self._last_state.position, self._last_state.velocity
         state.position_error = (position - setpoint.position).tolist()
         state.velocity_error = (velocity - setpoint.velocity).tolist()
@@ -310,7 +327,7 @@ class ControllerNode(Node):
             response.success, response.message = False, f'refused: {self._mode}, not armed'
         else:
             now = self._now()
-            position, _, _ = self._tracker.estimate(now)
+            position, _ = self._position_velocity(now)
             self._mission.takeoff(now, position, yaw=0.0)
             self._mode = 'takeoff'
             response.success, response.message = True, (
@@ -323,8 +340,7 @@ class ControllerNode(Node):
             response.success, response.message = False, f'refused: {self._mode}, not flying'
         else:
             now = self._now()
-            position, _, _ = self._tracker.estimate(now)
-            self._mission.land(now, position)
+            self._mission.land(now, self._position_velocity(now)[0])
             self._mode = 'landing'
             response.success, response.message = True, 'landing'
         self.get_logger().info(f'land: {response.message}')
@@ -334,8 +350,11 @@ class ControllerNode(Node):
 def main(args=None):
     rclpy.init(args=args)
     node = ControllerNode()
+    executor = EventsExecutor()
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except KeyboardInterrupt:
         pass
     finally:

@@ -9,6 +9,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import (QoSHistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
@@ -18,11 +19,16 @@ from ufo_msgs.msg import ImuSet
 from ufo_estimation.core.aggregator import ImuAligner
 
 IMU_SET_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
-# Sensor-data QoS (best effort, volatile) with a deeper queue: N+1 streams arrive in bursts when the
-# CPU is busy, and a sample lost from one module costs the whole set of its tick.
-MODULE_IMU_QOS = QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
-                            reliability=qos_profile_sensor_data.reliability,
-                            durability=qos_profile_sensor_data.durability)
+RELIABILITY = {'best_effort': ReliabilityPolicy.BEST_EFFORT, 'reliable': ReliabilityPolicy.RELIABLE}
+
+
+def module_imu_qos(reliability: str) -> QoSProfile:
+    """Sensor-data QoS (volatile) with a deeper queue: N+1 streams arrive in bursts when the CPU
+    is busy, and a sample lost from one module costs the whole set of its tick. Best effort
+    matches any IMU driver; reliable (the sim publishes reliably) loses nothing."""
+    return QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
+                      reliability=RELIABILITY[reliability],
+                      durability=qos_profile_sensor_data.durability)
 
 
 def imu_topic(module_id: int) -> str:
@@ -42,9 +48,15 @@ class ImuAggregatorNode(Node):
         self.declare_parameter('tolerance', 0.005, ParameterDescriptor(
             description='a sample belongs to a tick when within this of it, s',
             floating_point_range=[FloatingPointRange(from_value=0.0001, to_value=1.0)]))
-        self.declare_parameter('max_age', 0.1, ParameterDescriptor(
+        self.declare_parameter('max_age', 1.0, ParameterDescriptor(
             description='samples older than this behind the newest tick are stale, s',
             floating_point_range=[FloatingPointRange(from_value=0.001, to_value=10.0)]))
+        self.declare_parameter('reliability', 'best_effort', ParameterDescriptor(
+            description='QoS reliability of the module IMU subscriptions: best_effort (matches '
+                        'every driver) or reliable (no loss from a reliable publisher)'))
+        reliability = self.get_parameter('reliability').value
+        if reliability not in RELIABILITY:
+            raise ValueError(f"reliability: 'best_effort' or 'reliable', got {reliability!r}")
         self._num_modules = self.get_parameter('num_propelling_modules').value + 1
         self._aligner = ImuAligner(
             self._num_modules, period_s=self.get_parameter('period').value,
@@ -54,7 +66,7 @@ class ImuAggregatorNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for module_id in range(self._num_modules):
             self.create_subscription(Imu, imu_topic(module_id),
-                                     self._on_sample(module_id), MODULE_IMU_QOS)
+                                     self._on_sample(module_id), module_imu_qos(reliability))
         self.create_timer(1.0, self._publish_diagnostics)
 
     def _on_sample(self, module_id: int):
@@ -102,8 +114,11 @@ def _to_time(seconds: float):
 def main(args=None):
     rclpy.init(args=args)
     node = ImuAggregatorNode()
+    executor = EventsExecutor()
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except KeyboardInterrupt:
         pass
     finally:

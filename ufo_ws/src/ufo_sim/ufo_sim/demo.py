@@ -34,7 +34,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
-from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 from ufo_msgs.msg import ConfigurationMatrix
 
@@ -55,7 +54,6 @@ IN_FLIGHT_DRAIN_SECONDS = 0.3
 RECORDED_TOPICS = {
     '/ufo/sim/ground_truth': 'nav_msgs/msg/Odometry',
     '/ufo/mocap/pose': 'geometry_msgs/msg/PoseStamped',
-    '/ufo/imu': 'sensor_msgs/msg/Imu',
     '/ufo/rotor_thrusts': 'ufo_msgs/msg/RotorThrusts',
     '/ufo/controller/state': 'ufo_msgs/msg/ControllerState',
     '/ufo/setpoint': 'ufo_msgs/msg/FlatSetpoint',
@@ -134,7 +132,6 @@ class DemoNode(Node):
         super().__init__('demo', parameter_overrides=[Parameter('use_sim_time', value=True)])
         self._bag = bag
         self._lock = threading.Lock()
-        self.sim_time = 0.0
         self.truth = []        # (t, x, y, z, qx, qy, qz, qw)
         self.setpoints = []    # (t, x, y, z)
         self.states = []       # (t, v_s, mode)
@@ -143,20 +140,20 @@ class DemoNode(Node):
             qos = LATCHED if topic == '/ufo/config_matrix' else 50
             self.create_subscription(_message_class(type_name), topic,
                                      self._recorder(topic, type_name), qos, raw=True)
-        self.create_subscription(Clock, '/clock', self._on_clock, 10)
         self.clients_ = {name: self.create_client(Trigger, name) for name in (
             '/ufo/calibration/start', '/ufo/calibration/finish', '/ufo/arm', '/ufo/takeoff',
             '/ufo/land', '/ufo/disarm', '/ufo/sim/resume')}
 
-    def _on_clock(self, msg: Clock) -> None:
-        self.sim_time = _stamp_ns(msg.clock) * 1e-9
+    @property
+    def sim_time(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def _recorder(self, topic: str, type_name: str):
         msg_class = _message_class(type_name)
 
         def record(raw: bytes) -> None:
             with self._lock:
-                self._bag.write(topic, int(self.sim_time * 1e9), raw)
+                self._bag.write(topic, self.get_clock().now().nanoseconds, raw)
             if topic == '/ufo/sim/ground_truth':
                 msg = deserialize_message(raw, msg_class)
                 p, q = msg.pose.pose.position, msg.pose.pose.orientation
@@ -270,7 +267,7 @@ def run(args) -> int:
     try:
         procs.start('ufo_estimation', 'imu_aggregator', [
             '--params-file', str(share['ufo_estimation'] / 'config' / 'imu_aggregator.yaml'),
-            *sim_time, '-p', f'num_propelling_modules:={n}'])
+            *sim_time, '-p', f'num_propelling_modules:={n}', '-p', 'reliability:=reliable'])
         procs.start('ufo_estimation', 'calibration', [
             '--params-file', str(share['ufo_estimation'] / 'config' / 'calibration.yaml'),
             *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
@@ -285,6 +282,9 @@ def run(args) -> int:
             '-p', f'calibration_seconds:={t_cal}', '-p', f'lockstep:={not args.real_time}',
             '-p', f'pause_times:=[{t_cal}, {t_takeoff}, {t_land}, {t_end}]'])
         print(f'[demo] calibrating: {t_cal:.0f} s of hand motion in the sim', flush=True)
+        while node.sim_time <= 0.0:        # the real-time factor counts from the first tick
+            procs.check_alive()
+            time.sleep(0.01)
         wall_start = time.monotonic()
         _wait_for_sim_time(node, procs, t_cal, t_end, wall_start, 'calibration')
         try:

@@ -25,7 +25,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -39,7 +39,7 @@ from ufo_sim.core.engine import SimConfig, SimulationEngine
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
 from ufo_sim.core.sensors import ImuErrorConfig
 
-SENSOR_PUB_QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+SENSOR_PUB_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 IMU_ERROR_PARAMETERS = {  # parameter -> (ImuErrorConfig field, description, upper bound)
@@ -87,6 +87,9 @@ class SimNode(Node):
             10.0))
         self.declare_parameter('duration', 0.0, _range(
             'stop after this many sim seconds (0: run until shut down)', 0.0, 1e6))
+        self.declare_parameter('module_imus_in_flight', False, ParameterDescriptor(
+            description='keep streaming /ufo/module_<i>/imu after calibration (nothing in the '
+                        'flight path reads them; off saves the lockstep a third of its messages)'))
         self.declare_parameter('ground_truth_divider', 3, ParameterDescriptor(
             description='publish /ufo/sim/ground_truth every n-th tick'))
         self.declare_parameter('mocap.latency_min', defaults.mocap_latency_s[0], _range(
@@ -127,6 +130,7 @@ class SimNode(Node):
         self._resend_timeout = self.get_parameter('resend_timeout').value
         self._gt_divider = max(1, self.get_parameter('ground_truth_divider').value)
         self._duration = self.get_parameter('duration').value
+        self._module_imus_in_flight = self.get_parameter('module_imus_in_flight').value
         self._pauses = sorted(t for t in self.get_parameter('pause_times').value if t >= 0)
         self._resumed = False
         self._ticks = 0
@@ -161,7 +165,9 @@ class SimNode(Node):
     def publish(self, out) -> None:
         stamp = to_time(out.time_s)
         self._clock_pub.publish(Clock(clock=stamp))
-        for sample in out.module_imu:
+        module_imu = out.module_imu if (out.phase == 'calibration'
+                                        or self._module_imus_in_flight) else ()
+        for sample in module_imu:
             msg = Imu()
             msg.header.stamp = to_time(sample.stamp_s)
             msg.header.frame_id = f'module_{sample.module_id}'
@@ -302,7 +308,7 @@ def main(args=None):
         print(f'sim: {err}', flush=True)
         rclpy.try_shutdown()
         raise SystemExit(2) from None
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor()
     executor.add_node(node)
     try:
         node.run(executor)
