@@ -84,7 +84,7 @@ def run_sim(thrust_for, duration=2.0, resume_at=None, **overrides):
 
 
 def test_lockstep_advances_one_tick_per_command_and_streams_every_sensor():
-    sim, stand_in = run_sim(lambda model: np.zeros(4), duration=2.0)
+    sim, stand_in = run_sim(lambda model: np.zeros(4), duration=2.0, module_imus_in_flight=True)
     assert sim.engine.time_s == pytest.approx(2.0, abs=1e-6)
     # 150 Hz for 2 s plus the sample at t = 2 s; every tick sent once and answered once
     assert stand_in.counts['imu'] == 301
@@ -95,6 +95,12 @@ def test_lockstep_advances_one_tick_per_command_and_streams_every_sensor():
     assert np.all(lag > 0.09) and np.all(lag < 0.32)  # the paper's 100-300 ms
     assert stand_in.counts['truth'] >= 95             # 50 Hz
     assert np.ptp(stand_in.truth_z[10:]) < 0.005      # at rest on the ground with no thrust
+
+
+def test_module_imus_stream_only_during_calibration_by_default():
+    sim, stand_in = run_sim(lambda model: np.zeros(4), duration=2.0, calibration_seconds=1.0,
+                            still_seconds=0.5)
+    assert 0.9 * 5 * 100 <= stand_in.counts['module'] <= 5 * 101   # 1 s of the 2 s
 
 
 def test_hover_thrust_lifts_off_the_ground():
