@@ -176,7 +176,7 @@ def test_square_polygon_inertia_matches_the_closed_form():
         [1 / 12, 1 / 12, 1 / 6])) @ tilt.T, atol=1e-15)
 
 
-def test_gaps_left_by_dropped_sets_are_interpolated_over(modules):
+def test_short_gaps_left_by_dropped_sets_are_interpolated_over(modules):
     platform = synthetic.random_platform(np.random.default_rng(21), 5)
     recording = synthetic.simulate_recording(platform, np.random.default_rng(22), duration_s=40.0)
     keep = np.random.default_rng(23).random(recording.stamps.size) > 0.1
@@ -185,6 +185,52 @@ def test_gaps_left_by_dropped_sets_are_interpolated_over(modules):
                                recording.accel[keep], modules, alternating_spin(5),
                                CalibrationOptions(sample_rate_hz=100.0))
     assert np.linalg.norm(result.positions - platform.positions, axis=1).max() < 1e-3
+    assert result.segments == 1
+    # 40 s on the grid less one 4 Hz period (0.25 s) at either end.
+    assert result.kept_duration_s == pytest.approx(40.01 - 0.5, abs=1e-9)
+
+
+def without_three_gaps(recording, rng: np.random.Generator):
+    """The recording with three bursts of lost sets, 0.3-1.0 s each, one in each third of the
+    first 81 s; returns the gapped (stamps, gyro, accel) and the gap durations (3,) s."""
+    starts = 5.0 + 28.0 * np.arange(3) + rng.uniform(0.0, 20.0, 3)
+    durations = rng.uniform(0.3, 1.0, 3)
+    keep = np.ones(recording.stamps.size, dtype=bool)
+    for start, duration in zip(starts, durations):
+        keep &= ~((recording.stamps > start) & (recording.stamps < start + duration))
+    return (recording.stamps[keep], recording.gyro[keep], recording.accel[keep]), durations
+
+
+def test_long_gaps_split_the_recording_and_keep_the_mpu9250_accuracy(modules):
+    platform = synthetic.random_platform(np.random.default_rng(7), num_propelling=6)
+    recording = synthetic.simulate_recording(platform, np.random.default_rng(8),
+                                             errors=MPU9250_WITH_ERRORS)
+    gapped, durations = without_three_gaps(recording, np.random.default_rng(9))
+    assert np.diff(gapped[0]).max() > 0.3
+    result = solve_calibration(*gapped, modules, alternating_spin(6))
+    without_gaps = position_rmse(solve(recording, modules).positions, platform.positions)
+    with_gaps = position_rmse(result.positions, platform.positions)
+    print(f'position RMSE: without gaps {1e3 * without_gaps:.2f} mm, with gaps of '
+          f'{durations.round(2)} s {1e3 * with_gaps:.2f} mm')
+    assert with_gaps < 0.01
+    assert abs(with_gaps - without_gaps) < 1e-3
+    assert result.segments == 4
+    # Each gap costs its own length (to a sample) plus one 4 Hz period on either side.
+    assert result.kept_duration_s == pytest.approx(90.0 - durations.sum() - 3 * 0.5 - 0.5,
+                                                   abs=0.03)
+
+
+def test_ideal_imus_stay_exact_across_gaps_that_interpolation_would_bridge(modules):
+    platform = synthetic.random_platform(np.random.default_rng(61), num_propelling=5)
+    recording = synthetic.simulate_recording(platform, np.random.default_rng(62))
+    gapped, _ = without_three_gaps(recording, np.random.default_rng(63))
+    split = solve_calibration(*gapped, modules, alternating_spin(5))
+    bridged = solve_calibration(*gapped, modules, alternating_spin(5),
+                                CalibrationOptions(max_gap_s=1.5))
+    assert (split.segments, bridged.segments) == (4, 1)
+    assert np.linalg.norm(split.positions - platform.positions, axis=1).max() < 1e-5
+    # Interpolating 1 rad/s hand motion over the gaps corrupts the rows around them.
+    assert np.linalg.norm(bridged.positions - platform.positions, axis=1).max() > 3e-4
 
 
 def test_motion_without_rotation_about_y_is_refused_naming_y(modules):
@@ -234,16 +280,32 @@ def with_value(array, index, value):
      'min_samples'),
     (lambda r: (r.stamps, r.gyro, r.accel[..., :2], alternating_spin(4)), 'accel: expected'),
     (lambda r: (r.stamps[:-1], r.gyro, r.accel, alternating_spin(4)), 'gyro: expected'),
-    (lambda r: (np.concatenate([r.stamps[:500], r.stamps[700:]]),
-                np.concatenate([r.gyro[:500], r.gyro[700:]]),
-                np.concatenate([r.accel[:500], r.accel[700:]]), alternating_spin(4)),
-     'stamps: gap'),
+    (lambda r: (20.0 * r.stamps, r.gyro, r.accel, alternating_spin(4)),
+     r'stamps: all 2000 steps are gaps .* 0\.00 s'),
 ])
 def test_unusable_input_is_refused_naming_the_argument(modules, short_recording, change,
                                                        message):
     stamps, gyro, accel, spin = change(short_recording)
     with pytest.raises(CalibrationInputError, match=message):
         solve_calibration(stamps, gyro, accel, modules, spin)
+
+
+def test_a_recording_that_is_mostly_gaps_is_refused_naming_the_kept_duration(
+        modules, short_recording):
+    r = short_recording
+    # 0.6 s of sets, then 0.5 s lost, over 20 s: 18 whole chunks and a 0.21 s tail (dropped).
+    # Each whole chunk keeps 0.1 s after trimming 0.25 s (one 4 Hz period) at both ends.
+    keep = np.arange(r.stamps.size) % 110 < 60
+    assert keep.sum() > 1000
+    with pytest.raises(CalibrationInputError,
+                       match=r'stamps: 1\.80 s \(180 samples .* 18 of 19 segments split at 18 '
+                             r'gaps .* options\.min_samples = 200'):
+        solve_calibration(r.stamps[keep], r.gyro[keep], r.accel[keep], modules,
+                          alternating_spin(4))
+    accepted = solve_calibration(r.stamps[keep], r.gyro[keep], r.accel[keep], modules,
+                                 alternating_spin(4), CalibrationOptions(min_samples=180))
+    assert accepted.segments == 18
+    assert accepted.kept_duration_s == pytest.approx(1.8)
 
 
 def test_options_are_validated():
@@ -264,8 +326,11 @@ def test_ninety_seconds_of_nine_imus_solve_well_under_a_second(modules):
     platform = synthetic.random_platform(np.random.default_rng(51), num_propelling=8)
     recording = synthetic.simulate_recording(platform, np.random.default_rng(52),
                                              errors=MPU9250_WITH_ERRORS)
-    start = time.perf_counter()
-    solve(recording, modules)
-    elapsed = time.perf_counter() - start
-    print(f'solve_calibration, 90 s x 100 Hz x 9 IMUs: {1e3 * elapsed:.0f} ms')
-    assert elapsed < 0.5
+    gapped, _ = without_three_gaps(recording, np.random.default_rng(53))
+    for label, data in (('contiguous', (recording.stamps, recording.gyro, recording.accel)),
+                        ('3 gaps', gapped)):
+        start = time.perf_counter()
+        solve_calibration(*data, modules, alternating_spin(8))
+        elapsed = time.perf_counter() - start
+        print(f'solve_calibration, 90 s x 100 Hz x 9 IMUs, {label}: {1e3 * elapsed:.0f} ms')
+        assert elapsed < 0.5

@@ -9,9 +9,12 @@ mass, the inertia tensor and the 4 x N configuration matrix A.
 Units: s, rad/s, m/s^2 (specific force, about +9.81 on the up axis at rest), m, kg, kg m^2.
 Input arrays are indexed (sample k, module i, axis), each module in its own frame.
 
-Extension over the paper (``CalibrationOptions.estimate_biases``, on by default): constant
+Extensions over the paper: (1) ``CalibrationOptions.estimate_biases``, on by default: constant
 gyro and accelerometer biases enter the two least-squares problems as extra unknowns; with it off
-the paper's plain equations are solved.
+the paper's plain equations are solved. (2) Gaps: aggregated IMU sets get lost in bursts (DDS on
+a busy host, a Raspberry Pi reading 9 IMUs), so the recording is split at gaps longer than
+``CalibrationOptions.max_gap_s`` and each contiguous segment is resampled, filtered and
+differentiated on its own; the regression rows of all segments are stacked.
 """
 
 from dataclasses import dataclass
@@ -56,8 +59,11 @@ class CalibrationOptions:
     min_excitation_rad_s: the RMS body rate each body axis must reach, rad/s.
     estimate_biases: solve for constant gyro/accel bias differences (our extension); False
         solves the paper's plain equations.
-    min_samples: fewest samples accepted (the paper used more than 200 per IMU).
-    max_gap_s: longest accepted gap between consecutive stamps, s (gaps are interpolated over).
+    min_samples: fewest samples accepted (the paper used more than 200 per IMU), both as
+        recorded and as kept for the least squares (on the uniform grid, after splitting at
+        gaps and trimming the filter transients).
+    max_gap_s: longest gap between consecutive stamps that is interpolated over, s; a longer
+        gap splits the recording into segments that are processed separately.
     """
     gyro_lowpass_hz: float = 4.0
     accel_lowpass_hz: Optional[float] = None
@@ -100,6 +106,9 @@ class CalibrationResult:
         not estimated.
     accel_residual_rms m/s^2, gyro_residual_rms rad/s: RMS residuals of eqn.imualgorithm and
         eqn.modulerationmatrix.
+    segments: number of contiguous segments (between gaps > max_gap_s) that gave samples;
+    kept_duration_s s: samples used by the least squares times the grid spacing, over all
+        segments. Both None for a result not solved from a recording (e.g. built by hand).
     """
     positions: np.ndarray
     rotations: np.ndarray
@@ -114,6 +123,8 @@ class CalibrationResult:
     gyro_biases: np.ndarray
     accel_residual_rms: float
     gyro_residual_rms: float
+    segments: Optional[int] = None
+    kept_duration_s: Optional[float] = None
 
     def __post_init__(self):
         # Own read-only copies, so neither the caller's arrays nor the result can change later.
@@ -210,11 +221,14 @@ def _checked_recording(stamps, gyro, accel, options: CalibrationOptions):
         k = int(np.argmax(steps <= 0.0))
         raise CalibrationInputError(f'stamps: not strictly increasing at index {k + 1} '
                                     f'({stamps[k]!r} then {stamps[k + 1]!r})')
-    if steps.max() > options.max_gap_s:
-        k = int(np.argmax(steps))
-        raise CalibrationInputError(f'stamps: gap of {steps[k]:.3f} s after t = {stamps[k]:.3f}'
-                                    f' s exceeds options.max_gap_s = {options.max_gap_s} s')
     return stamps, gyro, accel
+
+
+def _contiguous_segments(stamps: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """(S, 2) [start, stop) indices of the runs of stamps with no step longer than max_gap_s."""
+    breaks = np.flatnonzero(np.diff(stamps) > max_gap_s) + 1
+    return np.column_stack([np.concatenate([[0], breaks]),
+                            np.concatenate([breaks, [stamps.size]])])
 
 
 def _signed_drag_ratios(modules: ModuleSpec, spin, num_rotors: int) -> np.ndarray:
@@ -231,10 +245,15 @@ def _signed_drag_ratios(modules: ModuleSpec, spin, num_rotors: int) -> np.ndarra
     return signs * modules.propelling.drag_torque_ratio
 
 
+def _uniform_count(stamps: np.ndarray, rate_hz: float) -> int:
+    """Number of points t0 + n / rate_hz within [stamps[0], stamps[-1]]."""
+    return int(np.floor((stamps[-1] - stamps[0]) * rate_hz + 1e-6)) + 1
+
+
 def _resample_uniform(stamps: np.ndarray, samples: np.ndarray, rate_hz: float):
-    """Linear interpolation of (K, ...) samples onto t0 + n / rate_hz; the Butterworth filter
-    and the differentiator assume uniform sampling, and an aggregator may skip ticks."""
-    count = int(np.floor((stamps[-1] - stamps[0]) * rate_hz + 1e-6)) + 1
+    """Linear interpolation of (K, ...) samples, K >= 2, onto t0 + n / rate_hz; the Butterworth
+    filter and the differentiator assume uniform sampling, and an aggregator may skip ticks."""
+    count = _uniform_count(stamps, rate_hz)
     grid = stamps[0] + np.arange(count) / rate_hz
     left = np.clip(np.searchsorted(stamps, grid, side='right') - 1, 0, stamps.size - 2)
     weight = ((grid - stamps[left]) / (stamps[left + 1] - stamps[left])).reshape(
@@ -250,6 +269,38 @@ def _noise_correlation_factor(sos: np.ndarray, length: int) -> float:
     impulse[length // 2] = 1.0
     response = sosfiltfilt(sos, impulse)
     return float(response.sum() ** 2 / (response ** 2).sum())
+
+
+def _filter_padding(sos: np.ndarray) -> int:
+    """Upper bound of sosfiltfilt's default padding, samples: 3 (2 S + 1) for S second-order
+    sections; a segment must be longer than this to be filtered."""
+    return 3 * (2 * len(sos) + 1)
+
+
+def _position_rows(gyro: np.ndarray, accel: np.ndarray, rotations: np.ndarray,
+                   accel_sos: np.ndarray, rate_hz: float, edge: int):
+    """Rows of eqn.imualgorithm from one contiguous uniform segment, filter edges trimmed.
+
+    gyro (K, M, 3) rad/s and accel (K, M, 3) m/s^2 unfiltered, module frames; rotations
+    (M, 3, 3) module -> body. Returns the regressor W (K - 2 edge, 3, 3) 1/s^2 and the body
+    specific forces R_i a_i (K - 2 edge, M, 3) m/s^2, both through the accelerometer filter.
+
+    eqn.averagedangularvelocity: w_bar = mean_i R_i w_i, here of the unfiltered rates.
+    Deviation: W is built from the unfiltered w_bar and then low-passed with the accelerometers'
+    filter. W is quadratic in w, and LPF(w)xLPF(w)x != LPF(wxwx), so filtering w first biases r_i
+    (0.1-0.5 mm on 0.2 m arms for 0.05-3 Hz hand motion); filtering W and R_i a_i with one linear
+    zero-phase filter keeps the equation exact for noise-free data (< 0.01 mm). w_bar_dot:
+    fourth-order central differences of w_bar; differentiation commutes with the filter, so this
+    is the derivative of the filtered rate (second-order differences alone cost up to 0.8 mm at
+    3 Hz).
+    """
+    body_rate = np.einsum('mij,kmj->ki', rotations, gyro) / gyro.shape[1]
+    body_angular_accel = central_derivative(body_rate, 1.0 / rate_hz)
+    rate_skew = skew(body_rate)
+    regressor = rate_skew @ rate_skew + skew(body_angular_accel)
+    regressor = sosfiltfilt(accel_sos, regressor.reshape(-1, 9), axis=0).reshape(-1, 3, 3)
+    body_accel = np.einsum('mij,kmj->kmi', rotations, sosfiltfilt(accel_sos, accel, axis=0))
+    return regressor[edge:-edge], body_accel[edge:-edge]
 
 
 def _estimate_rotations(gyro: np.ndarray, estimate_biases: bool):
@@ -358,15 +409,37 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
     force, module i in its own frame, M = N + 1 >= 5 (module 0 = control module); modules: the
     hardware the user knows; spin: 'cw'/'ccw' for modules 1..N (None = ``modules.spin``).
 
-    Raises CalibrationInputError for unusable input and InsufficientExcitationError (naming the
-    axes) when the RMS body rate of an axis is below options.min_excitation_rad_s.
+    Gaps: a step between stamps longer than options.max_gap_s splits the recording into
+    contiguous segments. Each is resampled onto its own uniform grid (shorter gaps are
+    interpolated over), low-passed with the zero-phase filter and differentiated on its own,
+    and loses one cutoff period at either end to the filter transients; segments that keep no
+    sample are discarded. The rows of all kept samples are stacked for the least squares of the
+    rotations, positions and biases and for the excitation check (the biases are taken as
+    constant over the whole recording). ``result.segments`` and ``result.kept_duration_s``
+    report what was used.
+
+    Raises CalibrationInputError for unusable input, including fewer than options.min_samples
+    kept samples (the message gives the kept duration and the numbers of segments and gaps), and
+    InsufficientExcitationError (naming the axes) when the RMS body rate of an axis is below
+    options.min_excitation_rad_s.
     """
     options = CalibrationOptions() if options is None else options
     stamps, gyro, accel = _checked_recording(stamps, gyro, accel, options)
     num_imus = gyro.shape[1]
     drag_torque_ratios = _signed_drag_ratios(modules, spin, num_imus - 1)
-    rate_hz = (options.sample_rate_hz if options.sample_rate_hz is not None
-               else 1.0 / float(np.median(np.diff(stamps))))
+    bounds = _contiguous_segments(stamps, options.max_gap_s)
+    num_gaps = len(bounds) - 1
+    steps = np.diff(stamps)
+    contiguous_steps = steps[steps <= options.max_gap_s]
+    if options.sample_rate_hz is not None:
+        rate_hz = options.sample_rate_hz
+    elif contiguous_steps.size:
+        # Gaps would bias the median of a recording that is mostly gaps.
+        rate_hz = 1.0 / float(np.median(contiguous_steps))
+    else:
+        raise CalibrationInputError(f'stamps: all {steps.size} steps are gaps longer than '
+                                    f'options.max_gap_s = {options.max_gap_s} s; 0.00 s of '
+                                    f'contiguous data kept')
     accel_cutoff = (options.gyro_lowpass_hz if options.accel_lowpass_hz is None
                     else options.accel_lowpass_hz)
     for name, cutoff in (('gyro_lowpass_hz', options.gyro_lowpass_hz),
@@ -374,22 +447,34 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
         if cutoff >= 0.5 * rate_hz:
             raise CalibrationInputError(f'options.{name}: {cutoff} Hz is not below the Nyquist '
                                         f'frequency {0.5 * rate_hz:.3g} Hz of the samples')
-    gyro = _resample_uniform(stamps, gyro, rate_hz)
-    accel = _resample_uniform(stamps, accel, rate_hz)
     gyro_sos = butter(options.filter_order, options.gyro_lowpass_hz, fs=rate_hz, output='sos')
     accel_sos = butter(options.filter_order, accel_cutoff, fs=rate_hz, output='sos')
-    # Drop one cutoff period at either end, where the zero-phase filter sees its padding.
-    edge = int(np.ceil(rate_hz / min(options.gyro_lowpass_hz, accel_cutoff)))
-    if gyro.shape[0] < 4 * edge:
-        raise CalibrationInputError(f'stamps: {stamps[-1] - stamps[0]:.2f} s of data is too '
-                                    f'short for a {min(options.gyro_lowpass_hz, accel_cutoff)} '
-                                    f'Hz low-pass')
-    trim = slice(edge, gyro.shape[0] - edge)
+    # Drop one cutoff period at either end of each segment, where the zero-phase filter sees
+    # its padding (less a round-off margin, so a median step of 0.01 s +- 1 ulp trims 25
+    # samples at 4 Hz, not 26).
+    edge = int(np.ceil(rate_hz / min(options.gyro_lowpass_hz, accel_cutoff) - 1e-6))
+    shortest = max(2 * edge + 1, _filter_padding(gyro_sos) + 1, _filter_padding(accel_sos) + 1)
+    segments = []
+    for first, stop in bounds:
+        if _uniform_count(stamps[first:stop], rate_hz) >= shortest:
+            segments.append((_resample_uniform(stamps[first:stop], gyro[first:stop], rate_hz),
+                             _resample_uniform(stamps[first:stop], accel[first:stop], rate_hz)))
+    kept_count = sum(segment_gyro.shape[0] - 2 * edge for segment_gyro, _ in segments)
+    kept_duration_s = kept_count / rate_hz
+    if kept_count < options.min_samples:
+        raise CalibrationInputError(
+            f'stamps: {kept_duration_s:.2f} s ({kept_count} samples at {rate_hz:.4g} Hz) kept in '
+            f'{len(segments)} of {len(bounds)} segments split at {num_gaps} gaps longer than '
+            f'options.max_gap_s = {options.max_gap_s} s, after trimming {edge / rate_hz:.3g} s '
+            f'of filter transient at both ends of each; fewer than options.min_samples = '
+            f'{options.min_samples}')
 
-    gyro_filtered = sosfiltfilt(gyro_sos, gyro, axis=0)
+    # eqn.modulerationmatrix on the low-passed gyros (the paper's 4 Hz).
+    gyro_filtered = np.concatenate([sosfiltfilt(gyro_sos, segment_gyro, axis=0)[edge:-edge]
+                                    for segment_gyro, _ in segments])
     # Module 0's frame is the body frame, so its gyro measures the body rate before any R_i is
     # known; refusing here keeps a motionless recording away from singular least squares.
-    excitation = np.sqrt((gyro_filtered[trim, 0] ** 2).mean(axis=0))
+    excitation = np.sqrt((gyro_filtered[:, 0] ** 2).mean(axis=0))
     weak = tuple(axis for axis, value in zip(AXES, excitation)
                  if value < options.min_excitation_rad_s)
     if weak:
@@ -398,27 +483,15 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
             f'insufficient rotation about the {"/".join(weak)} axis ({detail} RMS body rate, '
             f'need {options.min_excitation_rad_s} rad/s); turn the platform about every axis',
             weak, excitation)
-
-    # eqn.modulerationmatrix on the low-passed gyros (the paper's 4 Hz).
     rotations, gyro_offsets, gyro_residual_rms = _estimate_rotations(
-        gyro_filtered[trim], options.estimate_biases)
+        gyro_filtered, options.estimate_biases)
 
-    # eqn.averagedangularvelocity: w_bar = mean_i R_i w_i, here of the unfiltered rates.
-    # Regressor of eqn.imualgorithm. Deviation: W is built from the unfiltered w_bar and then
-    # low-passed with the accelerometers' filter. W is quadratic in w, and LPF(w)xLPF(w)x !=
-    # LPF(wxwx), so filtering w first biases r_i (0.1-0.5 mm on 0.2 m arms for 0.05-3 Hz hand
-    # motion); filtering W and R_i a_i with one linear zero-phase filter keeps the equation
-    # exact for noise-free data (< 0.01 mm). w_bar_dot: fourth-order central differences of
-    # w_bar; differentiation commutes with the filter, so this is the derivative of the
-    # filtered rate (second-order differences alone cost up to 0.8 mm at 3 Hz).
-    body_rate = np.einsum('mij,kmj->ki', rotations, gyro) / num_imus
-    body_angular_accel = central_derivative(body_rate, 1.0 / rate_hz)
-    rate_skew = skew(body_rate)
-    regressor = rate_skew @ rate_skew + skew(body_angular_accel)
-    regressor = sosfiltfilt(accel_sos, regressor.reshape(-1, 9), axis=0).reshape(-1, 3, 3)
-    body_accel = np.einsum('mij,kmj->kmi', rotations, sosfiltfilt(accel_sos, accel, axis=0))
+    # eqn.imualgorithm, one regression over the rows of all segments.
+    rows = [_position_rows(segment_gyro, segment_accel, rotations, accel_sos, rate_hz, edge)
+            for segment_gyro, segment_accel in segments]
     positions, accel_offsets, covariance, accel_residual_rms = _estimate_positions(
-        regressor[trim], body_accel[trim], options.estimate_biases,
+        np.concatenate([regressor for regressor, _ in rows]),
+        np.concatenate([body_accel for _, body_accel in rows]), options.estimate_biases,
         _noise_correlation_factor(accel_sos, 20 * edge + 1))
     # The r_i sum to zero by construction (the targets do); re-centre against round-off.
     positions = positions - positions.mean(axis=0)
@@ -443,4 +516,5 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
         excitation_rad_s=excitation,
         position_sigma=np.sqrt(np.trace(covariance, axis1=1, axis2=2)),
         accel_biases=accel_offsets, gyro_biases=gyro_biases,
-        accel_residual_rms=accel_residual_rms, gyro_residual_rms=gyro_residual_rms)
+        accel_residual_rms=accel_residual_rms, gyro_residual_rms=gyro_residual_rms,
+        segments=len(segments), kept_duration_s=kept_duration_s)
