@@ -10,6 +10,8 @@ sim:
     pause_times: [-1.0]         # sim seconds to pause at until /ufo/sim/resume; negative: none
     resend_timeout: 0.25        # s of wall time before a tick is sent again
     ground_truth_divider: 3     # /ufo/sim/ground_truth at 50 Hz
+    clock_divider: 3            # /clock at 50 Hz (and at every pause)
+    module_imus_in_flight: false  # module IMUs stream during calibration only
     motor_time_constant: 0.03   # s
     mocap.latency_min: 0.1      # s, the paper's 100-300 ms
     mocap.latency_max: 0.3

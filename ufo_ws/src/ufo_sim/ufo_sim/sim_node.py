@@ -90,6 +90,9 @@ class SimNode(Node):
         self.declare_parameter('module_imus_in_flight', False, ParameterDescriptor(
             description='keep streaming /ufo/module_<i>/imu after calibration (nothing in the '
                         'flight path reads them; off saves the lockstep a third of its messages)'))
+        self.declare_parameter('clock_divider', 3, ParameterDescriptor(
+            description='publish /clock every n-th tick (and at every pause): every node '
+                        'receives it, and the nodes act on message stamps, not on the clock'))
         self.declare_parameter('ground_truth_divider', 3, ParameterDescriptor(
             description='publish /ufo/sim/ground_truth every n-th tick'))
         self.declare_parameter('mocap.latency_min', defaults.mocap_latency_s[0], _range(
@@ -129,6 +132,7 @@ class SimNode(Node):
         self._rtf = self.get_parameter('real_time_factor').value
         self._resend_timeout = self.get_parameter('resend_timeout').value
         self._gt_divider = max(1, self.get_parameter('ground_truth_divider').value)
+        self._clock_divider = max(1, self.get_parameter('clock_divider').value)
         self._duration = self.get_parameter('duration').value
         self._module_imus_in_flight = self.get_parameter('module_imus_in_flight').value
         self._pauses = sorted(t for t in self.get_parameter('pause_times').value if t >= 0)
@@ -164,7 +168,8 @@ class SimNode(Node):
     # --- publishing ---------------------------------------------------------------------------
     def publish(self, out) -> None:
         stamp = to_time(out.time_s)
-        self._clock_pub.publish(Clock(clock=stamp))
+        if self._ticks % self._clock_divider == 0 or self._pause_due(out.time_s):
+            self._clock_pub.publish(Clock(clock=stamp))
         module_imu = out.module_imu if (out.phase == 'calibration'
                                         or self._module_imus_in_flight) else ()
         for sample in module_imu:
@@ -240,8 +245,11 @@ class SimNode(Node):
             return self._zero
         return np.asarray(self._command.thrust, dtype=float)
 
+    def _pause_due(self, t: float) -> bool:
+        return bool(self._pauses) and t >= self._pauses[0] - 1e-9
+
     def _pause_if_due(self, executor, t: float) -> None:
-        if not self._pauses or t < self._pauses[0] - 1e-9:
+        if not self._pause_due(t):
             return
         self._pauses.pop(0)
         self._resumed = False
