@@ -25,6 +25,7 @@ setup(
         'console_scripts': [
             'sim = ufo_sim.sim_node:main',
             'demo = ufo_sim.demo:main',
+            'recorder = ufo_sim.recorder_node:main',
         ],
     },
 )

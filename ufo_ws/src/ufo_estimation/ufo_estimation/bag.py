@@ -5,10 +5,10 @@ are written as the CDR bytes rclpy received (raw subscriptions), so nothing is r
 """
 
 from pathlib import Path
-from typing import Dict, Mapping
+from typing import Dict, Mapping, Sequence
 
 from ament_index_python.packages import get_package_share_directory
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 
@@ -50,3 +50,31 @@ class BagRecorder:
     def close(self) -> None:
         """Finishes the bag (writes metadata.yaml); a bag without it reads as truncated."""
         self._writer.close()
+
+
+class BagReadError(ValueError):
+    """A bag directory that cannot be read: the message says why (missing, truncated, ...)."""
+
+
+def read_messages(path: Path, topics: Sequence[str]) -> Dict[str, list]:
+    """All messages of ``topics`` in a rosbag2 directory (MCAP or sqlite3), deserialised.
+
+    Returns topic -> list of (timestamp_ns, message) in recording order; a topic absent from the
+    bag maps to an empty list. A bag without its metadata (the recorder did not finish) or with a
+    damaged storage file raises BagReadError saying so.
+    """
+    path = Path(path)
+    if not (path / 'metadata.yaml').is_file():
+        raise BagReadError(f'{path}: no metadata.yaml: not a rosbag2 directory, or the recording '
+                           f'was cut off before it was closed (truncated)')
+    typestore = ufo_typestore()
+    result: Dict[str, list] = {topic: [] for topic in topics}
+    try:
+        with Reader(path) as reader:
+            connections = [c for c in reader.connections if c.topic in result]
+            for connection, timestamp, raw in reader.messages(connections=connections):
+                result[connection.topic].append(
+                    (timestamp, typestore.deserialize_cdr(raw, connection.msgtype)))
+    except (ReaderError, OSError, ValueError, KeyError) as err:
+        raise BagReadError(f'{path}: unreadable or truncated bag: {err}') from None
+    return result

@@ -33,11 +33,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 from ufo_msgs.msg import ConfigurationMatrix
 
-from ufo_estimation.bag import BagRecorder
+from ufo_estimation.bag import BagReadError, read_messages
 from ufo_estimation.core.modules import ModuleSpecError, load_modules
 from ufo_sim.core.metrics import (calibration_errors, crash_verdict, hover_errors_cm, max_error_cm,
                                   tilt_angles)
@@ -67,14 +66,8 @@ class DemoError(Exception):
     """A failure the user should read as one line (no traceback)."""
 
 
-def _message_class(type_name: str):
-    package, _, name = type_name.split('/')
-    module = __import__(f'{package}.msg', fromlist=[name])
-    return getattr(module, name)
-
-
-def _stamp_ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
+def _stamp_s(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
 
 
 def resolve_platform(spec: str) -> Path:
@@ -126,20 +119,13 @@ class NodeProcesses:
 
 
 class DemoNode(Node):
-    """Records the flight, tracks sim time, calls the graph's services."""
+    """Tracks sim time, keeps the latched A-hat, calls the graph's services."""
 
-    def __init__(self, bag: BagRecorder):
+    def __init__(self):
         super().__init__('demo', parameter_overrides=[Parameter('use_sim_time', value=True)])
-        self._bag = bag
-        self._lock = threading.Lock()
-        self.truth = []        # (t, x, y, z, qx, qy, qz, qw)
-        self.setpoints = []    # (t, x, y, z)
-        self.states = []       # (t, v_s, mode)
         self.config_matrix = None
-        for topic, type_name in RECORDED_TOPICS.items():
-            qos = LATCHED if topic == '/ufo/config_matrix' else 50
-            self.create_subscription(_message_class(type_name), topic,
-                                     self._recorder(topic, type_name), qos, raw=True)
+        self.create_subscription(ConfigurationMatrix, '/ufo/config_matrix',
+                                 self._on_config_matrix, LATCHED)
         self.clients_ = {name: self.create_client(Trigger, name) for name in (
             '/ufo/calibration/start', '/ufo/calibration/finish', '/ufo/arm', '/ufo/takeoff',
             '/ufo/land', '/ufo/disarm', '/ufo/sim/resume')}
@@ -148,27 +134,8 @@ class DemoNode(Node):
     def sim_time(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _recorder(self, topic: str, type_name: str):
-        msg_class = _message_class(type_name)
-
-        def record(raw: bytes) -> None:
-            with self._lock:
-                self._bag.write(topic, self.get_clock().now().nanoseconds, raw)
-            if topic == '/ufo/sim/ground_truth':
-                msg = deserialize_message(raw, msg_class)
-                p, q = msg.pose.pose.position, msg.pose.pose.orientation
-                self.truth.append((_stamp_ns(msg.header.stamp) * 1e-9, p.x, p.y, p.z,
-                                   q.x, q.y, q.z, q.w))
-            elif topic == '/ufo/setpoint':
-                msg = deserialize_message(raw, msg_class)
-                p = msg.position
-                self.setpoints.append((_stamp_ns(msg.header.stamp) * 1e-9, p.x, p.y, p.z))
-            elif topic == '/ufo/controller/state':
-                msg = deserialize_message(raw, msg_class)
-                self.states.append((_stamp_ns(msg.header.stamp) * 1e-9, msg.v_s, msg.mode))
-            elif topic == '/ufo/config_matrix':
-                self.config_matrix = deserialize_message(raw, ConfigurationMatrix)
-        return record
+    def _on_config_matrix(self, msg: ConfigurationMatrix) -> None:
+        self.config_matrix = msg
 
     def call(self, name: str, timeout_s: float = 30.0) -> str:
         """Call a Trigger service; DemoError with its message when it fails."""
@@ -204,6 +171,16 @@ def _parse_args(argv):
         parser.error(f'--flight-seconds must exceed {LANDING_RESERVE_SECONDS + 5.0:.0f} '
                      f'(take-off plus the landing reserve)')
     return args
+
+
+def _wait_for_subscriber(node: DemoNode, procs: NodeProcesses, topic: str,
+                         timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while node.count_subscribers(topic) == 0:
+        procs.check_alive()
+        if time.monotonic() > deadline:
+            raise DemoError(f'nothing subscribed to {topic} after {timeout_s:.0f} s')
+        time.sleep(0.05)
 
 
 def _wait_for_sim_time(node: DemoNode, procs: NodeProcesses, target: float, total: float,
@@ -254,10 +231,9 @@ def run(args) -> int:
     print(f'[demo] platform {platform.name} ({n} propelling modules, {model.mass:.3f} kg), '
           f'seed {args.seed}, ROS_DOMAIN_ID {os.environ.get("ROS_DOMAIN_ID", "0")}, '
           f'output {out}', flush=True)
-    bag = BagRecorder(out / 'flight.mcap', RECORDED_TOPICS)
     procs = NodeProcesses(out / 'logs')
     rclpy.init()
-    node = DemoNode(bag)
+    node = DemoNode()
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -265,6 +241,11 @@ def run(args) -> int:
     summary = {'platform': platform.name, 'seed': args.seed, 'crashed': False,
                'num_rotors': n, 'mass_kg': round(model.mass, 4)}
     try:
+        topics = '[' + ','.join(f"'{t} {m}'" for t, m in RECORDED_TOPICS.items()) + ']'
+        procs.start('ufo_sim', 'recorder', [
+            *sim_time, '-p', f'output:={(out / "flight.mcap").resolve()}', '-p',
+            f'topics:={topics}'])
+        _wait_for_subscriber(node, procs, '/ufo/sim/ground_truth')
         procs.start('ufo_estimation', 'imu_aggregator', [
             '--params-file', str(share['ufo_estimation'] / 'config' / 'imu_aggregator.yaml'),
             *sim_time, '-p', f'num_propelling_modules:={n}', '-p', 'reliability:=reliable'])
@@ -328,22 +309,42 @@ def run(args) -> int:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-        bag.close()
         if 'calibration' in summary or 'error' in summary:
-            _finish_summary(summary, node, t_takeoff, t_land, out)
+            _finish_summary(summary, out / 'flight.mcap', t_takeoff, t_land, out)
     return 0 if not summary['crashed'] else 1
 
 
-def _finish_summary(summary: dict, node: DemoNode, t_takeoff: float, t_land: float,
+def _flight_tracks(bag: Path):
+    """Ground truth (K, 8: t x y z qx qy qz qw), setpoints (L, 4: t x y z) and V_s (J, 2: t v_s)
+    from the flight bag, times in sim seconds from the message stamps."""
+    messages = read_messages(bag, ['/ufo/sim/ground_truth', '/ufo/setpoint',
+                                   '/ufo/controller/state'])
+    truth = np.array([(_stamp_s(m.header.stamp), m.pose.pose.position.x, m.pose.pose.position.y,
+                       m.pose.pose.position.z, m.pose.pose.orientation.x,
+                       m.pose.pose.orientation.y, m.pose.pose.orientation.z,
+                       m.pose.pose.orientation.w)
+                      for _, m in messages['/ufo/sim/ground_truth']]).reshape(-1, 8)
+    setpoints = np.array([(_stamp_s(m.header.stamp), m.position.x, m.position.y, m.position.z)
+                          for _, m in messages['/ufo/setpoint']]).reshape(-1, 4)
+    lyapunov = np.array([(_stamp_s(m.header.stamp), m.v_s)
+                         for _, m in messages['/ufo/controller/state']]).reshape(-1, 2)
+    return truth, setpoints, lyapunov
+
+
+def _finish_summary(summary: dict, bag: Path, t_takeoff: float, t_land: float,
                     out: Path) -> None:
-    truth = np.array(node.truth).reshape(-1, 8)
-    setpoints = np.array(node.setpoints).reshape(-1, 4)
+    try:
+        truth, setpoints, lyapunov = _flight_tracks(bag)
+    except BagReadError as err:
+        summary['error'] = f'flight bag: {err}'
+        truth, setpoints, lyapunov = np.zeros((0, 8)), np.zeros((0, 4)), np.zeros((0, 2))
     t = truth[:, 0] - t_takeoff
-    tilt = tilt_angles(truth[:, 4:8]) if truth.size else np.zeros(0)
     flight = t >= 0.0
     if np.any(flight):
+        tilt = tilt_angles(truth[:, 4:8])
         verdict = crash_verdict(t[flight], truth[flight, 1:4], tilt[flight],
-                                airborne_from_s=AIRBORNE_AFTER_TAKEOFF_S, airborne_until_s=t_land - t_takeoff)
+                                airborne_from_s=AIRBORNE_AFTER_TAKEOFF_S,
+                                airborne_until_s=t_land - t_takeoff)
         summary['crashed'] = verdict.crashed
         summary['crash_reason'] = verdict.reason
         summary['hover_error_cm'] = hover_errors_cm(
@@ -353,8 +354,7 @@ def _finish_summary(summary: dict, node: DemoNode, t_takeoff: float, t_land: flo
             t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
             start_s=AIRBORNE_AFTER_TAKEOFF_S, end_s=t_land - t_takeoff)
         plot_flight(out, t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
-                    np.array([s[0] for s in node.states]) - t_takeoff,
-                    np.array([s[1] for s in node.states]))
+                    lyapunov[:, 0] - t_takeoff, lyapunov[:, 1])
     (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
     print_result_table(summary, out)
 

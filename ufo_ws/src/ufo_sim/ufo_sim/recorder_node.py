@@ -1,0 +1,108 @@
+"""recorder: writes topics to an MCAP rosbag2 directory (what `ros2 bag record` does on a full
+ROS install; rosbag2's CLI is not installable from the wheels).
+
+    ./scripts/run ufo_sim recorder --ros-args -p output:=flight.mcap \
+        -p topics:="['/ufo/mocap/pose geometry_msgs/msg/PoseStamped']"
+
+Each entry of ``topics`` is "NAME TYPE". Messages are stored as the CDR bytes received, stamped
+with the node's clock (sim time with use_sim_time). The bag is closed (metadata.yaml written) on
+SIGINT; a bag without metadata.yaml reads as truncated.
+"""
+
+import sys
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from ufo_estimation.bag import BagRecorder
+
+LATCHED_TOPICS = ('/ufo/config_matrix',)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STREAM = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class RecorderError(ValueError):
+    """A parameter of the recorder is wrong; the message names it."""
+
+
+def parse_topics(entries) -> dict:
+    """["NAME TYPE", ...] -> {NAME: TYPE}; RecorderError naming a malformed entry."""
+    topics = {}
+    for entry in entries:
+        parts = entry.split()
+        if len(parts) != 2 or not parts[0].startswith('/') or parts[1].count('/') != 2:
+            raise RecorderError(f"topics: entry {entry!r} is not 'NAME TYPE' "
+                                f"(e.g. '/ufo/imu sensor_msgs/msg/Imu')")
+        topics[parts[0]] = parts[1]
+    if not topics:
+        raise RecorderError('topics: no topic to record')
+    return topics
+
+
+def message_class(type_name: str):
+    package, _, name = type_name.split('/')
+    try:
+        return getattr(__import__(f'{package}.msg', fromlist=[name]), name)
+    except (ImportError, AttributeError):
+        raise RecorderError(f'topics: unknown message type {type_name}') from None
+
+
+class RecorderNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('recorder', **kwargs)
+        self.declare_parameter('output', '', ParameterDescriptor(
+            description='bag directory to create (must not exist)'))
+        self.declare_parameter('topics', [''], ParameterDescriptor(
+            description="topics to record, each 'NAME TYPE'"))
+        output = self.get_parameter('output').value
+        if not output:
+            raise RecorderError('output: no bag directory given')
+        topics = parse_topics(e for e in self.get_parameter('topics').value if e)
+        classes = {topic: message_class(type_name) for topic, type_name in topics.items()}
+        try:
+            self.bag = BagRecorder(Path(output), topics)
+        except FileExistsError as err:
+            raise RecorderError(f'output: {err}') from None
+        for topic, msg_class in classes.items():
+            self.create_subscription(msg_class, topic, self._writer(topic),
+                                     LATCHED if topic in LATCHED_TOPICS else STREAM, raw=True)
+        self.get_logger().info(f'recording {len(topics)} topics to {output}')
+
+    def _writer(self, topic: str):
+        def write(raw: bytes) -> None:
+            self.bag.write(topic, self.get_clock().now().nanoseconds, raw)
+        return write
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = RecorderNode()
+    except RecorderError as err:
+        print(f'recorder: {err}', file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        raise SystemExit(2) from None
+    executor = EventsExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.bag.close()
+        counts = ', '.join(f'{t} {c}' for t, c in node.bag.counts.items())
+        print(f'recorder: closed {node.bag.path}: {counts}', flush=True)
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
