@@ -168,6 +168,8 @@ class SimNode(Node):
     # --- publishing ---------------------------------------------------------------------------
     def publish(self, out) -> None:
         stamp = to_time(out.time_s)
+        # /ufo/imu first: the controller's answer is what the lockstep waits for.
+        self._publish_attitude(out.attitude, stamp)
         if self._ticks % self._clock_divider == 0 or self._pause_due(out.time_s):
             self._clock_pub.publish(Clock(clock=stamp))
         module_imu = out.module_imu if (out.phase == 'calibration'
@@ -200,7 +202,6 @@ class SimNode(Node):
             _fill_vector(odom.twist.twist.linear, rotation_t @ truth.velocity)
             _fill_vector(odom.twist.twist.angular, truth.angular_velocity)
             self._truth_pub.publish(odom)
-        self._publish_attitude(out.attitude, stamp)
 
     def _publish_attitude(self, attitude, stamp) -> None:
         msg = Imu()
