@@ -15,7 +15,7 @@ Control law, per step (150 Hz):
        s = [z', w_x, w_y, w_z] + h,
        h = [-z_d' + k_z (z - z_d), (P_r . j_hat) / g, -(P_r . i_hat) / g, k_psi wrap(psi - psi_d)],
    psi the ZYX yaw of R. s_1 = e . k_hat ~ e_z (m/s), s_2..s_4 are rad/s.
-3. h_dot, the exact time derivative of h given R' = R omega_x, the setpoint up to snap and the two
+3. h_dot, the exact time derivative of h given R' = R omega_x (eqn.rotationmatrix), the setpoint up to snap and the two
    projections above (so it needs no omega'); then (eqn.controlinput)
        u = A_hat^T (A_hat A_hat^T)^-1 (g_v - h_dot - K s),  K = diag(k_z, k_phi, k_theta, k_psi),
    g_v = [g, 0, 0, 0], clipped element-wise into [min_thrust, max_thrust].
@@ -288,6 +288,8 @@ class AdaptiveGeometricController:
 
     def adapt(self, dt: float) -> np.ndarray:
         """Integrate eqn.adaptivelaw over ``dt`` s with the mean s u^T since the last call.
+
+        The law cancels the -s^T A_tilde u term of eqn.lyapunov_derivative.
 
         Returns the new A_hat (4, N). Without control steps since the last call there is nothing
         measured and A_hat is unchanged. If the update would make A_hat A_hat^T ill-conditioned,

@@ -334,6 +334,9 @@ def _estimate_positions(regressor: np.ndarray, body_accel: np.ndarray, estimate_
                         correlation: float):
     """eqn.imualgorithm: (w_bar_x w_bar_x + w_bar_dot_x) r_i = R_i a_i - mean_j R_j a_j.
 
+    (eqn.imu0 summed over the IMUs, eqn.imu1, removes the GC's acceleration and gravity, giving
+    eqn.imualgorithmp; eqn.imu2 with the averaged rates turns R^T R'' into the regressor.)
+
     regressor (K, 3, 3) W(t) = w_bar_x w_bar_x + w_bar_dot_x; body_accel (K, M, 3) R_i a_i, both
     through the same low-pass. All modules share the regressor, so one normal matrix serves M
     right-hand sides.

@@ -214,7 +214,11 @@ class RigidBodySim:
     def step(self, thrust_cmd: np.ndarray, num_steps: int = 1) -> None:
         """Advance ``num_steps`` physics steps holding the rotor command (N,) N: each step the
         command is clipped to [0, max_thrust], lagged, and applied as thrust along body z at the
-        rotors plus the drag torque about body z."""
+        rotors plus the drag torque about body z.
+
+        The rotors give the wrench of eqn.stateAprime; PyBullet integrates the full rigid body
+        (eqn.positions, eqn.rotationmatrix and the w x I w term that eqn.thrusttorquesimplified
+        drops near hover), so the sim holds what the controller's model simplifies."""
         command = np.clip(self._checked_thrust(thrust_cmd, 'thrust_cmd'), 0.0, self._max_thrust)
         if not isinstance(num_steps, (int, np.integer)) or num_steps < 0:
             raise PhysicsError(f'num_steps: expected an integer >= 0, got {num_steps!r}')
