@@ -25,20 +25,32 @@ meanwhile.
 import math
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.experimental import EventsExecutor
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import (
+    DurabilityPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
-from ufo_msgs.msg import ConfigurationMatrix, ControllerState, FlatSetpoint, RotorThrusts
+from ufo_estimation.node_support import float_range, run_node
+from ufo_msgs.msg import (
+    ConfigurationMatrix,
+    ControllerState,
+    FlatSetpoint,
+    RotorThrusts,
+)
 
-from ufo_control.core.controller import (AdaptiveGeometricController, ControllerGains,
-                                         ControllerInputError, SingularConfigurationError,
-                                         VehicleState)
+from ufo_control.core.controller import (
+    AdaptiveGeometricController,
+    ControllerGains,
+    ControllerInputError,
+    SingularConfigurationError,
+    VehicleState,
+)
 from ufo_control.core.position_filter import InertialMocapFilter, NoMocapError
 from ufo_control.core.rotation import quaternion_to_matrix
 from ufo_control.core.state_estimation import MocapTracker
@@ -52,10 +64,6 @@ CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def _descriptor(description: str, low: float, high: float) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, floating_point_range=[
-        FloatingPointRange(from_value=low, to_value=high)])
-
 
 def stamp_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
@@ -68,15 +76,15 @@ class ControllerNode(Node):
         gain_defaults = ControllerGains.hover()
         for name in GAIN_NAMES:
             self.declare_parameter(f'gains.{name}', float(getattr(gain_defaults, name)),
-                                   _descriptor(f'controller gain {name} (paper Table '
+                                   float_range(f'controller gain {name} (paper Table '
                                                f'"Controller gains")', 0.0, 1000.0))
-        self.declare_parameter('control_rate', 150.0, _descriptor(
+        self.declare_parameter('control_rate', 150.0, float_range(
             'rate of /ufo/imu that clocks the control step, Hz', 10.0, 1000.0))
-        self.declare_parameter('adaptation_rate', 25.0, _descriptor(
+        self.declare_parameter('adaptation_rate', 25.0, float_range(
             'rate of the A-hat update (eqn.adaptivelaw), Hz; 0 disables adaptation', 0.0, 1000.0))
-        self.declare_parameter('mocap_timeout', 0.5, _descriptor(
+        self.declare_parameter('mocap_timeout', 0.5, float_range(
             'mocap older than this (s, since capture) triggers the failsafe landing', 0.05, 10.0))
-        self.declare_parameter('imu_timeout', 0.1, _descriptor(
+        self.declare_parameter('imu_timeout', 0.1, float_range(
             'arming needs a /ufo/imu sample younger than this, s', 0.01, 10.0))
         self.declare_parameter('mocap_velocity_window', 5, ParameterDescriptor(
             description='mocap samples in the velocity line fit'))
@@ -85,13 +93,13 @@ class ControllerNode(Node):
         self.declare_parameter('position_source', 'filter', ParameterDescriptor(
             description='filter: mocap fused with the IMU over the latency; mocap: the paper '
                         '(line fit through the delayed mocap)'))
-        self.declare_parameter('mission.takeoff_duration', 5.0, _descriptor(
+        self.declare_parameter('mission.takeoff_duration', 5.0, float_range(
             'take-off segment duration, s', 0.5, 60.0))
-        self.declare_parameter('mission.landing_duration', 6.0, _descriptor(
+        self.declare_parameter('mission.landing_duration', 6.0, float_range(
             'landing segment duration, s', 0.5, 60.0))
         self.declare_parameter('mission.hover_position', [0.0, 0.0, 0.8], ParameterDescriptor(
             description='hover setpoint after take-off, world ENU, m'))
-        self.declare_parameter('failsafe.disarm_after', 1.0, _descriptor(
+        self.declare_parameter('failsafe.disarm_after', 1.0, float_range(
             'motors stop this long after the failsafe landing segment ends, s', 0.0, 30.0))
         self.declare_parameter('state_divider', 3, ParameterDescriptor(
             description='publish /ufo/controller/state and /ufo/setpoint every n-th step'))
@@ -348,18 +356,7 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = ControllerNode()
-    executor = EventsExecutor()
-    executor.add_node(node)
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node('controller', ControllerNode, args)
 
 
 if __name__ == '__main__':

@@ -13,29 +13,31 @@ without re-calibrating).
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from ament_index_python.packages import get_package_share_directory
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.experimental import EventsExecutor
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 from ufo_msgs.msg import ConfigurationMatrix, ImuSet
 
-from ufo_estimation.core.calibration import (CalibrationInputError, CalibrationOptions,
-                                             InsufficientExcitationError, solve_calibration)
-from ufo_estimation.core.calibration_io import (CalibrationFileExistsError, read_calibration,
-                                                write_calibration)
+from ufo_estimation.core.calibration import (
+    CalibrationInputError,
+    CalibrationOptions,
+    InsufficientExcitationError,
+    solve_calibration,
+)
+from ufo_estimation.core.calibration_io import (
+    CalibrationFileExistsError,
+    read_calibration,
+    write_calibration,
+)
 from ufo_estimation.core.modules import ModuleSpecError, load_modules
+from ufo_estimation.node_support import float_range, run_node
 
 CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
 IMU_SET_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 
-
-def _range(description: str, low: float, high: float) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, floating_point_range=[
-        FloatingPointRange(from_value=low, to_value=high)])
 
 
 def config_matrix_msg(result, stamp) -> ConfigurationMatrix:
@@ -71,13 +73,13 @@ class CalibrationNode(Node):
             description='replace an existing output_file'))
         self.declare_parameter('calibration_file', '', ParameterDescriptor(
             description='publish this stored calibration at start-up instead of calibrating'))
-        self.declare_parameter('gyro_lowpass_hz', 4.0, _range(
+        self.declare_parameter('gyro_lowpass_hz', 4.0, float_range(
             'low-pass cut-off of gyros and accelerometers, Hz (the paper: 4)', 0.5, 50.0))
-        self.declare_parameter('min_excitation', 0.3, _range(
+        self.declare_parameter('min_excitation', 0.3, float_range(
             'minimum RMS body rate about each axis, rad/s, else the motion is refused', 0.0, 10.0))
         self.declare_parameter('estimate_biases', True, ParameterDescriptor(
             description='estimate IMU biases jointly (our extension; false = the paper)'))
-        self.declare_parameter('max_duration', 600.0, _range(
+        self.declare_parameter('max_duration', 600.0, float_range(
             'longest calibration window kept, s (bounds memory)', 10.0, 3600.0))
         self._modules_file = self.get_parameter('modules_file').value or default_modules
         spin = [s for s in self.get_parameter('spin').value if s]
@@ -158,18 +160,7 @@ class CalibrationNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = CalibrationNode()
-    executor = EventsExecutor()
-    executor.add_node(node)
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node('calibration', CalibrationNode, args)
 
 
 if __name__ == '__main__':

@@ -5,18 +5,21 @@ samples are dropped and counted; the counts go to /diagnostics once a second.
 """
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import (QoSHistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import (
+    QoSHistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
 from sensor_msgs.msg import Imu
 from ufo_msgs.msg import ImuSet
 
 from ufo_estimation.core.aggregator import ImuAligner
+from ufo_estimation.node_support import run_node
 
 IMU_SET_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 RELIABILITY = {'best_effort': ReliabilityPolicy.BEST_EFFORT, 'reliable': ReliabilityPolicy.RELIABLE}
@@ -112,18 +115,7 @@ def _to_time(seconds: float):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = ImuAggregatorNode()
-    executor = EventsExecutor()
-    executor.add_node(node)
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node('imu_aggregator', ImuAggregatorNode, args)
 
 
 if __name__ == '__main__':

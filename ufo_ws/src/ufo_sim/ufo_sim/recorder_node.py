@@ -9,17 +9,13 @@ with the node's clock (sim time with use_sim_time). The bag is closed (metadata.
 SIGINT; a bag without metadata.yaml reads as truncated.
 """
 
-import sys
 from pathlib import Path
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
-from rclpy.node import Node
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
 from ufo_estimation.bag import BagRecorder
+from ufo_estimation.node_support import run_node
 
 LATCHED_TOPICS = ('/ufo/config_matrix',)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -75,6 +71,12 @@ class RecorderNode(Node):
                                      LATCHED if topic in LATCHED_TOPICS else STREAM, raw=True)
         self.get_logger().info(f'recording {len(topics)} topics to {output}')
 
+    def destroy_node(self):
+        self.bag.close()
+        counts = ', '.join(f'{t} {c}' for t, c in self.bag.counts.items())
+        self.get_logger().info(f'closed {self.bag.path}: {counts}')
+        super().destroy_node()
+
     def _writer(self, topic: str):
         def write(raw: bytes) -> None:
             self.bag.write(topic, self.get_clock().now().nanoseconds, raw)
@@ -82,26 +84,7 @@ class RecorderNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = RecorderNode()
-    except RecorderError as err:
-        print(f'recorder: {err}', file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        raise SystemExit(2) from None
-    executor = EventsExecutor()
-    executor.add_node(node)
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.bag.close()
-        counts = ', '.join(f'{t} {c}' for t, c in node.bag.counts.items())
-        print(f'recorder: closed {node.bag.path}: {counts}', flush=True)
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node('recorder', RecorderNode, args)
 
 
 if __name__ == '__main__':

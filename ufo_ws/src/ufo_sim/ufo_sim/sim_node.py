@@ -24,19 +24,19 @@ from ament_index_python.packages import get_package_share_directory
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.experimental import EventsExecutor
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
+from ufo_control.core.rotation import quaternion_to_matrix
+from ufo_estimation.core.modules import load_modules
+from ufo_estimation.node_support import float_range, run_node
 from ufo_msgs.msg import RotorThrusts
 
-from ufo_control.core.rotation import quaternion_to_matrix
-from ufo_estimation.core.modules import ModuleSpecError, load_modules
 from ufo_sim.core.engine import SimConfig, SimulationEngine
-from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
+from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 from ufo_sim.core.sensors import ImuErrorConfig
 
 SENSOR_PUB_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -56,10 +56,6 @@ def to_time(seconds: float) -> Time:
     return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
-def _range(description: str, low: float, high: float) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, floating_point_range=[
-        FloatingPointRange(from_value=low, to_value=high)])
-
 
 class SimNode(Node):
 
@@ -72,20 +68,20 @@ class SimNode(Node):
             description="MODULES.yaml of the module hardware (empty: the paper's modules)"))
         self.declare_parameter('seed', 0, ParameterDescriptor(
             description='seed of every random draw (sensor errors, hand motion, latency)'))
-        self.declare_parameter('calibration_seconds', 60.0, _range(
+        self.declare_parameter('calibration_seconds', 60.0, float_range(
             'hand motion for calibration before the flight phase, s (0: none)', 0.0, 3600.0))
-        self.declare_parameter('still_seconds', defaults.calibration_still_seconds, _range(
+        self.declare_parameter('still_seconds', defaults.calibration_still_seconds, float_range(
             'still seconds at the start of the hand motion', 0.0, 60.0))
         self.declare_parameter('lockstep', True, ParameterDescriptor(
             description='advance only once the command for the tick arrived'))
-        self.declare_parameter('real_time_factor', 1.0, _range(
+        self.declare_parameter('real_time_factor', 1.0, float_range(
             'pace of the real-time mode (lockstep false)', 0.01, 100.0))
         self.declare_parameter('pause_times', [-1.0], ParameterDescriptor(
             description='sim times (s) to pause at until /ufo/sim/resume; negative: none'))
-        self.declare_parameter('resend_timeout', 0.25, _range(
+        self.declare_parameter('resend_timeout', 0.25, float_range(
             'lockstep: re-send the tick after this long without its command, s (wall)', 0.01,
             10.0))
-        self.declare_parameter('duration', 0.0, _range(
+        self.declare_parameter('duration', 0.0, float_range(
             'stop after this many sim seconds (0: run until shut down)', 0.0, 1e6))
         self.declare_parameter('module_imus_in_flight', False, ParameterDescriptor(
             description='keep streaming /ufo/module_<i>/imu after calibration (nothing in the '
@@ -95,18 +91,18 @@ class SimNode(Node):
                         'receives it, and the nodes act on message stamps, not on the clock'))
         self.declare_parameter('ground_truth_divider', 3, ParameterDescriptor(
             description='publish /ufo/sim/ground_truth every n-th tick'))
-        self.declare_parameter('mocap.latency_min', defaults.mocap_latency_s[0], _range(
+        self.declare_parameter('mocap.latency_min', defaults.mocap_latency_s[0], float_range(
             'mocap latency lower bound, s', 0.0, 2.0))
-        self.declare_parameter('mocap.latency_max', defaults.mocap_latency_s[1], _range(
+        self.declare_parameter('mocap.latency_max', defaults.mocap_latency_s[1], float_range(
             'mocap latency upper bound, s', 0.0, 2.0))
         self.declare_parameter('mocap.drop_probability', defaults.mocap_drop_probability,
-                               _range('probability a mocap sample is lost', 0.0, 1.0))
-        self.declare_parameter('motor_time_constant', defaults.motor_time_constant_s, _range(
+                               float_range('probability a mocap sample is lost', 0.0, 1.0))
+        self.declare_parameter('motor_time_constant', defaults.motor_time_constant_s, float_range(
             'first-order motor lag, s', 0.0, 1.0))
         imu_defaults = ImuErrorConfig()
         for name, (field, description, high) in IMU_ERROR_PARAMETERS.items():
             self.declare_parameter(name, float(getattr(imu_defaults, field)),
-                                   _range(description, 0.0, high))
+                                   float_range(description, 0.0, high))
 
         platform_spec = self.get_parameter('platform').value
         platform_path = (paper_platform_path(platform_spec)
@@ -310,22 +306,7 @@ def _fill_quaternion(target, values) -> None:
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = SimNode()
-    except (PlatformError, ModuleSpecError) as err:
-        print(f'sim: {err}', flush=True)
-        rclpy.try_shutdown()
-        raise SystemExit(2) from None
-    executor = EventsExecutor()
-    executor.add_node(node)
-    try:
-        node.run(executor)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node('sim', SimNode, args, spin=lambda node, executor: node.run(executor))
 
 
 if __name__ == '__main__':
