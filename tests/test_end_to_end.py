@@ -38,8 +38,9 @@ def test_demo_calibrates_and_stays_near_the_setpoint(short_demo):
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['calibration']['position_rmse_cm'] < 3.0
     assert summary['calibration']['rotation_rmse_deg'] < 5.0
-    # 8 s after the take-off command until landing: within 25 cm of the setpoint throughout
-    assert summary['max_error_cm'] < 25.0
+    # 8 s after the take-off command until landing: within 10 cm of the setpoint throughout
+    # (platform A flies within about 4 cm here)
+    assert summary['max_error_cm'] < 10.0
 
 
 def test_demo_bag_is_complete(short_demo):
