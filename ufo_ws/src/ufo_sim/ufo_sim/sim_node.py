@@ -211,14 +211,22 @@ class SimNode(Node):
 
     # --- the loop -----------------------------------------------------------------------------
     def wait_for_graph(self, executor) -> None:
-        """Lockstep needs someone to answer /ufo/imu: wait for the controller to appear."""
+        """Lockstep needs someone to answer /ufo/imu, and a calibration recording must not lose
+        its start to discovery: wait for the controller and, with a calibration phase, for a
+        subscriber on every module IMU topic."""
+        topics = ['/ufo/imu']
+        if self.engine.calibration_end_s > 0.0:
+            topics += [f'/ufo/module_{i}/imu' for i in range(len(self._module_pubs))]
         last_log = time.monotonic()
-        while rclpy.ok() and (self.count_subscribers('/ufo/imu') == 0
-                              or self.count_publishers('/ufo/rotor_thrusts') == 0):
+        while rclpy.ok():
+            waiting = [t for t in topics if self.count_subscribers(t) == 0]
+            if self.count_publishers('/ufo/rotor_thrusts') == 0:
+                waiting.append('a publisher of /ufo/rotor_thrusts')
+            if not waiting:
+                return
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() - last_log > 5.0:
-                self.get_logger().info('waiting for a controller on /ufo/imu and '
-                                       '/ufo/rotor_thrusts')
+                self.get_logger().info(f'waiting for {", ".join(waiting)}')
                 last_log = time.monotonic()
 
     def _wait_for_command(self, executor, stamp) -> np.ndarray:
