@@ -23,7 +23,7 @@ import numpy as np
 import rclpy
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
@@ -107,7 +107,7 @@ def bench_latency(samples: int = 1500) -> dict:
                             start_new_session=True)
     rclpy.init()
     probe = LatencyProbe()
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor()
     executor.add_node(probe)
     try:
         model = paper_model('A')
