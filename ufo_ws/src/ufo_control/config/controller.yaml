@@ -31,7 +31,6 @@ controller:
 
     # Position feedback: the paper's mocap (75 Hz, 100-300 ms late, occasional drops).
     mocap_timeout: 0.5                       # s since capture; older -> failsafe landing
-    imu_timeout: 0.1                         # s
     mocap_velocity_window: 5                 # samples in the velocity line fit
     position_source: filter                  # filter: mocap + IMU over the latency; mocap: the paper's line fit
     mocap_latency_compensation: false        # position_source mocap: extrapolate the fit over the latency

@@ -84,8 +84,6 @@ class ControllerNode(Node):
             'rate of the A-hat update (eqn.adaptivelaw), Hz; 0 disables adaptation', 0.0, 1000.0))
         self.declare_parameter('mocap_timeout', 0.5, float_range(
             'mocap older than this (s, since capture) triggers the failsafe landing', 0.05, 10.0))
-        self.declare_parameter('imu_timeout', 0.1, float_range(
-            'arming needs a /ufo/imu sample younger than this, s', 0.01, 10.0))
         self.declare_parameter('mocap_velocity_window', 5, ParameterDescriptor(
             description='mocap samples in the velocity line fit'))
         self.declare_parameter('mocap_latency_compensation', False, ParameterDescriptor(
@@ -112,7 +110,6 @@ class ControllerNode(Node):
                              if adaptation_rate > 0 else 0)
         self._adapt_dt = self._adapt_every / control_rate if self._adapt_every else 0.0
         self._mocap_timeout = self.get_parameter('mocap_timeout').value
-        self._imu_timeout = self.get_parameter('imu_timeout').value
         self._state_divider = max(1, self.get_parameter('state_divider').value)
         self._disarm_after = self.get_parameter('failsafe.disarm_after').value
         self._position_source = self.get_parameter('position_source').value

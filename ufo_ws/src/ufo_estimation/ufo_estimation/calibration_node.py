@@ -152,7 +152,8 @@ class CalibrationNode(Node):
         else:
             self._pub.publish(config_matrix_msg(result, self.get_clock().now().to_msg()))
             response.success = True
-            response.message = (f'{len(self._stamps)} sets: mass {result.mass:.3f} kg, '
+            response.message = (f'{len(self._stamps)} sets ({result.kept_duration_s:.1f} s used '
+                                f'in {result.segments} segment(s)): mass {result.mass:.3f} kg, '
                                 f'written to {self._output}')
         log = self.get_logger().info if response.success else self.get_logger().error
         log(f'finish: {response.message}')

@@ -128,7 +128,7 @@ class DemoNode(Node):
                                  self._on_config_matrix, LATCHED)
         self.clients_ = {name: self.create_client(Trigger, name) for name in (
             '/ufo/calibration/start', '/ufo/calibration/finish', '/ufo/arm', '/ufo/takeoff',
-            '/ufo/land', '/ufo/disarm', '/ufo/sim/resume')}
+            '/ufo/land', '/ufo/sim/resume')}
 
     @property
     def sim_time(self) -> float:
