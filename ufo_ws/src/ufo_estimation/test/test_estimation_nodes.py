@@ -116,6 +116,22 @@ def test_calibration_over_dds_publishes_a_latched_a_hat_and_writes_the_file(grap
     assert output.is_file()
     # a second window must not overwrite the file
     assert not call(executor, harness, '/ufo/calibration/start').success
+    # the stored file flies again without calibrating: a node started with it publishes it
+    replay = CalibrationNode(parameter_overrides=[Parameter('calibration_file', value=str(output)),
+                                                  Parameter('output_file', value='unused.yaml')])
+    stored = []
+
+    def from_replay(m):
+        if m.header.stamp != msg.header.stamp:    # not the first node's latched sample
+            stored.append(m)
+    executor.add_node(replay)
+    late = harness.create_subscription(ConfigurationMatrix, '/ufo/config_matrix', from_replay,
+                                       LATCHED)
+    assert spin_until(executor, lambda: stored)
+    assert np.allclose(stored[0].matrix, msg.matrix) and stored[0].num_rotors == 4
+    executor.remove_node(replay)
+    replay.destroy_node()
+    harness.destroy_subscription(late)
 
 
 def test_calibration_without_rotation_about_z_is_refused_and_nothing_published(graph):

@@ -239,6 +239,7 @@ def run(args) -> int:
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     summary = {'platform': platform.name, 'seed': args.seed, 'crashed': False,
+               'mode': 'real time' if args.real_time else 'lockstep',
                'num_rotors': n, 'mass_kg': round(model.mass, 4)}
     try:
         topics = '[' + ','.join(f"'{t} {m}'" for t, m in RECORDED_TOPICS.items()) + ']'
@@ -375,7 +376,8 @@ def print_result_table(summary: dict, out: Path) -> None:
     print(f'  crashed                     {crashed}'
           + (f' ({summary.get("crash_reason")})' if crashed else ''))
     if 'real_time_factor' in summary:
-        print(f'  lockstep real-time factor   {summary["real_time_factor"]:.1f}x')
+        label = f'real-time factor ({summary["mode"]})'
+        print(f'  {label:<26}  {summary["real_time_factor"]:.1f}x')
     if 'error' in summary:
         print(f'  error                       {summary["error"]}')
     print(f'\n  {out}/summary.json, flight.mcap/, *.png\n', flush=True)
