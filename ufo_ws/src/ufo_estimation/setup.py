@@ -18,7 +18,8 @@ setup(
     zip_safe=True,
     maintainer='ufo maintainers',
     maintainer_email='maintainers@ufo-flight.org',
-    description='IMU aggregation and IMU-based geometry calibration of a ufo platform (paper Section IV).',
+    description='IMU aggregation and IMU-based geometry calibration of a ufo platform '
+                '(paper Section IV).',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -210,7 +210,8 @@ def run(args) -> int:
         model = build_model(platform, load_modules(modules_path))
     except (PlatformError, ModuleSpecError) as err:
         raise DemoError(f'platform {platform_path}: {err}') from None
-    out = args.out or Path('runs') / f'{platform.name}-seed{args.seed}-{time.strftime("%Y%m%d-%H%M%S")}'
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    out = args.out or Path('runs') / f'{platform.name}-seed{args.seed}-{stamp}'
     if out.exists() and any(out.iterdir()) and not args.force:
         raise DemoError(f'--out {out}: not empty; choose another directory or pass --force')
     if args.force and (out / 'flight.mcap').exists():

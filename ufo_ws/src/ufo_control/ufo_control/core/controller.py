@@ -15,8 +15,8 @@ Control law, per step (150 Hz):
        s = [z', w_x, w_y, w_z] + h,
        h = [-z_d' + k_z (z - z_d), (P_r . j_hat) / g, -(P_r . i_hat) / g, k_psi wrap(psi - psi_d)],
    psi the ZYX yaw of R. s_1 = e . k_hat ~ e_z (m/s), s_2..s_4 are rad/s.
-3. h_dot, the exact time derivative of h given R' = R omega_x (eqn.rotationmatrix), the setpoint up to snap and the two
-   projections above (so it needs no omega'); then (eqn.controlinput)
+3. h_dot, the exact time derivative of h given R' = R omega_x (eqn.rotationmatrix), the setpoint
+   up to snap and the two projections above (so it needs no omega'); then (eqn.controlinput)
        u = A_hat^T (A_hat A_hat^T)^-1 (g_v - h_dot - K s),  K = diag(k_z, k_phi, k_theta, k_psi),
    g_v = [g, 0, 0, 0], clipped element-wise into [min_thrust, max_thrust].
 4. Adaptation (eqn.adaptivelaw, 25 Hz): A_hat' = Lambda s u^T, Lambda = diag(lambda_z, lambda_phi,
