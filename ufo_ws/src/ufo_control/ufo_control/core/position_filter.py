@@ -3,9 +3,9 @@
 Why: the paper flew on raw mocap positions (75 Hz, ~100-300 ms wireless latency; sec.experiments,
 "Experimental setup") and had no position filter. With the hover gains (ControllerGains.hover())
 the horizontal loop is s^3 + 4 s^2 + 16 s + 32 (zeta ~0.21 at 3.6 rad/s); in our sim, feeding it
-the delayed position of MocapTracker, it is stable at 50 ms of latency and diverges at 100 ms. This filter is our
-extension: a delayed-measurement Kalman filter whose state lags at the newest capture time and is
-pushed to t_now through the buffered IMU accelerations.
+the delayed position of MocapTracker, it is stable at 50 ms of latency and diverges at 100 ms.
+This filter is our extension: a delayed-measurement Kalman filter whose state lags at the newest
+capture time and is pushed to t_now through the buffered IMU accelerations.
 
 Model, per world axis (x, y, z of world ENU, decoupled), state [p, v, b]:
     p' = v,  v' = a_imu - b + w_a,  b' = w_b,
