@@ -1,0 +1,14 @@
+"""pyflakes and pycodestyle (through ruff) over every Python file of the project."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_ruff_finds_nothing():
+    result = subprocess.run([sys.executable, '-m', 'ruff', 'check', '--no-cache', 'ufo_ws/src',
+                             'scripts', 'tests', 'conftest.py'],
+                            cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
