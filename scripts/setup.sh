@@ -23,7 +23,9 @@ if [ "$(cat "$venv/.ufo-requirements" 2>/dev/null)" != "$req_hash" ]; then
   # (ros2-jazzy-from-pip note, fix 2): point them at this interpreter and this venv.
   py_include="$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"
   np_include="$("$venv/bin/python" -c 'import numpy; print(numpy.get_include())')"
-  grep -l '/opt/python/cp311-cp311' "$venv"/share/*/cmake/*.cmake 2>/dev/null | while read -r f; do
+  # (none left to rewrite when the wheels were already fixed: grep finding nothing is fine)
+  stale="$(grep -l '/opt/python/cp311-cp311' "$venv"/share/*/cmake/*.cmake 2>/dev/null || true)"
+  for f in $stale; do
     sed -i -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$np_include#g" \
            -e "s#/opt/python/cp311-cp311/include/python3.11#$py_include#g" "$f"
   done
