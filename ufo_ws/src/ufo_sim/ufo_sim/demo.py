@@ -163,7 +163,6 @@ def _parse_args(argv):
                         help='output directory (default runs/<platform>-seed<S>-<time>)')
     parser.add_argument('--real-time', action='store_true',
                         help='pace the sim at wall-clock speed instead of lockstep')
-    parser.add_argument('--force', action='store_true', help='reuse a non-empty --out')
     args = parser.parse_args(argv)
     if args.calibration_seconds < 10.0:
         parser.error('--calibration-seconds must be at least 10 (3 still + motion)')
@@ -212,11 +211,9 @@ def run(args) -> int:
         raise DemoError(f'platform {platform_path}: {err}') from None
     stamp = time.strftime('%Y%m%d-%H%M%S')
     out = args.out or Path('runs') / f'{platform.name}-seed{args.seed}-{stamp}'
-    if out.exists() and any(out.iterdir()) and not args.force:
-        raise DemoError(f'--out {out}: not empty; choose another directory or pass --force')
-    if args.force and (out / 'flight.mcap').exists():
-        raise DemoError(f'--out {out}: holds a flight bag; remove it yourself, it is not '
-                        f'overwritten even with --force')
+    if out.exists() and any(out.iterdir()):
+        raise DemoError(f'--out {out}: not empty; choose another directory (a run never '
+                        f'overwrites another)')
     (out / 'logs').mkdir(parents=True, exist_ok=True)
 
     t_cal = args.calibration_seconds
