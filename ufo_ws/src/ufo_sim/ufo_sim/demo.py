@@ -1,11 +1,12 @@
 """demo: calibrate a platform in the sim and fly it, every node a separate process.
 
     ./scripts/demo.sh [--platform A..F|FILE.yaml] [--calibration-seconds 60] [--flight-seconds 120]
-                      [--seed S] [--out DIR]
+                      [--seed S] [--out DIR] [--real-time]
 
-Starts imu_aggregator, calibration, controller and sim as processes talking over DDS, then drives
-the run in sim time. The sim pauses at the mission's event times, so the service calls below land
-on exact ticks and a run is deterministic for a seed:
+Starts recorder, imu_aggregator, calibration, controller and sim as processes talking over DDS,
+then drives the run in sim time. The sim pauses at the mission's event times, so the service calls
+below land on exact ticks (sensors and calibration are identical for a seed; the flight can differ
+in the last digits, as a mocap sample and the IMU sample of its tick travel on two topics):
 
     0 s                 calibration window opens; the sim turns the platform as a hand would
     T_cal               calibration finished -> A-hat; the platform is put on the ground
@@ -13,7 +14,8 @@ on exact ticks and a run is deterministic for a seed:
     ... + flight - 10   land
     ... + flight        end
 
-Writes summary.json, flight.mcap/ (rosbag2, MCAP) and the PNG plots to the output directory.
+Writes summary.json, flight.mcap/ (rosbag2, MCAP), calibration.yaml, the PNG plots and logs/ to
+the output directory; the figures are computed from the bag.
 """
 
 import argparse
