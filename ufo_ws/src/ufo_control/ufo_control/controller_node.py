@@ -36,7 +36,7 @@ from rclpy.qos import (
 )
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
-from ufo_estimation.node_support import float_range, run_node
+from ufo_estimation.node_support import float_range, int_range, run_node
 from ufo_msgs.msg import (
     ConfigurationMatrix,
     ControllerState,
@@ -84,8 +84,8 @@ class ControllerNode(Node):
             'rate of the A-hat update (eqn.adaptivelaw), Hz; 0 disables adaptation', 0.0, 1000.0))
         self.declare_parameter('mocap_timeout', 0.5, float_range(
             'mocap older than this (s, since capture) triggers the failsafe landing', 0.05, 10.0))
-        self.declare_parameter('mocap_velocity_window', 5, ParameterDescriptor(
-            description='mocap samples in the velocity line fit'))
+        self.declare_parameter('mocap_velocity_window', 5, int_range(
+            'position_source mocap: samples in the velocity line fit', 2, 100))
         self.declare_parameter('mocap_latency_compensation', False, ParameterDescriptor(
             description='position_source mocap: extrapolate the line fit to the IMU time'))
         self.declare_parameter('position_source', 'filter', ParameterDescriptor(
@@ -99,8 +99,8 @@ class ControllerNode(Node):
             description='hover setpoint after take-off, world ENU, m'))
         self.declare_parameter('failsafe.disarm_after', 1.0, float_range(
             'motors stop this long after the failsafe landing segment ends, s', 0.0, 30.0))
-        self.declare_parameter('state_divider', 3, ParameterDescriptor(
-            description='publish /ufo/controller/state and /ufo/setpoint every n-th step'))
+        self.declare_parameter('state_divider', 3, int_range(
+            'publish /ufo/controller/state and /ufo/setpoint every n-th step', 1, 1000))
 
         self._gains = ControllerGains.from_mapping(
             {name: self.get_parameter(f'gains.{name}').value for name in GAIN_NAMES})

@@ -7,7 +7,7 @@ samples are dropped and counted; the counts go to /diagnostics once a second.
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import (
     QoSHistoryPolicy,
@@ -19,7 +19,7 @@ from sensor_msgs.msg import Imu
 from ufo_msgs.msg import ImuSet
 
 from ufo_estimation.core.aggregator import ImuAligner
-from ufo_estimation.node_support import run_node
+from ufo_estimation.node_support import float_range, int_range, run_node
 
 IMU_SET_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 RELIABILITY = {'best_effort': ReliabilityPolicy.BEST_EFFORT, 'reliable': ReliabilityPolicy.RELIABLE}
@@ -42,18 +42,14 @@ class ImuAggregatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('imu_aggregator', **kwargs)
-        self.declare_parameter('num_propelling_modules', 4, ParameterDescriptor(
-            description='N: propelling modules (module IMUs are 0..N)',
-            integer_range=[IntegerRange(from_value=4, to_value=32, step=1)]))
-        self.declare_parameter('period', 0.01, ParameterDescriptor(
-            description='aggregation tick, s (the module IMU sample period)',
-            floating_point_range=[FloatingPointRange(from_value=0.001, to_value=1.0)]))
-        self.declare_parameter('tolerance', 0.005, ParameterDescriptor(
-            description='a sample belongs to a tick when within this of it, s',
-            floating_point_range=[FloatingPointRange(from_value=0.0001, to_value=1.0)]))
-        self.declare_parameter('max_age', 1.0, ParameterDescriptor(
-            description='samples older than this behind the newest tick are stale, s',
-            floating_point_range=[FloatingPointRange(from_value=0.001, to_value=10.0)]))
+        self.declare_parameter('num_propelling_modules', 4, int_range(
+            'N: propelling modules (module IMUs are 0..N)', 4, 32))
+        self.declare_parameter('period', 0.01, float_range(
+            'aggregation tick, s (the module IMU sample period)', 0.001, 1.0))
+        self.declare_parameter('tolerance', 0.005, float_range(
+            'a sample belongs to a tick when within this of it, s', 0.0001, 1.0))
+        self.declare_parameter('max_age', 1.0, float_range(
+            'samples older than this behind the newest tick are stale, s', 0.001, 10.0))
         self.declare_parameter('reliability', 'best_effort', ParameterDescriptor(
             description='QoS reliability of the module IMU subscriptions: best_effort (matches '
                         'every driver) or reliable (no loss from a reliable publisher)'))

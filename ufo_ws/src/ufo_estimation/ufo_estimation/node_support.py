@@ -9,7 +9,7 @@ import sys
 from typing import Callable, Optional
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 
@@ -18,6 +18,12 @@ def float_range(description: str, low: float, high: float) -> ParameterDescripto
     """Descriptor of a float parameter limited to [low, high]."""
     return ParameterDescriptor(description=description, floating_point_range=[
         FloatingPointRange(from_value=low, to_value=high)])
+
+
+def int_range(description: str, low: int, high: int) -> ParameterDescriptor:
+    """Descriptor of an integer parameter limited to [low, high]."""
+    return ParameterDescriptor(description=description, integer_range=[
+        IntegerRange(from_value=low, to_value=high, step=1)])
 
 
 def spin_until_shutdown(node, executor) -> None:

@@ -32,7 +32,7 @@ from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 from ufo_control.core.rotation import quaternion_to_matrix
 from ufo_estimation.core.modules import load_modules
-from ufo_estimation.node_support import float_range, run_node
+from ufo_estimation.node_support import float_range, int_range, run_node
 from ufo_msgs.msg import RotorThrusts
 
 from ufo_sim.core.engine import SimConfig, SimulationEngine
@@ -66,8 +66,8 @@ class SimNode(Node):
             description='platform A..F of the paper or a platform file path'))
         self.declare_parameter('modules_file', '', ParameterDescriptor(
             description="MODULES.yaml of the module hardware (empty: the paper's modules)"))
-        self.declare_parameter('seed', 0, ParameterDescriptor(
-            description='seed of every random draw (sensor errors, hand motion, latency)'))
+        self.declare_parameter('seed', 0, int_range(
+            'seed of every random draw (sensor errors, hand motion, latency)', 0, 2**31 - 1))
         self.declare_parameter('calibration_seconds', 60.0, float_range(
             'hand motion for calibration before the flight phase, s (0: none)', 0.0, 3600.0))
         self.declare_parameter('still_seconds', defaults.calibration_still_seconds, float_range(
@@ -86,11 +86,11 @@ class SimNode(Node):
         self.declare_parameter('module_imus_in_flight', False, ParameterDescriptor(
             description='keep streaming /ufo/module_<i>/imu after calibration (nothing in the '
                         'flight path reads them; off saves the lockstep a third of its messages)'))
-        self.declare_parameter('clock_divider', 3, ParameterDescriptor(
-            description='publish /clock every n-th tick (and at every pause): every node '
-                        'receives it, and the nodes act on message stamps, not on the clock'))
-        self.declare_parameter('ground_truth_divider', 3, ParameterDescriptor(
-            description='publish /ufo/sim/ground_truth every n-th tick'))
+        self.declare_parameter('clock_divider', 3, int_range(
+            'publish /clock every n-th tick (and at every pause): every node receives it, and '
+            'the nodes act on message stamps, not on the clock', 1, 1000))
+        self.declare_parameter('ground_truth_divider', 3, int_range(
+            'publish /ufo/sim/ground_truth every n-th tick', 1, 1000))
         self.declare_parameter('mocap.latency_min', defaults.mocap_latency_s[0], float_range(
             'mocap latency lower bound, s', 0.0, 2.0))
         self.declare_parameter('mocap.latency_max', defaults.mocap_latency_s[1], float_range(
