@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Mapping, Union
 
 import numpy as np
+from ufo_estimation.core.arrays import checked_array, read_only_copy
 
 from ufo_control.core.trajectory import FlatOutput
 
@@ -130,20 +131,6 @@ class ControllerGains:
         return cls(**{name: values[name] for name in GAIN_NAMES})
 
 
-def _read_only(value, name: str, shape: tuple) -> np.ndarray:
-    """Read-only float copy of ``value`` with ``shape``, finite; ControllerInputError naming it."""
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ControllerInputError(f'{name}: not numeric') from None
-    if array.shape != shape:
-        raise ControllerInputError(f'{name}: expected shape {shape}, got {array.shape}')
-    if not np.isfinite(array).all():
-        raise ControllerInputError(f'{name}: not finite: {array.tolist()}')
-    array.setflags(write=False)
-    return array
-
-
 @dataclass(frozen=True)
 class VehicleState:
     """The feedback of one control step.
@@ -160,8 +147,10 @@ class VehicleState:
 
     def __post_init__(self):
         for name in ('position', 'velocity', 'angular_velocity'):
-            object.__setattr__(self, name, _read_only(getattr(self, name), name, (3,)))
-        rotation = _read_only(self.rotation, 'rotation', (3, 3))
+            object.__setattr__(self, name, checked_array(
+                getattr(self, name), name, (3,), ControllerInputError, read_only=True))
+        rotation = checked_array(self.rotation, 'rotation', (3, 3), ControllerInputError,
+                                 read_only=True)
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation.ravel().tolist()
         det = (r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20)
                + r02 * (r10 * r21 - r11 * r20))
@@ -200,12 +189,6 @@ class ControlStep:
     saturated: bool
 
 
-def _frozen(values) -> np.ndarray:
-    array = np.array(values, dtype=float)
-    array.setflags(write=False)
-    return array
-
-
 class AdaptiveGeometricController:
     """The adaptive geometric controller, eqn.controlinput and eqn.adaptivelaw (module docstring).
 
@@ -232,12 +215,11 @@ class AdaptiveGeometricController:
         if len(shape) != 2 or shape[0] != 4 or shape[1] < 4:
             raise ControllerInputError(f'a_hat: expected shape (4, N) with N >= 4, got {shape}')
         num_rotors = shape[1]
-        self._max_thrust = _read_only(max_thrust, 'max_thrust', (num_rotors,))
-        if not (self._max_thrust > 0.0).all():
-            raise ControllerInputError(f'max_thrust: must be > 0, got {self._max_thrust.tolist()}')
-        self._min_thrust = _read_only(
+        self._max_thrust = checked_array(max_thrust, 'max_thrust', (num_rotors,),
+                                         ControllerInputError, positive=True, read_only=True)
+        self._min_thrust = checked_array(
             np.broadcast_to(min_thrust, (num_rotors,)) if np.ndim(min_thrust) == 0
-            else min_thrust, 'min_thrust', (num_rotors,))
+            else min_thrust, 'min_thrust', (num_rotors,), ControllerInputError, read_only=True)
         if not (self._min_thrust < self._max_thrust).all():
             raise ControllerInputError(
                 f'min_thrust: must be below max_thrust, got {self._min_thrust.tolist()}')
@@ -252,7 +234,8 @@ class AdaptiveGeometricController:
     # --- configuration matrix -----------------------------------------------------------------
     def _install(self, a_hat: np.ndarray) -> None:
         """Validate ``a_hat`` (4, N) and precompute its right pseudo-inverse (N, 4)."""
-        a_hat = _read_only(a_hat, 'a_hat', (4, self._num_rotors))
+        a_hat = checked_array(a_hat, 'a_hat', (4, self._num_rotors), ControllerInputError,
+                              read_only=True)
         gram = a_hat @ a_hat.T
         condition = np.linalg.cond(gram)
         if not condition <= MAX_CONDITION_NUMBER:
@@ -393,13 +376,13 @@ class AdaptiveGeometricController:
                                        'overflows (non-finite)')
         thrust = np.minimum(np.maximum(unclipped, self._min_thrust), self._max_thrust)
         saturated = bool((thrust != unclipped).any())
-        s = _frozen((s1, s2, s3, s4))
+        s = read_only_copy((s1, s2, s3, s4))
         # eqn.adaptivelaw consumes the applied (clipped) thrust.
         self._su_sum += s[:, None] * thrust
         self._su_count += 1
         thrust.setflags(write=False)
         return ControlStep(
-            thrust=thrust, s=s, h=_frozen((h1, h2, h3, h4)),
-            h_dot=_frozen((h1_dot, h2_dot, h3_dot, h4_dot)), e=_frozen(e),
+            thrust=thrust, s=s, h=read_only_copy((h1, h2, h3, h4)),
+            h_dot=read_only_copy((h1_dot, h2_dot, h3_dot, h4_dot)), e=read_only_copy(e),
             v_s=0.5 * (s1 * s1 + s2 * s2 + s3 * s3 + s4 * s4), yaw_error=yaw_error,
             saturated=saturated)

@@ -42,6 +42,7 @@ samples (older than the lagged state) are dropped rather than replayed.
 import math
 
 import numpy as np
+from ufo_estimation.core.arrays import checked_array
 
 GRAVITY = 9.81  # m/s^2
 
@@ -68,16 +69,6 @@ def _positive(value, name: str) -> float:
     if not math.isfinite(number) or number <= 0.0:
         raise PositionFilterInputError(f'{name}: must be finite and > 0, got {number}')
     return number
-
-
-def _array(value, name: str, shape: tuple) -> np.ndarray:
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise PositionFilterInputError(f'{name}: not numeric: {value!r}') from None
-    if array.shape != shape:
-        raise PositionFilterInputError(f'{name}: expected shape {shape}, got {array.shape}')
-    return array
 
 
 def _transition(duration_s: float) -> np.ndarray:
@@ -144,12 +135,11 @@ class InertialMocapFilter:
         (and counts it) if stamp_s is not after the newest buffered stamp.
         PositionFilterInputError naming the field for a wrong shape or a non-finite value."""
         stamp = _number(stamp_s, 'stamp_s')
-        rotation = _array(rotation, 'rotation', (3, 3))
-        specific_force = _array(specific_force, 'specific_force', (3,))
-        for name, value in (('stamp_s', stamp), ('rotation', rotation),
-                            ('specific_force', specific_force)):
-            if not np.isfinite(value).all():
-                raise PositionFilterInputError(f'{name}: not finite: {np.ravel(value).tolist()}')
+        rotation = checked_array(rotation, 'rotation', (3, 3), PositionFilterInputError)
+        specific_force = checked_array(specific_force, 'specific_force', (3,),
+                                       PositionFilterInputError)
+        if not math.isfinite(stamp):
+            raise PositionFilterInputError(f'stamp_s: must be finite, got {stamp}')
         if self._tail > self._head and stamp <= self._stamps[self._tail - 1]:
             self.dropped_imu_out_of_order += 1
             return False
@@ -182,7 +172,9 @@ class InertialMocapFilter:
         state's time or one captured before the IMU history is dropped and counted. The first
         used sample initialises p (v = b = 0). PositionFilterInputError for a wrong shape."""
         stamp = _number(capture_stamp_s, 'capture_stamp_s')
-        position = _array(position, 'position', (3,))
+        # A non-finite sample is dropped and counted below, not refused.
+        position = checked_array(position, 'position', (3,), PositionFilterInputError,
+                                 finite=False)
         if not (math.isfinite(stamp) and np.isfinite(position).all()):
             self.dropped_mocap_non_finite += 1
             return False

@@ -9,6 +9,7 @@ import math
 from collections import deque
 
 import numpy as np
+from ufo_estimation.core.arrays import checked_array
 
 
 class MocapInputError(ValueError):
@@ -24,16 +25,6 @@ def _number(value, name: str) -> float:
         return float(value)
     except (TypeError, ValueError):
         raise MocapInputError(f'{name}: not a number: {value!r}') from None
-
-
-def _vector(value, name: str, size: int) -> np.ndarray:
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise MocapInputError(f'{name}: not numeric: {value!r}') from None
-    if array.shape != (size,):
-        raise MocapInputError(f'{name}: expected shape ({size},), got {array.shape}')
-    return array
 
 
 class MocapTracker:
@@ -73,8 +64,11 @@ class MocapTracker:
         """Add a sample: capture time s, position (3,) m world ENU, quaternion (4,) [x, y, z, w]
         world-from-body. Returns whether it was kept."""
         stamp = _number(stamp_s, 'stamp_s')
-        position = _vector(position, 'position', 3)
-        quaternion = _vector(quaternion, 'quaternion', 4)
+        # Own copies (positions are kept); a non-finite sample is dropped and counted, not refused.
+        position = checked_array(position, 'position', (3,), MocapInputError, finite=False,
+                                 copy=True)
+        quaternion = checked_array(quaternion, 'quaternion', (4,), MocapInputError, finite=False,
+                                   copy=True)
         norm = float(np.linalg.norm(quaternion))
         if not (math.isfinite(stamp) and np.isfinite(position).all() and math.isfinite(norm)
                 and norm > 1e-9):

@@ -9,6 +9,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from ufo_estimation.core.arrays import checked_array
+
 
 class TrajectoryInputError(ValueError):
     """A trajectory argument is malformed; the message names it."""
@@ -16,20 +18,6 @@ class TrajectoryInputError(ValueError):
 
 class MissionPhaseError(RuntimeError):
     """A mission command or query is not valid in the mission's current phase."""
-
-
-def _finite_vector(value, name: str, size: int = 3) -> np.ndarray:
-    """Read-only float copy of ``value``, shape (size,); TrajectoryInputError naming ``name``."""
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise TrajectoryInputError(f'{name}: not numeric: {value!r}') from None
-    if array.shape != (size,):
-        raise TrajectoryInputError(f'{name}: expected shape ({size},), got {array.shape}')
-    if not np.isfinite(array).all():
-        raise TrajectoryInputError(f'{name}: not finite: {array.tolist()}')
-    array.setflags(write=False)
-    return array
 
 
 def _finite_scalar(value, name: str) -> float:
@@ -60,7 +48,8 @@ class FlatOutput:
 
     def __post_init__(self):
         for name in ('position', 'velocity', 'acceleration', 'jerk', 'snap'):
-            object.__setattr__(self, name, _finite_vector(getattr(self, name), name))
+            object.__setattr__(self, name, checked_array(
+                getattr(self, name), name, (3,), TrajectoryInputError, read_only=True))
         for name in ('yaw', 'yaw_rate'):
             object.__setattr__(self, name, _finite_scalar(getattr(self, name), name))
 
@@ -116,7 +105,8 @@ class RestToRestSegment:
         if self.duration_s <= 0.0:
             raise TrajectoryInputError(f'duration_s: must be > 0, got {self.duration_s}')
         for name in ('start', 'end'):
-            object.__setattr__(self, name, _finite_vector(getattr(self, name), name))
+            object.__setattr__(self, name, checked_array(
+                getattr(self, name), name, (3,), TrajectoryInputError, read_only=True))
 
     @property
     def end_time_s(self) -> float:
@@ -161,7 +151,8 @@ class HoverMission:
                             ('landing_duration_s', self._landing_duration_s)):
             if value <= 0.0:
                 raise TrajectoryInputError(f'{name}: must be > 0, got {value}')
-        self._hover_position = _finite_vector(hover_position, 'hover_position')
+        self._hover_position = checked_array(hover_position, 'hover_position', (3,),
+                                             TrajectoryInputError, read_only=True)
         self._segment = None            # RestToRestSegment of the current take-off or landing
         self._landing = False           # whether _segment is the landing segment
         self._ground_height = math.nan  # m, z where the take-off started
@@ -199,7 +190,8 @@ class HoverMission:
         phase = self.phase(t_now)
         if phase not in ('idle', 'landed'):
             raise MissionPhaseError(f'takeoff: refused while {phase}')
-        start = _finite_vector(current_position, 'current_position')
+        start = checked_array(current_position, 'current_position', (3,), TrajectoryInputError,
+                              read_only=True)
         if self._hover_position[2] <= start[2]:
             raise TrajectoryInputError(
                 f'current_position: z = {start[2]:.3f} m is not below the hover point '
@@ -221,7 +213,8 @@ class HoverMission:
         phase = self.phase(t_now)
         if phase not in ('takeoff', 'hover', 'landing'):
             raise MissionPhaseError(f'land: refused while {phase}')
-        start = _finite_vector(current_position, 'current_position')
+        start = checked_array(current_position, 'current_position', (3,), TrajectoryInputError,
+                              read_only=True)
         end = np.array([start[0], start[1], min(self._ground_height, float(start[2]))])
         self._segment = RestToRestSegment(t_now, self._landing_duration_s, start, end,
                                           self._yaw, self._yaw)

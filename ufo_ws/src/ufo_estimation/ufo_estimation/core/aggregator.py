@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import checked_array
+
 ACCEPTED = 'accepted'
 DROP_REASONS = ('non_finite', 'duplicate', 'stale', 'unknown_module')
 
@@ -77,12 +79,9 @@ class ImuAligner:
         accel (3,) m/s^2 (module frame). Returns 'accepted' or the drop reason: 'unknown_module',
         'non_finite', 'duplicate' (stamp <= the module's last accepted stamp) or 'stale' (too
         old for any future tick, or more than max_age_s behind the newest stamp seen)."""
-        gyro = np.array(gyro, dtype=float)
-        accel = np.array(accel, dtype=float)
-        if gyro.shape != (3,):
-            raise ImuAlignerError(f'gyro: expected shape (3,), got {gyro.shape}')
-        if accel.shape != (3,):
-            raise ImuAlignerError(f'accel: expected shape (3,), got {accel.shape}')
+        # Own copies (they are buffered); non-finite values are a drop reason, not an error.
+        gyro = checked_array(gyro, 'gyro', (3,), ImuAlignerError, finite=False, copy=True)
+        accel = checked_array(accel, 'accel', (3,), ImuAlignerError, finite=False, copy=True)
         reason = self._drop_reason(module_id, stamp_s, gyro, accel)
         if reason is not None:
             self.drop_counts[reason] += 1

@@ -23,6 +23,7 @@ from typing import Optional, Sequence
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
+from .arrays import freeze_array_fields
 from .modules import ModuleSpec, ModuleSpecError, parse_spin
 
 AXES = ('x', 'y', 'z')
@@ -127,12 +128,7 @@ class CalibrationResult:
     kept_duration_s: Optional[float] = None
 
     def __post_init__(self):
-        # Own read-only copies, so neither the caller's arrays nor the result can change later.
-        for name, value in vars(self).items():
-            if isinstance(value, np.ndarray):
-                frozen = np.array(value, dtype=float)
-                frozen.setflags(write=False)
-                object.__setattr__(self, name, frozen)
+        freeze_array_fields(self)
 
 
 def skew(vectors: np.ndarray) -> np.ndarray:

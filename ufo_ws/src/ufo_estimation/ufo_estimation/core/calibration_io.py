@@ -24,6 +24,7 @@ from typing import Mapping, Optional, Union
 import numpy as np
 import yaml
 
+from .arrays import checked_array, freeze_array_fields
 from .calibration import MIN_IMUS
 
 REQUIRED_KEYS = ('modules', 'mass', 'inertia', 'config_matrix', 'drag_torque_ratio', 'max_thrust')
@@ -66,22 +67,13 @@ class StoredCalibration:
     metadata: Optional[dict] = None
 
     def __post_init__(self):
-        # Own read-only copies, so neither the caller's arrays nor the result can change later.
-        for name, value in vars(self).items():
-            if isinstance(value, np.ndarray):
-                frozen = np.array(value, dtype=float)
-                frozen.setflags(write=False)
-                object.__setattr__(self, name, frozen)
+        freeze_array_fields(self)
 
 
 def _array(value, key: str, shape: tuple) -> np.ndarray:
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise CalibrationFileError(f'{key}: not numeric: {value!r}') from None
-    if array.shape != shape:
-        raise CalibrationFileError(f'{key}: expected shape {shape}, got {array.shape}')
-    if not np.all(np.isfinite(array)):
+    array = checked_array(value, key, shape, CalibrationFileError, finite=False)
+    # Its own wording, 'KEY: non-finite value' (test_calibration_io checks it), not the shared one.
+    if not np.isfinite(array).all():
         raise CalibrationFileError(f'{key}: non-finite value')
     return array
 

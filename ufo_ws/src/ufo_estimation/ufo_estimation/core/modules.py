@@ -13,6 +13,8 @@ from typing import Mapping, Optional, Sequence, Union
 import numpy as np
 import yaml
 
+from .arrays import checked_array
+
 SPIN_SIGNS = {'cw': 1.0, 'ccw': -1.0}
 
 
@@ -75,29 +77,16 @@ def _section(data: Mapping, key: str) -> Mapping:
     return value
 
 
+def _array(section: Mapping, key: str, where: str, shape: tuple,
+           positive: bool = False) -> np.ndarray:
+    if key not in section:
+        raise ModuleSpecError(f'{where}.{key}: missing')
+    return checked_array(section[key], f'{where}.{key}', shape, ModuleSpecError,
+                         positive=positive)
+
+
 def _positive(section: Mapping, key: str, where: str) -> float:
-    if key not in section:
-        raise ModuleSpecError(f'{where}.{key}: missing')
-    try:
-        value = float(section[key])
-    except (TypeError, ValueError):
-        raise ModuleSpecError(f'{where}.{key}: not a number: {section[key]!r}') from None
-    if not np.isfinite(value) or value <= 0.0:
-        raise ModuleSpecError(f'{where}.{key}: must be a positive number, got {value}')
-    return value
-
-
-def _array(section: Mapping, key: str, where: str, shape: tuple) -> np.ndarray:
-    if key not in section:
-        raise ModuleSpecError(f'{where}.{key}: missing')
-    try:
-        value = np.asarray(section[key], dtype=float)
-    except (TypeError, ValueError):
-        raise ModuleSpecError(f'{where}.{key}: not numeric') from None
-    if value.shape != shape or not np.all(np.isfinite(value)):
-        raise ModuleSpecError(f'{where}.{key}: expected finite numbers of shape {shape}, '
-                              f'got shape {value.shape}')
-    return value
+    return float(_array(section, key, where, (), positive=True))
 
 
 def _inertia(section: Mapping, where: str) -> np.ndarray:

@@ -16,6 +16,7 @@ from typing import Mapping, Optional, Union
 import numpy as np
 import yaml
 from scipy.optimize import linprog
+from ufo_estimation.core.arrays import checked_array, freeze_array_fields
 from ufo_estimation.core.modules import SPIN_SIGNS, ModuleSpec
 
 GRAVITY = 9.81                  # m/s^2
@@ -33,12 +34,6 @@ _PROPELLING_KEYS = {'position', 'yaw', 'spin'}
 
 class PlatformError(ValueError):
     """A platform file is malformed or its layout cannot fly; the message names key or reason."""
-
-
-def _read_only(array) -> np.ndarray:
-    value = np.array(array, dtype=float)
-    value.setflags(write=False)
-    return value
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,7 +85,7 @@ class RigidBodyModel:
     relative to the CM, m. drag_torque_ratios: (N,) signed c_i, m. max_thrust: (N,) N.
     config_matrix: (4,N) true A of eqn.dynamicmodel2. module_cm_positions: (N+1,3) each module's
     own CM relative to the CM, m. payload_center_cm: (3,) payload centre relative to the CM, m.
-    body_from_platform: (3,3) rotation platform axes -> body axes.
+    body_from_platform: (3,3) rotation platform axes -> body axes. The arrays are read-only copies.
     """
     name: str
     spins: tuple
@@ -108,6 +103,9 @@ class RigidBodyModel:
     payload: PayloadGeometry
     payload_center_cm: np.ndarray
     body_from_platform: np.ndarray
+
+    def __post_init__(self):
+        freeze_array_fields(self)
 
     @property
     def num_rotors(self) -> int:
@@ -129,16 +127,11 @@ def _check_keys(section: Mapping, allowed: set, required: set, where: str) -> No
             raise PlatformError(f'{where}.{key}: missing')
 
 
-def _finite(section: Mapping, key: str, where: str, shape: tuple = ()) -> np.ndarray:
-    try:
-        value = np.asarray(section[key], dtype=float)
-    except (TypeError, ValueError):
-        raise PlatformError(f'{where}.{key}: not numeric: {section[key]!r}') from None
-    if value.shape != shape:
-        raise PlatformError(f'{where}.{key}: expected shape {shape}, got {value.shape}')
-    if not np.all(np.isfinite(value)):
-        raise PlatformError(f'{where}.{key}: must be finite, got {value.tolist()}')
-    return value
+def _finite(section: Mapping, key: str, where: str, shape: tuple = (),
+            positive: bool = False) -> np.ndarray:
+    """Read-only float copy of section[key] with ``shape``, finite; PlatformError naming it."""
+    return checked_array(section[key], f'{where}.{key}', shape, PlatformError,
+                         positive=positive, read_only=True)
 
 
 def _parse_payload(section: Mapping) -> PayloadGeometry:
@@ -146,14 +139,9 @@ def _parse_payload(section: Mapping) -> PayloadGeometry:
     shape = section['shape']
     if shape not in PAYLOAD_SHAPES:
         raise PlatformError(f'payload.shape: unknown shape {shape!r}; use one of {PAYLOAD_SHAPES}')
-    mass = float(_finite(section, 'mass', 'payload'))
-    if mass <= 0.0:
-        raise PlatformError(f'payload.mass: must be positive, got {mass}')
-    size = _finite(section, 'size', 'payload', (PAYLOAD_SIZE_LENGTHS[shape],))
-    if np.any(size <= 0.0):
-        raise PlatformError(f'payload.size: must be positive, got {size.tolist()}')
-    return PayloadGeometry(mass, shape, _read_only(size),
-                           _read_only(_finite(section, 'center', 'payload', (3,))))
+    mass = float(_finite(section, 'mass', 'payload', positive=True))
+    size = _finite(section, 'size', 'payload', (PAYLOAD_SIZE_LENGTHS[shape],), positive=True)
+    return PayloadGeometry(mass, shape, size, _finite(section, 'center', 'payload', (3,)))
 
 
 def _parse_module(section, where: str, propelling: bool) -> ModulePlacement:
@@ -165,7 +153,7 @@ def _parse_module(section, where: str, propelling: bool) -> ModulePlacement:
         spin = str(section['spin']).lower()
         if spin not in SPIN_SIGNS:
             raise PlatformError(f"{where}.spin: must be 'cw' or 'ccw', got {section['spin']!r}")
-    return ModulePlacement(_read_only(_finite(section, 'position', where, (3,))),
+    return ModulePlacement(_finite(section, 'position', where, (3,)),
                            float(_finite(section, 'yaw', where)), spin)
 
 
@@ -262,13 +250,13 @@ def build_model(platform: Platform, modules: ModuleSpec) -> RigidBodyModel:
     _check_hover(platform.name, wrench_matrix, mass, max_thrust)
     return RigidBodyModel(
         name=platform.name, spins=platform.spins, mass=mass,
-        cm_platform=_read_only(body_from_platform.T @ cm), inertia=_read_only(inertia),
-        imu_positions_body=_read_only(imu_body - gc), imu_rotations=_read_only(imu_rotations),
-        rotor_positions_cm=_read_only(rotors), gc_from_cm=_read_only(gc - cm),
-        drag_torque_ratios=_read_only(drag), max_thrust=_read_only(max_thrust),
-        config_matrix=_read_only(config_matrix), module_cm_positions=_read_only(module_cms - cm),
-        payload=platform.payload, payload_center_cm=_read_only(payload_center - cm),
-        body_from_platform=_read_only(body_from_platform))
+        cm_platform=body_from_platform.T @ cm, inertia=inertia,
+        imu_positions_body=imu_body - gc, imu_rotations=imu_rotations,
+        rotor_positions_cm=rotors, gc_from_cm=gc - cm,
+        drag_torque_ratios=drag, max_thrust=max_thrust,
+        config_matrix=config_matrix, module_cm_positions=module_cms - cm,
+        payload=platform.payload, payload_center_cm=payload_center - cm,
+        body_from_platform=body_from_platform)
 
 
 def _check_controllable(name: str, config_matrix: np.ndarray) -> None:

@@ -9,6 +9,7 @@ from dataclasses import dataclass, fields
 from typing import List, Tuple
 
 import numpy as np
+from ufo_estimation.core.arrays import checked_array
 
 from ufo_sim.core.hand_motion import quaternion_multiply, rotation_vector_quaternion
 
@@ -85,12 +86,9 @@ class ImuSensor:
                 accel_true: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """(gyro rad/s, accel m/s^2) readings of true (3,) angular velocity and specific force,
         both in the sensor's frame: scale factor, bias and white noise applied."""
-        gyro_true = np.asarray(gyro_true, dtype=float)
-        accel_true = np.asarray(accel_true, dtype=float)
-        if gyro_true.shape != (3,):
-            raise SensorConfigError(f'gyro_true: expected shape (3,), got {gyro_true.shape}')
-        if accel_true.shape != (3,):
-            raise SensorConfigError(f'accel_true: expected shape (3,), got {accel_true.shape}')
+        gyro_true = checked_array(gyro_true, 'gyro_true', (3,), SensorConfigError, finite=False)
+        accel_true = checked_array(accel_true, 'accel_true', (3,), SensorConfigError,
+                                   finite=False)
         gyro = self.gyro_scale * gyro_true + self.gyro_bias
         accel = self.accel_scale * accel_true + self.accel_bias
         if self._noisy:
@@ -160,12 +158,8 @@ class MocapModel:
     def capture(self, t: float, position: np.ndarray, quaternion: np.ndarray) -> None:
         """Capture the true pose at time t (s, >= next_capture_s): position (3,) m world,
         quaternion (4,) xyzw world-from-body. The sample is queued for delivery, or dropped."""
-        position = np.asarray(position, dtype=float)
-        quaternion = np.asarray(quaternion, dtype=float)
-        if position.shape != (3,):
-            raise SensorConfigError(f'position: expected shape (3,), got {position.shape}')
-        if quaternion.shape != (4,):
-            raise SensorConfigError(f'quaternion: expected shape (4,), got {quaternion.shape}')
+        position = checked_array(position, 'position', (3,), SensorConfigError, finite=False)
+        quaternion = checked_array(quaternion, 'quaternion', (4,), SensorConfigError, finite=False)
         if t < self.next_capture_s - 1e-9:
             raise SensorConfigError(
                 f't: capture at {t} s is not due before {self.next_capture_s} s')
