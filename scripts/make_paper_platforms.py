@@ -174,7 +174,8 @@ def report_row(name: str, data: dict, tables: dict, modules) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--tables', type=Path, default=Path('/work/shared/paper/tables.yaml'))
+    parser.add_argument('--tables', type=Path,
+                        default=ROOT.parent / 'shared' / 'paper' / 'tables.yaml')
     parser.add_argument('--out', type=Path, default=ROOT / 'ufo_ws/src/ufo_sim/platforms')
     parser.add_argument('--report', action='store_true', help='print the docs table')
     parser.add_argument('names', nargs='*', metavar='NAME',
