@@ -26,6 +26,7 @@ import yaml
 
 from .arrays import checked_array, freeze_array_fields
 from .calibration import MIN_IMUS
+from .yaml_files import load_yaml
 
 REQUIRED_KEYS = ('modules', 'mass', 'inertia', 'config_matrix', 'drag_torque_ratio', 'max_thrust')
 OPTIONAL_KEYS = ('position_sigma', 'excitation', 'biases', 'metadata')
@@ -233,12 +234,7 @@ def write_calibration(path: Union[str, Path], result, *, force: bool = False,
 def read_calibration(path: Union[str, Path]) -> StoredCalibration:
     """Load and validate a calibration file; CalibrationFileError names the offending key."""
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except OSError as err:
-        raise CalibrationFileError(f'{path}: cannot read: {err.strerror}') from None
-    except yaml.YAMLError as err:
-        raise CalibrationFileError(f'{path}: not valid YAML: {err}') from None
+    document = load_yaml(path, CalibrationFileError)
     try:
         return _parse(document)
     except CalibrationFileError as err:

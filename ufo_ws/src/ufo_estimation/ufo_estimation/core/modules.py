@@ -11,9 +11,9 @@ from pathlib import Path
 from typing import Mapping, Optional, Sequence, Union
 
 import numpy as np
-import yaml
 
 from .arrays import checked_array
+from .yaml_files import load_yaml
 
 SPIN_SIGNS = {'cw': 1.0, 'ccw': -1.0}
 
@@ -105,12 +105,7 @@ def load_modules(source: Union[str, Path, Mapping]) -> ModuleSpec:
         data = source
     else:
         path = Path(source)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except OSError as err:
-            raise ModuleSpecError(f'{path}: cannot read: {err.strerror}') from None
-        except yaml.YAMLError as err:
-            raise ModuleSpecError(f'{path}: not valid YAML: {err}') from None
+        data = load_yaml(path, ModuleSpecError)
         if not isinstance(data, Mapping):
             raise ModuleSpecError(f'{path}: expected a mapping at the top level')
     ctrl = _section(data, 'control_module')

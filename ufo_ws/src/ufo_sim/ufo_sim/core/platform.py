@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Mapping, Optional, Union
 
 import numpy as np
-import yaml
 from scipy.optimize import linprog
 from ufo_estimation.core.arrays import checked_array, freeze_array_fields
 from ufo_estimation.core.modules import SPIN_SIGNS, ModuleSpec
+from ufo_estimation.core.yaml_files import load_yaml
 
 GRAVITY = 9.81                  # m/s^2
 HOVER_THRUST_MARGIN = 1.3       # total max thrust must reach this multiple of m g
@@ -166,13 +166,7 @@ def load_platform(source: Union[str, Path, Mapping]) -> Platform:
         data = source
     else:
         path = Path(source)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except OSError as err:
-            raise PlatformError(f'{path}: cannot read: {err.strerror}') from None
-        except yaml.YAMLError as err:
-            raise PlatformError(f'{path}: not valid YAML: {err}') from None
-        data = _mapping(data, str(path))
+        data = _mapping(load_yaml(path, PlatformError), str(path))
     _check_keys(data, _TOP_KEYS, _TOP_KEYS - {'description'}, 'platform')
     name = data['name']
     if not isinstance(name, str) or not name:
