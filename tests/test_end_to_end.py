@@ -10,16 +10,20 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+DEMO_ARGS = ['--platform', 'A', '--calibration-seconds', '20', '--flight-seconds', '30',
+             '--seed', '3']
+
+
+def run_demo(out):
+    return subprocess.run([str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', *DEMO_ARGS,
+                           '--out', str(out)],
+                          capture_output=True, text=True, timeout=600, env=dict(os.environ))
+
+
 @pytest.fixture(scope='module')
 def short_demo(tmp_path_factory):
     out = tmp_path_factory.mktemp('demo') / 'run'
-    env = dict(os.environ)
-    result = subprocess.run(
-        [str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', '--platform', 'A',
-         '--calibration-seconds', '20', '--flight-seconds', '30', '--seed', '3',
-         '--out', str(out)],
-        capture_output=True, text=True, timeout=600, env=env)
-    return out, result
+    return out, run_demo(out)
 
 
 def test_demo_exits_cleanly_and_reports(short_demo):
@@ -51,3 +55,14 @@ def test_demo_bag_is_complete(short_demo):
     for topic in ('/ufo/sim/ground_truth', '/ufo/mocap/pose', '/ufo/rotor_thrusts',
                   '/ufo/controller/state'):
         assert counts.get(topic, 0) > 100, (topic, counts)
+
+
+def test_a_second_run_with_the_same_seed_is_identical(short_demo, tmp_path):
+    out, _ = short_demo
+    again = tmp_path / 'again'
+    assert run_demo(again).returncode == 0
+    first, second = (json.loads((d / 'summary.json').read_text()) for d in (out, again))
+    for timing in ('real_time_factor', 'wall_seconds'):
+        first.pop(timing), second.pop(timing)
+    assert first == second
+    assert (out / 'calibration.yaml').read_bytes() == (again / 'calibration.yaml').read_bytes()

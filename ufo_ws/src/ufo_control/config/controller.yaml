@@ -32,6 +32,7 @@ controller:
     # Position feedback: the paper's mocap (75 Hz, 100-300 ms late, occasional drops).
     mocap_timeout: 0.5                       # s since capture; older -> failsafe landing
     mocap_velocity_window: 5                 # samples in the velocity line fit
+    sensor_reliability: best_effort          # /ufo/imu and mocap QoS (the demo: reliable)
     position_source: filter                  # filter: mocap + IMU over the latency; mocap: the paper's line fit
     mocap_latency_compensation: false        # position_source mocap: extrapolate the fit over the latency
     failsafe.disarm_after: 1.0               # s after the failsafe landing segment ends

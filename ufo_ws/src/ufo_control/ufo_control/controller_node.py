@@ -28,15 +28,10 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_sensor_data,
-)
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
-from ufo_estimation.node_support import float_range, int_range, run_node
+from ufo_estimation.node_support import float_range, int_range, run_node, sensor_qos
 from ufo_msgs.msg import (
     ConfigurationMatrix,
     ControllerState,
@@ -88,6 +83,10 @@ class ControllerNode(Node):
             'position_source mocap: samples in the velocity line fit', 2, 100))
         self.declare_parameter('mocap_latency_compensation', False, ParameterDescriptor(
             description='position_source mocap: extrapolate the line fit to the IMU time'))
+        self.declare_parameter('sensor_reliability', 'best_effort', ParameterDescriptor(
+            description='QoS reliability of the /ufo/imu and /ufo/mocap/pose subscriptions: '
+                        'best_effort (matches every driver) or reliable (nothing lost from the '
+                        'sim: a lockstep run repeats exactly)'))
         self.declare_parameter('position_source', 'filter', ParameterDescriptor(
             description='filter: mocap fused with the IMU over the latency; mocap: the paper '
                         '(line fit through the delayed mocap)'))
@@ -139,9 +138,9 @@ class ControllerNode(Node):
         self._thrust_pub = self.create_publisher(RotorThrusts, '/ufo/rotor_thrusts', COMMAND_QOS)
         self._state_pub = self.create_publisher(ControllerState, '/ufo/controller/state', 10)
         self._setpoint_pub = self.create_publisher(FlatSetpoint, '/ufo/setpoint', 10)
-        self.create_subscription(Imu, '/ufo/imu', self._on_imu, qos_profile_sensor_data)
-        self.create_subscription(PoseStamped, '/ufo/mocap/pose', self._on_mocap,
-                                 qos_profile_sensor_data)
+        sensors = sensor_qos(self.get_parameter('sensor_reliability').value, depth=10)
+        self.create_subscription(Imu, '/ufo/imu', self._on_imu, sensors)
+        self.create_subscription(PoseStamped, '/ufo/mocap/pose', self._on_mocap, sensors)
         self.create_subscription(ConfigurationMatrix, '/ufo/config_matrix', self._on_config,
                                  CONFIG_MATRIX_QOS)
         self.create_service(Trigger, '/ufo/arm', self._on_arm)

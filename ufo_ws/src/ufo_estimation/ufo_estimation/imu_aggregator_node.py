@@ -9,29 +9,14 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import (
-    QoSHistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_sensor_data,
-)
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from ufo_msgs.msg import ImuSet
 
 from ufo_estimation.core.aggregator import ImuAligner
-from ufo_estimation.node_support import float_range, int_range, run_node
+from ufo_estimation.node_support import float_range, int_range, run_node, sensor_qos
 
 IMU_SET_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
-RELIABILITY = {'best_effort': ReliabilityPolicy.BEST_EFFORT, 'reliable': ReliabilityPolicy.RELIABLE}
-
-
-def module_imu_qos(reliability: str) -> QoSProfile:
-    """Sensor-data QoS (volatile) with a deeper queue: N+1 streams arrive in bursts when the CPU
-    is busy, and a sample lost from one module costs the whole set of its tick. Best effort
-    matches any IMU driver; reliable (the sim publishes reliably) loses nothing."""
-    return QoSProfile(depth=100, history=QoSHistoryPolicy.KEEP_LAST,
-                      reliability=RELIABILITY[reliability],
-                      durability=qos_profile_sensor_data.durability)
 
 
 def imu_topic(module_id: int) -> str:
@@ -53,9 +38,9 @@ class ImuAggregatorNode(Node):
         self.declare_parameter('reliability', 'best_effort', ParameterDescriptor(
             description='QoS reliability of the module IMU subscriptions: best_effort (matches '
                         'every driver) or reliable (no loss from a reliable publisher)'))
-        reliability = self.get_parameter('reliability').value
-        if reliability not in RELIABILITY:
-            raise ValueError(f"reliability: 'best_effort' or 'reliable', got {reliability!r}")
+        # N+1 streams arrive in bursts when the CPU is busy, and a sample lost from one module
+        # costs the whole set of its tick: a deep queue.
+        module_qos = sensor_qos(self.get_parameter('reliability').value, depth=100)
         self._num_modules = self.get_parameter('num_propelling_modules').value + 1
         self._aligner = ImuAligner(
             self._num_modules, period_s=self.get_parameter('period').value,
@@ -65,7 +50,7 @@ class ImuAggregatorNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for module_id in range(self._num_modules):
             self.create_subscription(Imu, imu_topic(module_id),
-                                     self._on_sample(module_id), module_imu_qos(reliability))
+                                     self._on_sample(module_id), module_qos)
         self.create_timer(1.0, self._publish_diagnostics)
 
     def _on_sample(self, module_id: int):

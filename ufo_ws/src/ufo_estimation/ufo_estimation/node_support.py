@@ -12,12 +12,27 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.qos import (QoSHistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
+
+RELIABILITY = {'best_effort': ReliabilityPolicy.BEST_EFFORT, 'reliable': ReliabilityPolicy.RELIABLE}
 
 
 def float_range(description: str, low: float, high: float) -> ParameterDescriptor:
     """Descriptor of a float parameter limited to [low, high]."""
     return ParameterDescriptor(description=description, floating_point_range=[
         FloatingPointRange(from_value=low, to_value=high)])
+
+
+def sensor_qos(reliability: str, depth: int) -> QoSProfile:
+    """Sensor-data QoS (volatile, keep last ``depth``) with the named reliability: 'best_effort'
+    matches every driver; 'reliable' loses nothing from a reliable publisher (the sim), which a
+    lockstep run needs to be repeatable. ValueError naming the parameter otherwise."""
+    if reliability not in RELIABILITY:
+        raise ValueError(f"reliability: 'best_effort' or 'reliable', got {reliability!r}")
+    return QoSProfile(depth=depth, history=QoSHistoryPolicy.KEEP_LAST,
+                      reliability=RELIABILITY[reliability],
+                      durability=qos_profile_sensor_data.durability)
 
 
 def int_range(description: str, low: int, high: int) -> ParameterDescriptor:

@@ -256,13 +256,15 @@ def run(args) -> int:
             '-p', f'output_file:={(out / "calibration.yaml").resolve()}'])
         procs.start('ufo_control', 'controller', [
             '--params-file', str(share['ufo_control'] / 'config' / 'controller.yaml'),
-            *sim_time])
+            *sim_time, '-p', 'sensor_reliability:=reliable'])
         node.call('/ufo/calibration/start')
         procs.start('ufo_sim', 'sim', [
             '--params-file', str(share['ufo_sim'] / 'config' / 'sim.yaml'),
             '-p', f'platform:={platform_path.resolve()}', '-p', f'seed:={args.seed}',
             '-p', f'calibration_seconds:={t_cal}', '-p', f'lockstep:={not args.real_time}',
-            '-p', f'pause_times:=[{t_cal}, {t_takeoff}, {t_land}, {t_end}]'])
+            '-p', f'pause_times:=[{t_cal}, {t_takeoff}, {t_land}, {t_end}]',
+            '-p', "wait_for_subscribers:=['/ufo/imu', '/ufo/mocap/pose 2', "
+                  "'/ufo/sim/ground_truth']"])
         print(f'[demo] calibrating: {t_cal:.0f} s of hand motion in the sim', flush=True)
         while node.sim_time <= 0.0:        # the real-time factor counts from the first tick
             procs.check_alive()

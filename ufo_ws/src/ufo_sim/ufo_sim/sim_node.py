@@ -78,6 +78,11 @@ class SimNode(Node):
             'pace of the real-time mode (lockstep false)', 0.01, 100.0))
         self.declare_parameter('pause_times', [-1.0], ParameterDescriptor(
             description='sim times (s) to pause at until /ufo/sim/resume; negative: none'))
+        self.declare_parameter('wait_for_subscribers', ['/ufo/imu', '/ufo/mocap/pose'],
+                               ParameterDescriptor(
+            description="lockstep: 'TOPIC' or 'TOPIC COUNT' entries that must have (COUNT, "
+                        "default 1) subscribers before the first tick (the module IMU topics too "
+                        "when there is a calibration phase), so no consumer misses the start"))
         self.declare_parameter('resend_timeout', 0.25, float_range(
             'lockstep: re-send the tick after this long without its command, s (wall)', 0.01,
             10.0))
@@ -130,6 +135,8 @@ class SimNode(Node):
         self._gt_divider = max(1, self.get_parameter('ground_truth_divider').value)
         self._clock_divider = max(1, self.get_parameter('clock_divider').value)
         self._duration = self.get_parameter('duration').value
+        self._wait_for = [_subscriber_requirement(entry) for entry in
+                          self.get_parameter('wait_for_subscribers').value if entry]
         self._module_imus_in_flight = self.get_parameter('module_imus_in_flight').value
         self._pauses = sorted(t for t in self.get_parameter('pause_times').value if t >= 0)
         self._resumed = False
@@ -211,15 +218,17 @@ class SimNode(Node):
 
     # --- the loop -----------------------------------------------------------------------------
     def wait_for_graph(self, executor) -> None:
-        """Lockstep needs someone to answer /ufo/imu, and a calibration recording must not lose
-        its start to discovery: wait for the controller and, with a calibration phase, for a
-        subscriber on every module IMU topic."""
-        topics = ['/ufo/imu']
+        """Lockstep needs someone to answer /ufo/imu, and no consumer may lose the start of a run
+        to discovery (a calibration recording its first samples, the controller's filter its first
+        mocap fix, a recorder its first ground truth): wait for a subscriber on each of
+        ``wait_for_subscribers`` and, with a calibration phase, on every module IMU topic."""
+        required = list(self._wait_for)
         if self.engine.calibration_end_s > 0.0:
-            topics += [f'/ufo/module_{i}/imu' for i in range(len(self._module_pubs))]
+            required += [(f'/ufo/module_{i}/imu', 1) for i in range(len(self._module_pubs))]
         last_log = time.monotonic()
         while rclpy.ok():
-            waiting = [t for t in topics if self.count_subscribers(t) == 0]
+            waiting = [f'{topic} ({count} subscribers)' for topic, count in required
+                       if self.count_subscribers(topic) < count]
             if self.count_publishers('/ufo/rotor_thrusts') == 0:
                 waiting.append('a publisher of /ufo/rotor_thrusts')
             if not waiting:
@@ -291,6 +300,15 @@ class SimNode(Node):
             self.publish(out)
             if not self._lockstep and self._ticks % round(1.0 / tick_s) == 0:
                 wall_start = _resync(wall_start, out.time_s, self._rtf)
+
+
+def _subscriber_requirement(entry: str):
+    """'TOPIC' or 'TOPIC COUNT' -> (TOPIC, COUNT); ValueError naming the parameter."""
+    parts = entry.split()
+    if len(parts) not in (1, 2) or not parts[0].startswith('/') \
+            or (len(parts) == 2 and not parts[1].isdigit()):
+        raise ValueError(f"wait_for_subscribers: {entry!r} is not 'TOPIC' or 'TOPIC COUNT'")
+    return parts[0], int(parts[1]) if len(parts) == 2 else 1
 
 
 def _resync(wall_start: float, sim_time: float, rtf: float) -> float:
