@@ -5,8 +5,8 @@
 
 Starts recorder, imu_aggregator, calibration, controller and sim as processes talking over DDS,
 then drives the run in sim time. The sim pauses at the mission's event times, so the service calls
-below land on exact ticks (sensors and calibration are identical for a seed; the flight can differ
-in the last digits, as a mocap sample and the IMU sample of its tick travel on two topics):
+below land on exact ticks; it starts only once every consumer is subscribed, and the sensor
+subscriptions are reliable, so a run is identical for a seed:
 
     0 s                 calibration window opens; the sim turns the platform as a hand would
     T_cal               calibration finished -> A-hat; the platform is put on the ground
