@@ -36,7 +36,9 @@ from ufo_estimation.node_support import float_range, run_node
 
 CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
-IMU_SET_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+# As the aggregator publishes it: a late match still delivers the last 5 s of sets.
+IMU_SET_QOS = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 

@@ -9,14 +9,17 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from ufo_msgs.msg import ImuSet
 
 from ufo_estimation.core.aggregator import ImuAligner
 from ufo_estimation.node_support import float_range, int_range, run_node, sensor_qos
 
-IMU_SET_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+# Reliable and transient local with 5 s of history: a calibration node whose subscription is
+# matched late (discovery takes a moment when a graph starts) still gets every set.
+IMU_SET_QOS = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def imu_topic(module_id: int) -> str:
