@@ -36,7 +36,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
-from ufo_msgs.msg import ConfigurationMatrix
+from ufo_msgs.msg import ConfigurationMatrix, ImuSet
 
 from ufo_estimation.bag import BagReadError, read_messages
 from ufo_estimation.core.modules import ModuleSpecError, load_modules
@@ -62,6 +62,8 @@ RECORDED_TOPICS = {
 }
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+IMU_SET_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+IMU_SET_PERIOD_S = 0.01
 
 
 class DemoError(Exception):
@@ -126,8 +128,12 @@ class DemoNode(Node):
     def __init__(self):
         super().__init__('demo', parameter_overrides=[Parameter('use_sim_time', value=True)])
         self.config_matrix = None
+        self.newest_imu_set_s = -1.0
         self.create_subscription(ConfigurationMatrix, '/ufo/config_matrix',
                                  self._on_config_matrix, LATCHED)
+        # The aggregator can lag the paused sim under load: the calibration window is finished
+        # only once its last set is out, so every run uses the same sets.
+        self.create_subscription(ImuSet, '/ufo/imu_set', self._on_imu_set, IMU_SET_QOS)
         self.clients_ = {name: self.create_client(Trigger, name) for name in (
             '/ufo/calibration/start', '/ufo/calibration/finish', '/ufo/arm', '/ufo/takeoff',
             '/ufo/land', '/ufo/sim/resume')}
@@ -138,6 +144,9 @@ class DemoNode(Node):
 
     def _on_config_matrix(self, msg: ConfigurationMatrix) -> None:
         self.config_matrix = msg
+
+    def _on_imu_set(self, msg: ImuSet) -> None:
+        self.newest_imu_set_s = _stamp_s(msg.header.stamp)
 
     def call(self, name: str, timeout_s: float = 30.0) -> str:
         """Call a Trigger service; DemoError with its message when it fails."""
@@ -182,6 +191,20 @@ def _wait_for_subscriber(node: DemoNode, procs: NodeProcesses, topic: str,
         if time.monotonic() > deadline:
             raise DemoError(f'nothing subscribed to {topic} after {timeout_s:.0f} s')
         time.sleep(0.05)
+
+
+def _wait_for_last_imu_set(node: DemoNode, procs: NodeProcesses, t_cal: float,
+                           timeout_s: float = 30.0) -> None:
+    """Until the aggregator has sent the set of the window's last tick (it lags under load)."""
+    last_tick_s = np.floor(t_cal / IMU_SET_PERIOD_S + 1e-6) * IMU_SET_PERIOD_S
+    deadline = time.monotonic() + timeout_s
+    while node.newest_imu_set_s < last_tick_s - 1e-6:
+        procs.check_alive()
+        if time.monotonic() > deadline:
+            raise DemoError(f'/ufo/imu_set stopped at {node.newest_imu_set_s:.2f} s, before the '
+                            f'end of the calibration window at {t_cal:.2f} s')
+        time.sleep(0.02)
+    time.sleep(IN_FLIGHT_DRAIN_SECONDS)
 
 
 def _wait_for_sim_time(node: DemoNode, procs: NodeProcesses, target: float, total: float,
@@ -271,6 +294,7 @@ def run(args) -> int:
             time.sleep(0.01)
         wall_start = time.monotonic()
         _wait_for_sim_time(node, procs, t_cal, t_end, wall_start, 'calibration')
+        _wait_for_last_imu_set(node, procs, t_cal)
         try:
             node.call('/ufo/calibration/finish')
         except DemoError as err:
