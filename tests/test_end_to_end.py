@@ -55,6 +55,16 @@ def test_demo_bag_is_complete(short_demo):
     for topic in ('/ufo/sim/ground_truth', '/ufo/mocap/pose', '/ufo/rotor_thrusts',
                   '/ufo/controller/state'):
         assert counts.get(topic, 0) > 100, (topic, counts)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['bag_missing_messages'] == {'/ufo/rotor_thrusts': 0,
+                                               '/ufo/sim/ground_truth': 0}
+
+
+def rotor_thrusts(bag):
+    """{stamp: thrust tuple} of /ufo/rotor_thrusts (a repeated answer to a resent tick is equal)."""
+    from ufo_estimation.bag import read_messages
+    return {(m.header.stamp.sec, m.header.stamp.nanosec): tuple(m.thrust)
+            for _, m in read_messages(bag, ['/ufo/rotor_thrusts'])['/ufo/rotor_thrusts']}
 
 
 def test_a_second_run_with_the_same_seed_is_identical(short_demo, tmp_path):
@@ -66,3 +76,5 @@ def test_a_second_run_with_the_same_seed_is_identical(short_demo, tmp_path):
         first.pop(timing), second.pop(timing)
     assert first == second
     assert (out / 'calibration.yaml').read_bytes() == (again / 'calibration.yaml').read_bytes()
+    # every command of the flight, to the last bit
+    assert rotor_thrusts(out / 'flight.mcap') == rotor_thrusts(again / 'flight.mcap')

@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ConfigurationMatrix.msg"
   "msg/FlatSetpoint.msg"
   "msg/ControllerState.msg"
+  "msg/CalibrationProgress.msg"
   DEPENDENCIES std_msgs sensor_msgs geometry_msgs
 )
 

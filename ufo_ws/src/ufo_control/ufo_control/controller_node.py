@@ -56,7 +56,9 @@ GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
 
 CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# A reliable writer drops what falls out of its history before a slow reader (a recorder on a
+# loaded machine) acknowledged it: keep 1.3 s at 150 Hz.
+OUTPUT_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 
 
 
@@ -135,9 +137,10 @@ class ControllerNode(Node):
         self._last_state = None          # the VehicleState of the newest control step
         self.failsafe_count = 0
 
-        self._thrust_pub = self.create_publisher(RotorThrusts, '/ufo/rotor_thrusts', COMMAND_QOS)
-        self._state_pub = self.create_publisher(ControllerState, '/ufo/controller/state', 10)
-        self._setpoint_pub = self.create_publisher(FlatSetpoint, '/ufo/setpoint', 10)
+        self._thrust_pub = self.create_publisher(RotorThrusts, '/ufo/rotor_thrusts', OUTPUT_QOS)
+        self._state_pub = self.create_publisher(ControllerState, '/ufo/controller/state',
+                                                 OUTPUT_QOS)
+        self._setpoint_pub = self.create_publisher(FlatSetpoint, '/ufo/setpoint', OUTPUT_QOS)
         sensors = sensor_qos(self.get_parameter('sensor_reliability').value, depth=10)
         self.create_subscription(Imu, '/ufo/imu', self._on_imu, sensors)
         self.create_subscription(PoseStamped, '/ufo/mocap/pose', self._on_mocap, sensors)

@@ -13,7 +13,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
-from ufo_msgs.msg import ConfigurationMatrix, ImuSet
+from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix, ImuSet
 
 from ufo_estimation.calibration_node import CalibrationNode
 from ufo_estimation.imu_aggregator_node import ImuAggregatorNode
@@ -33,6 +33,9 @@ class Harness(Node):
         self.imu_pubs = [self.create_publisher(Imu, f'/ufo/module_{i}/imu', 100) for i in range(5)]
         self.sets = []
         self.create_subscription(ImuSet, '/ufo/imu_set', self.sets.append, 500)
+        self.progress = []
+        self.create_subscription(CalibrationProgress, '/ufo/calibration/progress',
+                                 self.progress.append, 500)
         self.clients_ = {name: self.create_client(Trigger, name)
                          for name in ('/ufo/calibration/start', '/ufo/calibration/finish')}
 
@@ -102,6 +105,13 @@ def test_calibration_over_dds_publishes_a_latched_a_hat_and_writes_the_file(grap
     assert call(executor, harness, '/ufo/calibration/start').success
     play(executor, harness, recording)
     assert len(harness.sets) > 0.95 * recording.stamps.size
+    # one progress message per set taken, the newest naming the newest set and the excitation
+    assert spin_until(executor, lambda: harness.progress
+                      and harness.progress[-1].header.stamp == harness.sets[-1].header.stamp)
+    newest = harness.progress[-1]
+    assert newest.sets == len(harness.sets)
+    assert newest.duration == pytest.approx(recording.stamps[-2] - recording.stamps[0], abs=0.02)
+    assert np.all(np.array(newest.angular_rate_rms) > 0.3)
     response = call(executor, harness, '/ufo/calibration/finish')
     assert response.success, response.message
     received = []

@@ -1,6 +1,7 @@
 """calibration: IMU-based estimate of the platform's configuration (paper Section IV).
 
-Collects /ufo/imu_set between /ufo/calibration/start and /ufo/calibration/finish, then solves with
+Collects /ufo/imu_set between /ufo/calibration/start and /ufo/calibration/finish (reporting each
+set taken on /ufo/calibration/progress: count, duration, RMS body rate per axis), then solves with
 ufo_estimation.core.calibration (the same core the offline tool uses). On success it publishes the
 A-hat on /ufo/config_matrix (transient local: late subscribers get it) and writes it to
 ``output_file``. A motion that did not excite all three axes is refused with the axis named and
@@ -18,7 +19,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
-from ufo_msgs.msg import ConfigurationMatrix, ImuSet
+from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix, ImuSet
 
 from ufo_estimation.core.calibration import (
     CalibrationInputError,
@@ -39,6 +40,7 @@ CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 # As the aggregator publishes it: a late match still delivers the last 5 s of sets.
 IMU_SET_QOS = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+PROGRESS_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 
@@ -98,6 +100,9 @@ class CalibrationNode(Node):
         self._stamps, self._gyro, self._accel = [], [], []
         self._pub = self.create_publisher(ConfigurationMatrix, '/ufo/config_matrix',
                                           CONFIG_MATRIX_QOS)
+        self._progress_pub = self.create_publisher(CalibrationProgress,
+                                                   '/ufo/calibration/progress', PROGRESS_QOS)
+        self._rate_square_sum = np.zeros(3)
         self.create_subscription(ImuSet, '/ufo/imu_set', self._on_set, IMU_SET_QOS)
         self.create_service(Trigger, '/ufo/calibration/start', self._on_start)
         self.create_service(Trigger, '/ufo/calibration/finish', self._on_finish)
@@ -121,8 +126,17 @@ class CalibrationNode(Node):
         if self._stamps and stamp - self._stamps[0] > self._max_duration:
             return
         self._stamps.append(stamp)
-        self._gyro.append(np.reshape(msg.angular_velocity, (-1, 3)))
+        gyro = np.reshape(msg.angular_velocity, (-1, 3))
+        self._gyro.append(gyro)
         self._accel.append(np.reshape(msg.linear_acceleration, (-1, 3)))
+        self._rate_square_sum += gyro[0] ** 2
+        progress = CalibrationProgress()
+        progress.header.stamp = msg.header.stamp
+        progress.header.frame_id = 'base_link'
+        progress.sets = len(self._stamps)
+        progress.duration = stamp - self._stamps[0]
+        progress.angular_rate_rms = np.sqrt(self._rate_square_sum / len(self._stamps)).tolist()
+        self._progress_pub.publish(progress)
 
     def _on_start(self, _request, response):
         if self._output.exists() and not self._overwrite:
@@ -130,6 +144,7 @@ class CalibrationNode(Node):
                 f'refused: {self._output} exists (set overwrite:=true or another output_file)')
         else:
             self._stamps, self._gyro, self._accel = [], [], []
+            self._rate_square_sum = np.zeros(3)
             self._collecting = True
             response.success, response.message = True, 'collecting /ufo/imu_set: turn the ' \
                 'platform about all three axes'

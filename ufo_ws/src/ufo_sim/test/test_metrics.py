@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ufo_sim.core.metrics import (calibration_errors, crash_verdict, hover_errors_cm,
-                                  max_error_cm, tilt_angles)
+                                  max_error_cm, missing_samples, tilt_angles)
 
 
 def _level(k):
@@ -69,3 +69,19 @@ def test_calibration_errors_in_cm_and_degrees():
     assert errors['rotation_rmse_deg'] == pytest.approx(3.0 / np.sqrt(2.0), abs=1e-3)
     with pytest.raises(ValueError):
         calibration_errors(positions[:2], positions, estimated, rotations)
+
+
+def test_missing_samples_counts_the_gaps_of_a_fixed_rate_stream():
+    period = 1.0 / 150.0
+    stamps = np.arange(300) * period + 20.0
+    assert missing_samples(stamps, period) == 0
+    assert missing_samples(np.concatenate([stamps, stamps[:5]]), period) == 0  # repeats
+    assert missing_samples(np.delete(stamps, [10, 11, 200]), period) == 3
+    assert missing_samples(np.array([]), period) == 0
+
+
+def test_missing_samples_rejects_bad_input():
+    with pytest.raises(ValueError, match='period_s'):
+        missing_samples(np.zeros(3), 0.0)
+    with pytest.raises(ValueError, match='stamps_s'):
+        missing_samples(np.array([0.0, np.nan]), 0.01)

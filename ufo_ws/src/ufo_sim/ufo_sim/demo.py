@@ -36,21 +36,18 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
-from ufo_msgs.msg import ConfigurationMatrix, ImuSet
+from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix
 
 from ufo_estimation.bag import BagReadError, read_messages
 from ufo_estimation.core.modules import ModuleSpecError, load_modules
 from ufo_sim.core.metrics import (calibration_errors, crash_verdict, hover_errors_cm, max_error_cm,
-                                  tilt_angles)
+                                  missing_samples, tilt_angles)
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
 from ufo_sim.plots import plot_flight
 
 SETTLE_SECONDS = 2.0          # on the ground after calibration, so mocap is fresh before arming
 LANDING_RESERVE_SECONDS = 10.0  # the paper's last 10 s of a flight are for landing
 AIRBORNE_AFTER_TAKEOFF_S = 8.0  # take-off takes 5 s: from here on, touching the ground is a crash
-# At a pause, messages of the last tick may still be in flight between nodes; acting only after
-# they arrived keeps the run deterministic.
-IN_FLIGHT_DRAIN_SECONDS = 0.3
 
 RECORDED_TOPICS = {
     '/ufo/sim/ground_truth': 'nav_msgs/msg/Odometry',
@@ -62,8 +59,10 @@ RECORDED_TOPICS = {
 }
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-IMU_SET_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+PROGRESS_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 IMU_SET_PERIOD_S = 0.01
+# Fixed-rate streams of the flight bag: a gap in their stamps is a message the recorder lost.
+STREAM_PERIODS_S = {'/ufo/rotor_thrusts': 1.0 / 150.0, '/ufo/sim/ground_truth': 1.0 / 50.0}
 
 
 class DemoError(Exception):
@@ -128,12 +127,14 @@ class DemoNode(Node):
     def __init__(self):
         super().__init__('demo', parameter_overrides=[Parameter('use_sim_time', value=True)])
         self.config_matrix = None
-        self.newest_imu_set_s = -1.0
+        self.newest_calibration_set_s = -1.0
         self.create_subscription(ConfigurationMatrix, '/ufo/config_matrix',
                                  self._on_config_matrix, LATCHED)
-        # The aggregator can lag the paused sim under load: the calibration window is finished
-        # only once its last set is out, so every run uses the same sets.
-        self.create_subscription(ImuSet, '/ufo/imu_set', self._on_imu_set, IMU_SET_QOS)
+        # The aggregator and the calibration node can lag the paused sim under load: the window
+        # is finished only once the calibration node has taken its last set, so every run of a
+        # seed solves the same sets.
+        self.create_subscription(CalibrationProgress, '/ufo/calibration/progress',
+                                 self._on_calibration_progress, PROGRESS_QOS)
         self.clients_ = {name: self.create_client(Trigger, name) for name in (
             '/ufo/calibration/start', '/ufo/calibration/finish', '/ufo/arm', '/ufo/takeoff',
             '/ufo/land', '/ufo/sim/resume')}
@@ -145,8 +146,8 @@ class DemoNode(Node):
     def _on_config_matrix(self, msg: ConfigurationMatrix) -> None:
         self.config_matrix = msg
 
-    def _on_imu_set(self, msg: ImuSet) -> None:
-        self.newest_imu_set_s = _stamp_s(msg.header.stamp)
+    def _on_calibration_progress(self, msg: CalibrationProgress) -> None:
+        self.newest_calibration_set_s = _stamp_s(msg.header.stamp)
 
     def call(self, name: str, timeout_s: float = 30.0) -> str:
         """Call a Trigger service; DemoError with its message when it fails."""
@@ -193,18 +194,18 @@ def _wait_for_subscriber(node: DemoNode, procs: NodeProcesses, topic: str,
         time.sleep(0.05)
 
 
-def _wait_for_last_imu_set(node: DemoNode, procs: NodeProcesses, t_cal: float,
-                           timeout_s: float = 30.0) -> None:
-    """Until the aggregator has sent the set of the window's last tick (it lags under load)."""
+def _wait_for_last_calibration_set(node: DemoNode, procs: NodeProcesses, t_cal: float,
+                                   timeout_s: float = 30.0) -> None:
+    """Until the calibration node has taken the set of the window's last tick."""
     last_tick_s = np.floor(t_cal / IMU_SET_PERIOD_S + 1e-6) * IMU_SET_PERIOD_S
     deadline = time.monotonic() + timeout_s
-    while node.newest_imu_set_s < last_tick_s - 1e-6:
+    while node.newest_calibration_set_s < last_tick_s - 1e-6:
         procs.check_alive()
         if time.monotonic() > deadline:
-            raise DemoError(f'/ufo/imu_set stopped at {node.newest_imu_set_s:.2f} s, before the '
-                            f'end of the calibration window at {t_cal:.2f} s')
+            raise DemoError(f'/ufo/calibration/progress stopped at '
+                            f'{node.newest_calibration_set_s:.2f} s, before the end of the '
+                            f'calibration window at {t_cal:.2f} s')
         time.sleep(0.02)
-    time.sleep(IN_FLIGHT_DRAIN_SECONDS)
 
 
 def _wait_for_sim_time(node: DemoNode, procs: NodeProcesses, target: float, total: float,
@@ -222,7 +223,6 @@ def _wait_for_sim_time(node: DemoNode, procs: NodeProcesses, target: float, tota
                   f'{rate:4.1f}x real time  ETA {eta:4.0f} s', flush=True)
             last_print = now
         time.sleep(0.02)
-    time.sleep(IN_FLIGHT_DRAIN_SECONDS)
 
 
 def run(args) -> int:
@@ -294,7 +294,7 @@ def run(args) -> int:
             time.sleep(0.01)
         wall_start = time.monotonic()
         _wait_for_sim_time(node, procs, t_cal, t_end, wall_start, 'calibration')
-        _wait_for_last_imu_set(node, procs, t_cal)
+        _wait_for_last_calibration_set(node, procs, t_cal)
         try:
             node.call('/ufo/calibration/finish')
         except DemoError as err:
@@ -342,10 +342,11 @@ def run(args) -> int:
 
 
 def _flight_tracks(bag: Path):
-    """Ground truth (K, 8: t x y z qx qy qz qw), setpoints (L, 4: t x y z) and V_s (J, 2: t v_s)
-    from the flight bag, times in sim seconds from the message stamps."""
-    messages = read_messages(bag, ['/ufo/sim/ground_truth', '/ufo/setpoint',
-                                   '/ufo/controller/state'])
+    """Ground truth (K, 8: t x y z qx qy qz qw), setpoints (L, 4: t x y z), V_s (J, 2: t v_s)
+    and the messages missing per fixed-rate stream from the flight bag, times in sim seconds from
+    the message stamps."""
+    messages = read_messages(bag, list(STREAM_PERIODS_S) + ['/ufo/setpoint',
+                                                            '/ufo/controller/state'])
     truth = np.array([(_stamp_s(m.header.stamp), m.pose.pose.position.x, m.pose.pose.position.y,
                        m.pose.pose.position.z, m.pose.pose.orientation.x,
                        m.pose.pose.orientation.y, m.pose.pose.orientation.z,
@@ -355,16 +356,25 @@ def _flight_tracks(bag: Path):
                           for _, m in messages['/ufo/setpoint']]).reshape(-1, 4)
     lyapunov = np.array([(_stamp_s(m.header.stamp), m.v_s)
                          for _, m in messages['/ufo/controller/state']]).reshape(-1, 2)
-    return truth, setpoints, lyapunov
+    missing = {topic: missing_samples(np.array([_stamp_s(m.header.stamp)
+                                                for _, m in messages[topic]]), period)
+               for topic, period in STREAM_PERIODS_S.items()}
+    return truth, setpoints, lyapunov, missing
 
 
 def _finish_summary(summary: dict, bag: Path, t_takeoff: float, t_land: float,
                     out: Path) -> None:
     try:
-        truth, setpoints, lyapunov = _flight_tracks(bag)
+        truth, setpoints, lyapunov, missing = _flight_tracks(bag)
     except BagReadError as err:
         summary['error'] = f'flight bag: {err}'
         truth, setpoints, lyapunov = np.zeros((0, 8)), np.zeros((0, 4)), np.zeros((0, 2))
+    else:
+        summary['bag_missing_messages'] = missing
+        for topic, count in missing.items():
+            if count:
+                print(f'[demo] WARNING: flight.mcap is missing {count} {topic} messages '
+                      f'(the recorder fell behind)', flush=True)
     t = truth[:, 0] - t_takeoff
     flight = t >= 0.0
     if np.any(flight):

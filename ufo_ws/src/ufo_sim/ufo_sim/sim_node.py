@@ -39,7 +39,8 @@ from ufo_sim.core.engine import SimConfig, SimulationEngine
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 from ufo_sim.core.sensors import ImuErrorConfig
 
-SENSOR_PUB_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+# Deep enough that a slow reliable reader (a recorder on a loaded machine) loses nothing.
+SENSOR_PUB_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 IMU_ERROR_PARAMETERS = {  # parameter -> (ImuErrorConfig field, description, upper bound)
@@ -150,7 +151,8 @@ class SimNode(Node):
                              for i in range(n + 1)]
         self._imu_pub = self.create_publisher(Imu, '/ufo/imu', SENSOR_PUB_QOS)
         self._mocap_pub = self.create_publisher(PoseStamped, '/ufo/mocap/pose', SENSOR_PUB_QOS)
-        self._truth_pub = self.create_publisher(Odometry, '/ufo/sim/ground_truth', 10)
+        self._truth_pub = self.create_publisher(Odometry, '/ufo/sim/ground_truth',
+                                            SENSOR_PUB_QOS)
         self.create_subscription(RotorThrusts, '/ufo/rotor_thrusts', self._on_command,
                                  COMMAND_QOS)
         self.create_service(Trigger, '/ufo/sim/resume', self._on_resume)
@@ -171,9 +173,20 @@ class SimNode(Node):
     # --- publishing ---------------------------------------------------------------------------
     def publish(self, out) -> None:
         stamp = to_time(out.time_s)
-        # /ufo/imu first: the controller's answer is what the lockstep waits for.
+        # Mocap delivered in (t_{k-1}, t_k] goes out before /ufo/imu at t_k: one participant's
+        # samples reach the controller in the order sent, so step k always sees them (a lockstep
+        # run repeats exactly). /ufo/imu then goes out before the rest: its answer is what the
+        # lockstep waits for.
+        for sample in out.mocap:
+            msg = PoseStamped()
+            msg.header.stamp = to_time(sample.stamp_s)
+            msg.header.frame_id = 'world'
+            _fill_vector(msg.pose.position, sample.position)
+            _fill_quaternion(msg.pose.orientation, sample.quaternion)
+            self._mocap_pub.publish(msg)
         self._publish_attitude(out.attitude, stamp)
-        if self._ticks % self._clock_divider == 0 or self._pause_due(out.time_s):
+        # At a pause tick /clock waits for the pause itself (see _pause_if_due).
+        if self._ticks % self._clock_divider == 0 and not self._pause_due(out.time_s):
             self._clock_pub.publish(Clock(clock=stamp))
         module_imu = out.module_imu if (out.phase == 'calibration'
                                         or self._module_imus_in_flight) else ()
@@ -185,13 +198,6 @@ class SimNode(Node):
             _fill_vector(msg.angular_velocity, sample.gyro)
             _fill_vector(msg.linear_acceleration, sample.accel)
             self._module_pubs[sample.module_id].publish(msg)
-        for sample in out.mocap:
-            msg = PoseStamped()
-            msg.header.stamp = to_time(sample.stamp_s)
-            msg.header.frame_id = 'world'
-            _fill_vector(msg.pose.position, sample.position)
-            _fill_quaternion(msg.pose.orientation, sample.quaternion)
-            self._mocap_pub.publish(msg)
         if self._ticks % self._gt_divider == 0:
             truth = out.truth
             odom = Odometry()
@@ -249,7 +255,6 @@ class SimNode(Node):
                 self.get_logger().warning(
                     f'no /ufo/rotor_thrusts for t={stamp.sec + stamp.nanosec * 1e-9:.3f} s: '
                     f'sending the tick again', throttle_duration_sec=5.0)
-                self._clock_pub.publish(Clock(clock=stamp))
                 self._imu_pub.publish(self._attitude_msg)
                 sent = time.monotonic()
         return self._zero
@@ -267,6 +272,9 @@ class SimNode(Node):
             return
         self._pauses.pop(0)
         self._resumed = False
+        # /clock reaches t only now, once the controller has answered tick t: a mission script
+        # acting on it finds every node's state at t, however loaded the machine.
+        self._clock_pub.publish(Clock(clock=to_time(t)))
         self.get_logger().info(f'paused at {t:.3f} s: waiting for /ufo/sim/resume')
         while rclpy.ok() and not self._resumed:
             executor.spin_once(timeout_sec=0.05)
@@ -279,10 +287,11 @@ class SimNode(Node):
         tick_s = self.engine.tick_s
         wall_start = time.monotonic()
         while rclpy.ok() and not (self._duration and out.time_s >= self._duration - 1e-9):
-            self._pause_if_due(executor, out.time_s)
             if self._lockstep:
                 thrust = self._wait_for_command(executor, to_time(out.time_s))
+                self._pause_if_due(executor, out.time_s)
             else:
+                self._pause_if_due(executor, out.time_s)
                 executor.spin_once(timeout_sec=0.0)
                 delay = wall_start + out.time_s / self._rtf - time.monotonic()
                 if delay > 0:

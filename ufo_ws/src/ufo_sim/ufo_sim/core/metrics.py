@@ -127,3 +127,17 @@ def calibration_errors(positions_estimated: np.ndarray, positions_true: np.ndarr
     angle = np.degrees(np.arccos(np.clip(cos_angle, -1.0, 1.0)))
     return {'position_rmse_cm': round(float(np.sqrt(np.mean(distance ** 2)) * 100.0), 3),
             'rotation_rmse_deg': round(float(np.sqrt(np.mean(angle ** 2))), 3)}
+
+
+def missing_samples(stamps_s: np.ndarray, period_s: float) -> int:
+    """How many samples of a stream with a fixed ``period_s`` (s) are absent between its first and
+    last stamp (s, any order, repeats counted once): what a recording lost."""
+    stamps = np.asarray(stamps_s, dtype=float)
+    if stamps.ndim != 1 or not np.all(np.isfinite(stamps)):
+        raise ValueError(f'stamps_s: expected finite shape (K,), got {stamps.shape}')
+    if not period_s > 0.0:
+        raise ValueError(f'period_s: must be > 0, got {period_s}')
+    if stamps.size == 0:
+        return 0
+    ticks = np.unique(np.round(stamps / period_s).astype(np.int64))
+    return int(ticks[-1] - ticks[0] + 1 - ticks.size)
