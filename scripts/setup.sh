@@ -9,6 +9,10 @@ python="${UFO_PYTHON:-python3}"
 
 say() { printf '[setup] %s\n' "$*"; }
 
+# One set-up at a time: tests and developers may call it concurrently on one checkout.
+exec 9>"$root/.setup.lock"
+flock 9
+
 if [ ! -x "$venv/bin/python" ]; then
   say "creating $venv"
   "$python" -m venv "$venv"
