@@ -26,6 +26,7 @@ setup(
             'sim = ufo_sim.sim_node:main',
             'demo = ufo_sim.demo:main',
             'recorder = ufo_sim.recorder_node:main',
+            'random_platform = ufo_sim.random_platform:main',
         ],
     },
 )

@@ -1,0 +1,61 @@
+"""Random platforms: valid, irregular, reproducible, and bad arguments named."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from ufo_estimation.core.modules import load_modules
+
+from ufo_sim.core.platform import build_model, load_platform
+from ufo_sim.core.random_platform import ROTOR_CLEARANCE_M, RandomPlatformError, random_platform
+from ufo_sim.random_platform import main
+
+MODULES = load_modules(Path(__file__).resolve().parents[2] / 'ufo_estimation' / 'config'
+                       / 'modules_paper.yaml')
+
+
+@pytest.mark.parametrize('num_modules', [4, 5, 6, 7, 8])
+def test_every_draw_builds_a_model_that_hovers(num_modules):
+    for seed in range(4):
+        platform = random_platform(np.random.default_rng(seed), num_modules, MODULES)
+        model = build_model(load_platform(platform), MODULES)    # raises if it cannot hover
+        assert model.config_matrix.shape == (4, num_modules)
+        spins = [m['spin'] for m in platform['propelling_modules']]
+        assert abs(spins.count('cw') - spins.count('ccw')) <= 1
+        rotors = np.array([m['position'][:2] for m in platform['propelling_modules']])
+        gaps = np.linalg.norm(rotors[:, None] - rotors[None], axis=2)
+        assert gaps[~np.eye(num_modules, dtype=bool)].min() >= ROTOR_CLEARANCE_M
+
+
+def test_platforms_are_irregular():
+    heights, cm_offsets = [], []
+    for seed in range(10):
+        platform = random_platform(np.random.default_rng(seed), 6, MODULES)
+        z = [m['position'][2] for m in platform['propelling_modules']]
+        heights.append(max(z) - min(z))
+        model = build_model(load_platform(platform), MODULES)
+        cm_offsets.append(np.linalg.norm(model.gc_from_cm[:2]))
+    assert np.median(heights) > 0.02          # modules at different heights
+    assert np.median(cm_offsets) > 0.005      # CM away from the geometric centre
+
+
+def test_same_seed_same_platform_and_bad_counts_are_named():
+    first = random_platform(np.random.default_rng(3), 5, MODULES)
+    assert random_platform(np.random.default_rng(3), 5, MODULES) == first
+    assert random_platform(np.random.default_rng(4), 5, MODULES) != first
+    for bad in (3, 9, 4.5, True):
+        with pytest.raises(RandomPlatformError, match='num_modules'):
+            random_platform(np.random.default_rng(0), bad, MODULES)
+
+
+def test_cli_writes_a_loadable_file_and_never_overwrites(tmp_path, capsys):
+    out = tmp_path / 'p.yaml'
+    assert main(['--seed', '7', '--modules', '6', '--output', str(out)]) == 0
+    platform = load_platform(yaml.safe_load(out.read_text()))
+    assert platform.num_rotors == 6
+    before = out.read_text()
+    assert main(['--seed', '8', '--modules', '6', '--output', str(out)]) == 2
+    assert 'exists' in capsys.readouterr().err and out.read_text() == before
+    assert main(['--seed', '8', '--modules', '9']) == 2
+    assert 'num_modules' in capsys.readouterr().err
