@@ -4,9 +4,10 @@ A user sticks N propelling modules around a payload wherever they fit. :func:`ra
 does the same at random: a box or cylinder payload with its own mass and a centre of mass away
 from the modules' geometric centre, each module mounted on the payload's rim up to 40 % of the
 even angular spacing off it, at its own height, pointing outwards give or take a random yaw,
-spins split evenly between cw and ccw in random order. A draw is kept only if :func:`ufo_sim.core.platform.build_model` accepts it
-(controllable, hovers with the thrust margin) and no two rotors' discs overlap; otherwise it is
-drawn again, so the result is always a platform the sim and the controller must be able to fly.
+spins split evenly between cw and ccw in random order. A draw is kept only if
+:func:`ufo_sim.core.platform.build_model` accepts it (controllable, hovers with the thrust
+margin) and no two rotors' discs overlap; otherwise it is drawn again, so the result is always a
+platform the sim and the controller must be able to fly.
 
 Frames and units as the platform file: platform frame z up, metres, radians, kilograms.
 """
