@@ -439,3 +439,23 @@ def open_spidev(bus: int, device: int, speed_hz: int):
     spi.mode = 3
     spi.max_speed_hz = int(speed_hz)
     return spi
+
+
+def per_module(values, count: int, name: str) -> list:
+    """``values`` as a list of ``count`` entries (one per module 0..count-1); a single entry
+    applies to every module. Mpu9250Error naming ``name`` for another length."""
+    values = list(values)
+    if len(values) == 1:
+        return values * count
+    if len(values) != count:
+        raise Mpu9250Error(f'{name}: one entry, or one per module ({count}: modules 0..'
+                           f'{count - 1}), got {len(values)}')
+    return values
+
+
+def parse_spi_device(text: str, name: str = 'spi_devices') -> tuple:
+    """'B.D' -> (bus B, chip select D) of /dev/spidevB.D; Mpu9250Error naming ``name``."""
+    bus, dot, device = str(text).partition('.')
+    if not (dot and bus.isdigit() and device.isdigit()):
+        raise Mpu9250Error(f"{name}: 'BUS.CS' as in /dev/spidevBUS.CS, e.g. '0.1', got {text!r}")
+    return int(bus), int(device)
