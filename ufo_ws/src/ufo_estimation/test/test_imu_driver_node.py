@@ -212,6 +212,8 @@ def test_a_missing_chip_stops_the_node_naming_the_module(ros):
      r'axis_maps\[1\]: .*mirrors'),
     ([Parameter('dlpf_hz', value=184)], 'dlpf_hz: 184 Hz aliases at sample_rate_hz 100.0'),
     ([Parameter('bus', value='can')], "bus: 'i2c' or 'spi', got 'can'"),
+    ([Parameter('i2c_channels', value=[0, 1, 2, 1, 3]), Parameter('i2c_addresses', value=[0x68])],
+     'i2c_channels, i2c_addresses: modules 1 and 3 are both at channel 1, address 0x68'),
     ([Parameter('bus', value='spi'), Parameter('spi_devices', value=['0.0', '0.0', '1.0',
                                                                      '1.1', '1.2'])],
      'spi_devices: one chip select per module'),

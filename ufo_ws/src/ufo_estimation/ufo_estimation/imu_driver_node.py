@@ -114,6 +114,12 @@ class ImuDriverNode(Node):
         if value('bus') == 'i2c':
             channels = per_module(value('i2c_channels'), num_modules, 'i2c_channels')
             addresses = per_module(value('i2c_addresses'), num_modules, 'i2c_addresses')
+            places = list(zip(channels, addresses))
+            for module_id, place in enumerate(places):
+                if places.index(place) != module_id:     # two chips would answer at once
+                    raise Mpu9250Error(
+                        f'i2c_channels, i2c_addresses: modules {places.index(place)} and '
+                        f'{module_id} are both at channel {place[0]}, address 0x{place[1]:02x}')
             mux = Tca9548a(open_smbus(value('i2c_bus')), value('mux_address'),
                            f'i2c-{value("i2c_bus")}')
             return [I2cMuxBus(mux, channel, address)

@@ -148,14 +148,17 @@ class Mpu9250Config:
 
     @property
     def gyro_fs_sel(self) -> int:
+        """GYRO_FS_SEL, bits 4:3 of GYRO_CONFIG."""
         return _choose(GYRO_FS_SEL, self.gyro_range_dps, 'gyro_range_dps', 'deg/s')
 
     @property
     def accel_fs_sel(self) -> int:
+        """ACCEL_FS_SEL, bits 4:3 of ACCEL_CONFIG."""
         return _choose(ACCEL_FS_SEL, self.accel_range_g, 'accel_range_g', 'g')
 
     @property
     def dlpf_cfg(self) -> int:
+        """DLPF_CFG of CONFIG (and A_DLPF_CFG of ACCEL_CONFIG2)."""
         return _choose(DLPF_CFG_BY_GYRO_HZ, self.dlpf_hz, 'dlpf_hz', 'Hz')
 
     @property
@@ -174,6 +177,7 @@ class Mpu9250Config:
 
     @property
     def accel_dlpf_hz(self) -> float:
+        """Accelerometer low-pass bandwidth, Hz."""
         return ACCEL_BANDWIDTH_HZ_BY_DLPF_CFG[self.dlpf_cfg]
 
     @property
@@ -239,6 +243,7 @@ class ImuSample:
 
     @property
     def saturated(self) -> bool:
+        """Any axis of either sensor at the end of its range."""
         return bool(self.gyro_saturated.any() or self.accel_saturated.any())
 
 
