@@ -14,8 +14,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
+from ufo_msgs.msg import ImuSet
 
 from ufo_estimation.core.mpu9250 import ImuProbeError, Mpu9250Error
+from ufo_estimation.imu_aggregator_node import IMU_SET_QOS, ImuAggregatorNode
 from ufo_estimation.imu_driver_node import ImuDriverNode
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -125,6 +127,33 @@ def test_modules_publish_their_scaled_samples_in_their_frames(ros):
     stamps = [[(m.header.stamp.sec, m.header.stamp.nanosec) for m in r] for r in harness.received]
     common = set(stamps[0]).intersection(*stamps[1:])
     assert len(common) >= 3
+
+
+def test_the_aggregator_makes_one_set_of_every_poll(ros):
+    executor, add = ros
+    chips, bus = i2c_rig()
+    add(ImuAggregatorNode(parameter_overrides=[Parameter('num_propelling_modules', value=4)]))
+    add(ImuDriverNode(open_smbus=lambda number: bus, sleep=no_wait,
+                      parameter_overrides=i2c_parameters()))
+    harness = add(Harness())
+    sets = []
+    harness.create_subscription(ImuSet, '/ufo/imu_set', sets.append, IMU_SET_QOS)
+
+    def new_samples():
+        for i, chip in enumerate(chips):
+            chip.sample(*truth(i))
+    assert spin_until(executor, lambda: len(sets) >= 20, each_spin=new_samples)
+    newest = sets[-1]
+    assert len(set(newest.stamps)) == 1          # one poll, one stamp
+    accel = np.reshape(newest.linear_acceleration, (NUM_MODULES, 3))
+    np.testing.assert_allclose(accel, [truth(i)[1] for i in range(NUM_MODULES)], atol=G / 4096)
+    # the polls between the first and the last set became sets (a poll the executor delayed
+    # past the middle of the aggregator's tick may share a tick with the next one)
+    in_sets = {s.stamps[0] for s in sets}
+    polls = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in harness.received[0]]
+    window = [t for t in polls if min(in_sets) <= t <= max(in_sets)]
+    assert len(window) >= 15
+    assert sum(t in in_sets for t in window) >= 0.9 * len(window)
 
 
 def test_a_sleeping_chip_is_skipped_after_its_repeats_and_counted(ros):
