@@ -23,6 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'controller = ufo_control.controller_node:main',
+            'mavlink_bridge = ufo_control.mavlink_bridge_node:main',
         ],
     },
 )

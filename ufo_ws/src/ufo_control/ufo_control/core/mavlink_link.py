@@ -156,7 +156,7 @@ class TimesyncEstimator:
         self.min_samples = int(min_samples)
         self.smoothing = float(smoothing)
         self.reset_jump_ns = int(reset_jump_ns)
-        self.offset_ns: Optional[float] = None
+        self.offset_ns: Optional[int] = None
         self.samples = 0
         self.rejected = 0
         self.resets = 0
@@ -175,14 +175,15 @@ class TimesyncEstimator:
             self.rejected += 1
             return False
         self.last_rtt_ns = rtt
-        offset = remote_ns + rtt / 2.0 - local_receive_ns
+        # Integers: an epoch in ns (~1.8e18) as a float keeps only 256 ns.
+        offset = int(remote_ns) + rtt // 2 - int(local_receive_ns)
         if self.offset_ns is not None and abs(offset - self.offset_ns) > self.reset_jump_ns:
             self.resets += 1
             self.offset_ns, self.samples = None, 0
         if self.offset_ns is None:
             self.offset_ns = offset
         else:
-            self.offset_ns += self.smoothing * (offset - self.offset_ns)
+            self.offset_ns += int(round(self.smoothing * (offset - self.offset_ns)))
         self.samples += 1
         return True
 
@@ -190,7 +191,7 @@ class TimesyncEstimator:
         """The local time (ns) of a remote time (ns), or None until converged."""
         if not self.converged:
             return None
-        return int(round(remote_ns - self.offset_ns))
+        return int(remote_ns) - self.offset_ns
 
 
 def mavlink_frame_length(buffer: bytes, offset: int = 0) -> int:

@@ -1,0 +1,576 @@
+"""mavlink_bridge: the link between the ROS graph and a PX4 v1.13 flight controller (pymavlink,
+dialect common, MAVLink 2), docs/mavlink_bridge.md.
+
+From the FC: HEARTBEAT (armed bit, mode), HIGHRES_IMU + ATTITUDE_QUATERNION -> /ufo/imu in
+FLU/ENU (ufo_control.core.ned_enu), stamped in ROS time through the TIMESYNC offset
+(core.mavlink_link.TimesyncEstimator; receive time until it converges). The streams are asked for
+with MAV_CMD_SET_MESSAGE_INTERVAL at start and at every (re)connect.
+To the FC: HEARTBEAT at 1 Hz as an onboard controller, each /ufo/rotor_thrusts as one
+SET_ACTUATOR_CONTROL_TARGET (group 0, module k+1 -> controls[k], u from the thrust curve),
+/ufo/mocap/pose as VISION_POSITION_ESTIMATE (NED/FRD) at most ``vision_max_rate``.
+Failsafe (core.mavlink_link.LinkMonitor): no HEARTBEAT for ``heartbeat_timeout`` or no
+HIGHRES_IMU for ``imu_timeout`` -> actuator commands are dropped (the last one is never
+repeated) and /diagnostics says so at once; on its return the streams are asked for again.
+
+A reader thread blocks on the link (select) and handles each message under a lock, so the
+executor never waits on the serial port. Every frame in and out can be written to a .tlog
+(``tlog_path``), and ``replay_tlog`` plays a .tlog into the bridge instead of a link (the FC's
+frames at their recorded pace, stamped with their recorded times; nothing is sent).
+"""
+
+import math
+import os
+import socket
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from ament_index_python.packages import get_package_share_directory
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu
+from ufo_estimation.node_support import float_range, int_range, run_node, sensor_qos
+from ufo_msgs.msg import RotorThrusts
+
+from ufo_control.core.mavlink_link import (
+    LinkConfigError,
+    LinkMonitor,
+    TimesyncEstimator,
+    TlogWriter,
+    check_fcu_url,
+    read_tlog,
+)
+from ufo_control.core.ned_enu import (
+    FrameInputError,
+    attitude_enu_flu_to_ned_frd,
+    attitude_ned_frd_to_enu_flu,
+    enu_to_ned,
+    euler_zyx,
+    frd_to_flu,
+    wxyz_to_xyzw,
+)
+from ufo_control.core.thrust_curve import load_thrust_curve
+
+ACTUATOR_CONTROLS = 8                    # SET_ACTUATOR_CONTROL_TARGET.controls
+MAV_COMP_ID_ONBOARD_COMPUTER = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+STREAM_RETRY_S = 1.0                     # ask again for a stream that has not come for this long
+STREAM_ATTEMPTS = 5                      # per (re)connect
+# A TIMESYNC-converted stamp further than this from the receive time is not believed.
+STAMP_FUTURE_NS, STAMP_PAST_NS = 5_000_000, 500_000_000
+REPLAY_WAIT_S = 5.0
+DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def read_signing_key(path: str) -> bytes:
+    """The 32-byte MAVLink 2 signing key of ``path``: 32 raw bytes or 64 hexadecimal digits.
+    LinkConfigError naming signing_key_file otherwise."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as err:
+        raise LinkConfigError(f'signing_key_file: {path}: cannot read: {err.strerror}') from None
+    if len(data) == 32:
+        return data
+    text = data.decode('ascii', errors='replace').strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b''
+    if len(key) != 32:
+        raise LinkConfigError(f'signing_key_file: {path}: expected 32 raw bytes or 64 hex digits')
+    return key
+
+
+def open_link(url: str, baud: int, source_system: int):
+    """A pymavlink connection to ``url`` speaking MAVLink 2 (common dialect) as the onboard
+    computer of ``source_system``. LinkConfigError naming fcu_url if it cannot be opened."""
+    if check_fcu_url(url) == 'network':
+        host = url.split(':')[1]
+        try:
+            socket.getaddrinfo(host, None)
+        except OSError as err:          # pymavlink would drop every frame to it silently
+            raise LinkConfigError(f'fcu_url: {url!r}: host {host!r} unknown: {err}') from None
+    os.environ['MAVLINK20'] = '1'        # pymavlink picks the wire version when it connects
+    try:
+        link = mavutil.mavlink_connection(url, baud=baud, source_system=source_system,
+                                          source_component=MAV_COMP_ID_ONBOARD_COMPUTER,
+                                          dialect='common')
+    except (OSError, ValueError) as err:    # serial.SerialException is an OSError
+        raise LinkConfigError(f'fcu_url: cannot open {url!r}: {err}') from None
+    # pymavlink would rebuild link.mav (losing signing) when the first byte looks like v1 or v2.
+    link.first_byte = False
+    if link.WIRE_PROTOCOL_VERSION != '2.0':
+        raise LinkConfigError(f'fcu_url: {url!r}: pymavlink opened MAVLink '
+                              f'{link.WIRE_PROTOCOL_VERSION}, not 2.0')
+    return link
+
+
+class MavlinkBridgeNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('mavlink_bridge', **kwargs)
+        self.declare_parameter('fcu_url', 'udpout:127.0.0.1:14540', ParameterDescriptor(
+            description='pymavlink connection string: /dev/serial0 (baud apart), udpout:HOST:'
+                        'PORT (the bridge sends first), udpin:HOST:PORT, tcp:HOST:PORT'))
+        self.declare_parameter('baud', 921600, int_range('serial baud rate', 9600, 3000000))
+        self.declare_parameter('source_system', 1, int_range(
+            'MAVLink system id of the bridge (the vehicle\'s, as MAVROS)', 1, 255))
+        self.declare_parameter('target_system', 1, int_range(
+            'system id of the flight controller; other systems are dropped and counted', 1, 255))
+        self.declare_parameter('target_component', 0, int_range(
+            'component id of the flight controller; 0: whichever autopilot component sends '
+            'HEARTBEAT', 0, 255))
+        self.declare_parameter('signing_key_file', '', ParameterDescriptor(
+            description='MAVLink 2 signing key (32 raw bytes or 64 hex digits); empty: unsigned'))
+        self.declare_parameter('thrust_curve_file', '', ParameterDescriptor(
+            description='thrust curve YAML of the propelling modules (empty: the paper\'s '
+                        'assumed curve, config/thrust_curve_paper.yaml)'))
+        self.declare_parameter('num_rotors', 4, int_range(
+            'propelling modules N = length of /ufo/rotor_thrusts (group 0 has 8 controls)',
+            1, ACTUATOR_CONTROLS))
+        self.declare_parameter('imu_rate', 150.0, float_range(
+            'HIGHRES_IMU rate asked for, Hz (it clocks the controller)', 1.0, 1000.0))
+        self.declare_parameter('attitude_rate', 150.0, float_range(
+            'ATTITUDE_QUATERNION rate asked for, Hz', 1.0, 1000.0))
+        self.declare_parameter('vision_max_rate', 50.0, float_range(
+            'VISION_POSITION_ESTIMATE at most this often, Hz (75 Hz mocap -> 37.5 Hz)',
+            1.0, 200.0))
+        self.declare_parameter('heartbeat_timeout', 3.0, float_range(
+            'no HEARTBEAT for this long: flight controller lost, s', 0.5, 30.0))
+        self.declare_parameter('imu_timeout', 0.1, float_range(
+            'no HIGHRES_IMU for this long: flight controller lost, s (15 control periods)',
+            0.01, 5.0))
+        self.declare_parameter('attitude_timeout', 0.1, float_range(
+            'a HIGHRES_IMU goes to /ufo/imu only with an ATTITUDE_QUATERNION this recent, s',
+            0.01, 5.0))
+        self.declare_parameter('timesync_rate', 5.0, float_range(
+            'TIMESYNC requests per second', 0.1, 50.0))
+        self.declare_parameter('timesync_max_rtt', 0.05, float_range(
+            'TIMESYNC answers with a longer round trip are not used, s', 0.001, 1.0))
+        self.declare_parameter('sensor_reliability', 'best_effort', ParameterDescriptor(
+            description='QoS reliability of the /ufo/mocap/pose subscription'))
+        self.declare_parameter('tlog_path', '', ParameterDescriptor(
+            description='write every frame in and out to this new .tlog (empty: none)'))
+        self.declare_parameter('replay_tlog', '', ParameterDescriptor(
+            description='play this .tlog into the bridge instead of opening fcu_url'))
+        self.declare_parameter('replay_rate', 1.0, float_range(
+            'replay speed, multiples of real time', 0.1, 100.0))
+
+        value = self._value
+        self._target_system = value('target_system')
+        self._target_component = value('target_component')
+        self._source_system = value('source_system')
+        self._num_rotors = value('num_rotors')
+        self._vision_period_ns = int(1e9 / value('vision_max_rate') * 0.98)
+        self._attitude_timeout = value('attitude_timeout')
+        self._stream_rates = {mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: value('imu_rate'),
+                              mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: value('attitude_rate')}
+        curve_file = value('thrust_curve_file') or str(
+            Path(get_package_share_directory('ufo_control')) / 'config' /
+            'thrust_curve_paper.yaml')
+        self._curve = load_thrust_curve(curve_file)
+        self._monitor = LinkMonitor(value('heartbeat_timeout'), value('imu_timeout'))
+        self._timesync = TimesyncEstimator(int(value('timesync_max_rtt') * 1e9))
+        sensors = sensor_qos(value('sensor_reliability'), depth=10)
+
+        self._lock = threading.Lock()
+        self.counts = Counter()          # drops and events by reason, read by /diagnostics
+        self._rate_base = Counter()
+        self._rate_time = time.monotonic()
+        self._command_ages_ms = []
+        self._fc_component = self._target_component or 1
+        self._armed = None
+        self._mode = ''
+        self._autopilot = None
+        self._attitude = None            # (q_enu_flu [x, y, z, w], monotonic s of arrival)
+        self._last_imu_stamp = -1
+        self._last_vision_stamp = None
+        self._stream_requests = {}       # msg id -> (attempts, monotonic s of the last request)
+        self._stream_seen = {}           # msg id -> monotonic s of the last arrival
+        self._last_status = self._monitor.status(time.monotonic())
+
+        self._replay = None
+        self._link = None
+        replay_path = value('replay_tlog')
+        if replay_path:
+            self._replay = read_tlog(replay_path).frames
+            if not self._replay:
+                raise LinkConfigError(f'replay_tlog: {replay_path} holds no MAVLink frame')
+            self._replay_rate = value('replay_rate')
+            self._replay_index = 0
+            self._replay_start = None
+            self._replay_created = time.monotonic()
+            self._mav = mavlink.MAVLink(None, srcSystem=self._source_system,
+                                        srcComponent=MAV_COMP_ID_ONBOARD_COMPUTER)
+            self._mav.robust_parsing = True
+            self._url = f'replay:{replay_path}'
+        else:
+            self._url = value('fcu_url')
+            self._link = open_link(self._url, value('baud'), self._source_system)
+            key_file = value('signing_key_file')
+            if key_file:
+                self._link.setup_signing(read_signing_key(key_file), sign_outgoing=True)
+            self._mav = self._link.mav
+        self._tlog = TlogWriter(value('tlog_path')) if value('tlog_path') else None
+
+        self._imu_pub = self.create_publisher(Imu, '/ufo/imu', sensor_qos('reliable', depth=10))
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self.create_subscription(RotorThrusts, '/ufo/rotor_thrusts', self._on_thrusts,
+                                 COMMAND_QOS)
+        self.create_subscription(PoseStamped, '/ufo/mocap/pose', self._on_mocap, sensors)
+        self.create_timer(1.0, self._send_heartbeat)
+        self.create_timer(1.0 / value('timesync_rate'), self._send_timesync)
+        self.create_timer(0.02, self._check_health)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._stop = threading.Event()
+        self._reader = None
+        if self._replay is not None:
+            self.create_timer(0.002, self._replay_step)
+        else:
+            self._send_heartbeat()
+            with self._lock:
+                self._request_streams(time.monotonic(), reset=True)
+            self._reader = threading.Thread(target=self._read_loop, name='mavlink_reader',
+                                            daemon=True)
+            self._reader.start()
+        if not self._curve.measured:
+            self.get_logger().warning(f'thrust curve {curve_file} is an assumed model, not a '
+                                      f'measurement: {self._curve.source}')
+        self.get_logger().info(f'mavlink_bridge on {self._url}: FC system {self._target_system}, '
+                               f'{self._num_rotors} rotors, max thrust '
+                               f'{self._curve.max_thrust:.2f} N per module')
+
+    def _value(self, name):
+        return self.get_parameter(name).value
+
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    # --- sending ------------------------------------------------------------------------------
+    def _send(self, message) -> None:
+        """Send one message (lock held); log its frame."""
+        if self._link is None:
+            self.counts['not_sent_replay'] += 1
+            return
+        self._mav.send(message)
+        if self._tlog is not None:
+            self._tlog.write(self._now_ns() // 1000, message.get_msgbuf())
+
+    def _send_heartbeat(self) -> None:
+        with self._lock:
+            self._send(self._mav.heartbeat_encode(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink.MAV_STATE_ACTIVE))
+
+    def _send_timesync(self) -> None:
+        with self._lock:
+            self._send(self._mav.timesync_encode(0, self._now_ns()))
+
+    def _request_streams(self, mono: float, reset: bool) -> None:
+        """SET_MESSAGE_INTERVAL for each stream not arriving (all when ``reset``); lock held."""
+        for msg_id, rate in self._stream_rates.items():
+            attempts, last = self._stream_requests.get(msg_id, (0, -math.inf))
+            if reset:
+                attempts = 0
+            elif attempts >= STREAM_ATTEMPTS or mono - last < STREAM_RETRY_S or \
+                    mono - self._stream_seen.get(msg_id, -math.inf) < STREAM_RETRY_S:
+                continue
+            self._send(self._mav.command_long_encode(
+                self._target_system, self._fc_component, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                min(attempts, 255), float(msg_id), 1e6 / rate, 0.0, 0.0, 0.0, 0.0, 0.0))
+            self._stream_requests[msg_id] = (attempts + 1, mono)
+            self.counts['stream_requests'] += 1
+
+    def _on_thrusts(self, msg: RotorThrusts) -> None:
+        thrust = np.asarray(msg.thrust, dtype=float)
+        with self._lock:
+            self.counts['thrusts_in'] += 1
+            if thrust.size != self._num_rotors:
+                self.counts['dropped_thrust_wrong_length'] += 1
+                self.get_logger().error(
+                    f'/ufo/rotor_thrusts with {thrust.size} thrusts dropped (num_rotors '
+                    f'{self._num_rotors}): no command sent', throttle_duration_sec=1.0)
+                return
+            if not np.all(np.isfinite(thrust)):
+                self.counts['dropped_thrust_non_finite'] += 1
+                self.get_logger().error('/ufo/rotor_thrusts with a non-finite thrust dropped: no '
+                                        'command sent', throttle_duration_sec=1.0)
+                return
+            if not self._monitor.commands_allowed(time.monotonic()):
+                self.counts['withheld_link_down'] += 1
+                return
+            controls = np.zeros(ACTUATOR_CONTROLS)
+            controls[:thrust.size] = self._curve.command(thrust)
+            self.counts['saturated_thrusts'] += self._curve.saturated(thrust)
+            stamp = stamp_ns(msg.header.stamp)
+            self._send(self._mav.set_actuator_control_target_encode(
+                stamp // 1000, 0, self._target_system, self._fc_component, controls.tolist()))
+            self.counts['commands_out'] += 1
+            self._command_ages_ms.append((self._now_ns() - stamp) * 1e-6)
+
+    def _on_mocap(self, msg: PoseStamped) -> None:
+        p, q = msg.pose.position, msg.pose.orientation
+        stamp = stamp_ns(msg.header.stamp)
+        with self._lock:
+            try:
+                position = enu_to_ned([p.x, p.y, p.z])
+                rpy = euler_zyx(attitude_enu_flu_to_ned_frd([q.x, q.y, q.z, q.w]))
+            except FrameInputError:
+                self.counts['dropped_mocap_invalid'] += 1
+                return
+            if self._last_vision_stamp is not None and \
+                    stamp - self._last_vision_stamp < self._vision_period_ns:
+                self.counts['mocap_decimated'] += 1
+                return
+            if not self._monitor.status(time.monotonic()).heartbeat_fresh:
+                self.counts['mocap_withheld_no_heartbeat'] += 1
+                return
+            covariance = [math.nan] + [0.0] * 20      # NaN first: unknown, the FC's defaults
+            self._send(self._mav.vision_position_estimate_encode(
+                stamp // 1000, *position.tolist(), *rpy.tolist(), covariance, 0))
+            self._last_vision_stamp = stamp
+            self.counts['vision_out'] += 1
+
+    # --- receiving ----------------------------------------------------------------------------
+    def _read_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                message = self._link.recv_msg()
+            except OSError as err:           # a serial adapter unplugged: keep trying
+                self.get_logger().error(f'link read failed: {err}', throttle_duration_sec=5.0)
+                self._stop.wait(0.5)
+                continue
+            if message is None:
+                self._link.select(0.05)
+                continue
+            with self._lock:
+                self._handle(message, self._now_ns(), time.monotonic())
+
+    def _replay_step(self) -> None:
+        if self._replay_index >= len(self._replay):
+            return
+        now = time.monotonic()
+        if self._replay_start is None:
+            # Start once /ufo/imu has a reader (at most REPLAY_WAIT_S): nothing is lost to it.
+            if self._imu_pub.get_subscription_count() == 0 and \
+                    now - self._replay_created < REPLAY_WAIT_S:
+                return
+            self._replay_start = (now, self._replay[0][0])
+        due_us = self._replay_start[1] + (now - self._replay_start[0]) * 1e6 * self._replay_rate
+        with self._lock:
+            while self._replay_index < len(self._replay) and \
+                    self._replay[self._replay_index][0] <= due_us:
+                stamp_us, frame = self._replay[self._replay_index]
+                self._replay_index += 1
+                for message in self._mav.parse_buffer(frame) or []:
+                    if message.get_srcComponent() == MAV_COMP_ID_ONBOARD_COMPUTER and \
+                            message.get_srcSystem() == self._source_system:
+                        continue          # the bridge's own frames in the log
+                    self._handle(message, stamp_us * 1000, stamp_us * 1e-6)
+            if self._replay_index == len(self._replay):
+                self.get_logger().info(f'replay finished: {len(self._replay)} frames')
+
+    def _handle(self, message, now_ns: int, mono: float) -> None:
+        """One received message (lock held). now_ns: local ROS time, mono: monotonic s."""
+        kind = message.get_type()
+        if kind == 'BAD_DATA':
+            self.counts['bad_data'] += 1
+            return
+        if self._tlog is not None and self._link is not None:
+            self._tlog.write(now_ns // 1000, message.get_msgbuf())
+        if message.get_srcSystem() != self._target_system:
+            self.counts['dropped_other_system'] += 1
+            return
+        if message.get_srcComponent() == MAV_COMP_ID_ONBOARD_COMPUTER:
+            self.counts['dropped_onboard_component'] += 1
+            return
+        handler = {'HEARTBEAT': self._on_heartbeat, 'HIGHRES_IMU': self._on_highres_imu,
+                   'ATTITUDE_QUATERNION': self._on_attitude, 'TIMESYNC': self._on_timesync,
+                   'COMMAND_ACK': self._on_command_ack}.get(kind)
+        if handler is not None:
+            handler(message, now_ns, mono)
+
+    def _on_heartbeat(self, message, _now_ns: int, mono: float) -> None:
+        if message.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+            return                               # a camera, a gimbal: not the FC
+        component = message.get_srcComponent()
+        if self._target_component and component != self._target_component:
+            return
+        self.counts['heartbeats_in'] += 1
+        self._fc_component = component
+        self._autopilot = message.autopilot
+        armed = bool(message.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        mode = mavutil.mode_string_v10(message)
+        if armed != self._armed or mode != self._mode:
+            self.get_logger().info(f'flight controller {"armed" if armed else "disarmed"}, '
+                                   f'mode {mode}')
+        self._armed, self._mode = armed, mode
+        if self._monitor.heartbeat(mono):
+            self.get_logger().info(f'flight controller heard (system {self._target_system}, '
+                                   f'component {component}): asking for the streams')
+            self._request_streams(mono, reset=True)
+
+    def _on_attitude(self, message, _now_ns: int, mono: float) -> None:
+        try:
+            q = attitude_ned_frd_to_enu_flu(wxyz_to_xyzw(
+                [message.q1, message.q2, message.q3, message.q4]))
+        except FrameInputError:
+            self.counts['dropped_attitude_invalid'] += 1
+            return
+        self.counts['attitude_in'] += 1
+        self._stream_seen[mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION] = mono
+        self._attitude = (q, mono)
+
+    def _on_highres_imu(self, message, now_ns: int, mono: float) -> None:
+        gyro = [message.xgyro, message.ygyro, message.zgyro]
+        accel = [message.xacc, message.yacc, message.zacc]
+        if not (np.all(np.isfinite(gyro)) and np.all(np.isfinite(accel))):
+            self.counts['dropped_imu_non_finite'] += 1
+            return
+        self.counts['imu_in'] += 1
+        self._stream_seen[mavlink.MAVLINK_MSG_ID_HIGHRES_IMU] = mono
+        self._monitor.imu(mono)
+        if self._attitude is None or mono - self._attitude[1] > self._attitude_timeout:
+            self.counts['dropped_imu_without_attitude'] += 1
+            return
+        stamp = self._timesync.to_local_ns(message.time_usec * 1000)
+        if stamp is None:
+            stamp = now_ns
+            self.counts['stamped_receive_time'] += 1
+        elif not now_ns - STAMP_PAST_NS <= stamp <= now_ns + STAMP_FUTURE_NS:
+            stamp = now_ns
+            self.counts['stamped_receive_time_implausible_sync'] += 1
+        if stamp <= self._last_imu_stamp:
+            self.counts['dropped_imu_stamp_not_increasing'] += 1
+            return
+        self._last_imu_stamp = stamp
+        out = Imu()
+        out.header.stamp.sec, out.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        out.header.frame_id = 'module_0'
+        q = self._attitude[0]
+        out.orientation.x, out.orientation.y, out.orientation.z, out.orientation.w = q.tolist()
+        w, a = frd_to_flu(gyro), frd_to_flu(accel)
+        out.angular_velocity.x, out.angular_velocity.y, out.angular_velocity.z = w.tolist()
+        out.linear_acceleration.x, out.linear_acceleration.y, out.linear_acceleration.z = \
+            a.tolist()
+        self._imu_pub.publish(out)
+        self.counts['imu_out'] += 1
+
+    def _on_timesync(self, message, now_ns: int, _mono: float) -> None:
+        if message.tc1 == 0:                     # the FC asks: answer with our clock
+            self._send(self._mav.timesync_encode(now_ns, message.ts1))
+            return
+        if self._timesync.add_answer(message.ts1, message.tc1, now_ns):
+            self.counts['timesync_answers'] += 1
+
+    def _on_command_ack(self, message, _now_ns: int, _mono: float) -> None:
+        if message.command != mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return
+        if message.result != mavlink.MAV_RESULT_ACCEPTED:
+            self.counts['stream_requests_refused'] += 1
+            self.get_logger().warning(f'flight controller refused a stream request (result '
+                                      f'{message.result})', throttle_duration_sec=5.0)
+
+    # --- health and diagnostics ---------------------------------------------------------------
+    def _check_health(self) -> None:
+        with self._lock:
+            mono = time.monotonic() if self._replay is None else self._replay_clock()
+            transition = self._monitor.transition(mono)
+            status = self._monitor.status(mono)
+            if status.heartbeat_fresh and self._link is not None:
+                self._request_streams(mono, reset=False)
+            self._last_status = status
+        if transition is None:
+            return
+        if transition.state == 'lost':
+            self.counts['link_losses'] += 1
+            self.get_logger().error(f'flight controller lost: {transition.reason}; actuator '
+                                    f'commands stopped')
+        elif transition.state == 'up':
+            self.get_logger().info('flight controller link up: actuator commands flow')
+        self._publish_diagnostics()
+
+    def _replay_clock(self) -> float:
+        if self._replay_start is None:
+            return -math.inf
+        elapsed = (time.monotonic() - self._replay_start[0]) * self._replay_rate
+        return self._replay_start[1] * 1e-6 + elapsed
+
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            now = time.monotonic()
+            span = max(now - self._rate_time, 1e-6)
+            rates = {name: (self.counts[name] - self._rate_base[name]) / span
+                     for name in ('imu_in', 'attitude_in', 'imu_out', 'thrusts_in',
+                                  'commands_out', 'vision_out', 'heartbeats_in')}
+            self._rate_base = Counter(self.counts)
+            self._rate_time = now
+            ages = self._command_ages_ms
+            self._command_ages_ms = []
+            status = self._last_status
+            values = {
+                'link': status.state, 'reason': status.reason, 'fcu_url': self._url,
+                'armed': str(self._armed), 'mode': self._mode,
+                'heartbeat_age_s': f'{status.heartbeat_age:.3f}',
+                'imu_age_s': f'{status.imu_age:.4f}',
+                'timesync_converged': str(self._timesync.converged),
+                'timesync_offset_ns': str(self._timesync.offset_ns),
+                'timesync_rtt_ms': str(None if self._timesync.last_rtt_ns is None
+                                       else self._timesync.last_rtt_ns * 1e-6),
+                'command_age_ms_p50': f'{np.median(ages):.3f}' if ages else 'nan',
+                'command_age_ms_max': f'{max(ages):.3f}' if ages else 'nan',
+            }
+            values.update({f'rate_{name}_hz': f'{rate:.1f}' for name, rate in rates.items()})
+            values.update({name: str(count) for name, count in sorted(self.counts.items())})
+            warn_mode = (status.state == 'up' and self._armed and
+                         self._autopilot == mavlink.MAV_AUTOPILOT_PX4 and self._mode != 'OFFBOARD')
+        diag = DiagnosticStatus()
+        diag.name = 'mavlink_bridge: flight controller link'
+        diag.hardware_id = self._url
+        if status.state != 'up':
+            diag.level = DiagnosticStatus.ERROR
+            diag.message = f'flight controller {status.state}: {status.reason}; no actuator ' \
+                           f'commands'
+        elif warn_mode:
+            diag.level = DiagnosticStatus.WARN
+            diag.message = f'armed in {self._mode}: PX4 ignores actuator commands outside OFFBOARD'
+        else:
+            diag.level = DiagnosticStatus.OK
+            diag.message = 'link up'
+        diag.values = [KeyValue(key=key, value=value) for key, value in values.items()]
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [diag]
+        self._diag_pub.publish(array)
+        if self._tlog is not None:
+            with self._lock:
+                self._tlog.flush()
+
+    def destroy_node(self):
+        self._stop.set()
+        if self._reader is not None:
+            self._reader.join(timeout=1.0)
+        if self._link is not None:
+            self._link.close()
+        if self._tlog is not None:
+            self._tlog.close()
+        return super().destroy_node()
+
+
+def main(args=None):
+    run_node('mavlink_bridge', MavlinkBridgeNode, args)
+
+
+if __name__ == '__main__':
+    main()
