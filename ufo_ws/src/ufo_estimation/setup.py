@@ -25,6 +25,7 @@ setup(
         'console_scripts': [
             'imu_aggregator = ufo_estimation.imu_aggregator_node:main',
             'calibration = ufo_estimation.calibration_node:main',
+            'calibrate_bag = ufo_estimation.calibrate_bag:main',
             'imu_driver = ufo_estimation.imu_driver_node:main',
         ],
     },

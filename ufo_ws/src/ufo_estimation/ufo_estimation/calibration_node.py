@@ -82,7 +82,8 @@ class CalibrationNode(Node):
         self.declare_parameter('min_excitation', 0.3, float_range(
             'minimum RMS body rate about each axis, rad/s, else the motion is refused', 0.0, 10.0))
         self.declare_parameter('estimate_biases', True, ParameterDescriptor(
-            description='estimate IMU biases jointly (our extension; false = the paper)'))
+            description='estimate IMU biases, accelerometer scale factors and time offsets '
+                        'jointly (our extension; false = the paper\'s plain equations)'))
         self.declare_parameter('max_duration', 600.0, float_range(
             'longest calibration window kept, s (bounds memory)', 10.0, 3600.0))
         self._modules_file = self.get_parameter('modules_file').value or default_modules
@@ -90,14 +91,14 @@ class CalibrationNode(Node):
         self._spin = spin or None
         self._output = Path(self.get_parameter('output_file').value)
         self._overwrite = self.get_parameter('overwrite').value
-        self._options = CalibrationOptions(
+        extended = self.get_parameter('estimate_biases').value
+        self._options = (CalibrationOptions if extended else CalibrationOptions.paper)(
             gyro_lowpass_hz=self.get_parameter('gyro_lowpass_hz').value,
-            min_excitation_rad_s=self.get_parameter('min_excitation').value,
-            estimate_biases=self.get_parameter('estimate_biases').value)
+            min_excitation_rad_s=self.get_parameter('min_excitation').value)
         self._max_duration = self.get_parameter('max_duration').value
 
         self._collecting = False
-        self._stamps, self._gyro, self._accel = [], [], []
+        self._stamps, self._gyro, self._accel, self._module_stamps = [], [], [], []
         self._pub = self.create_publisher(ConfigurationMatrix, '/ufo/config_matrix',
                                           CONFIG_MATRIX_QOS)
         self._progress_pub = self.create_publisher(CalibrationProgress,
@@ -126,6 +127,7 @@ class CalibrationNode(Node):
         if self._stamps and stamp - self._stamps[0] > self._max_duration:
             return
         self._stamps.append(stamp)
+        self._module_stamps.append(np.array(msg.stamps))
         gyro = np.reshape(msg.angular_velocity, (-1, 3))
         self._gyro.append(gyro)
         self._accel.append(np.reshape(msg.linear_acceleration, (-1, 3)))
@@ -143,7 +145,7 @@ class CalibrationNode(Node):
             response.success, response.message = False, (
                 f'refused: {self._output} exists (set overwrite:=true or another output_file)')
         else:
-            self._stamps, self._gyro, self._accel = [], [], []
+            self._stamps, self._gyro, self._accel, self._module_stamps = [], [], [], []
             self._rate_square_sum = np.zeros(3)
             self._collecting = True
             response.success, response.message = True, 'collecting /ufo/imu_set: turn the ' \
@@ -160,7 +162,8 @@ class CalibrationNode(Node):
             if not self._stamps:
                 raise CalibrationInputError('no /ufo/imu_set received during the window')
             result = solve_calibration(np.array(self._stamps), np.array(self._gyro),
-                                       np.array(self._accel), modules, spin, self._options)
+                                       np.array(self._accel), modules, spin, self._options,
+                                       module_stamps=np.array(self._module_stamps))
             write_calibration(self._output, result, force=self._overwrite)
         except InsufficientExcitationError as err:
             response.message = f'refused, nothing published: {err}'

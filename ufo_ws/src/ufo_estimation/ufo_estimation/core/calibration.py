@@ -28,6 +28,7 @@ from .modules import ModuleSpec, ModuleSpecError, parse_spin
 
 AXES = ('x', 'y', 'z')
 MIN_IMUS = 5
+TIME_OFFSET_ROUNDS = 2
 
 
 class CalibrationInputError(ValueError):
@@ -58,8 +59,15 @@ class CalibrationOptions:
     sample_rate_hz: rate of the uniform grid the samples are interpolated onto; None = the
         inverse of the median stamp spacing.
     min_excitation_rad_s: the RMS body rate each body axis must reach, rad/s.
-    estimate_biases: solve for constant gyro/accel bias differences (our extension); False
-        solves the paper's plain equations.
+    estimate_biases: solve for constant gyro/accel bias differences (our extension).
+    estimate_scale_factors: solve for each accelerometer's per-axis scale-factor error jointly
+        with the positions and biases (our extension).
+    scale_factor_sigma: prior 1-sigma of those scale-factor errors, fraction; it pins the one
+        direction the data cannot see (a common isotropic scale, which looks like a scaled
+        geometry) and steadies the weakly seen ones.
+    estimate_time_offsets: estimate each module's time offset to module 0 from the gyro
+        magnitudes and shift its stamps before resampling (our extension).
+    :meth:`paper` gives all extensions off: the paper's plain equations.
     min_samples: fewest samples accepted (the paper used more than 200 per IMU), both as
         recorded and as kept for the least squares (on the uniform grid, after splitting at
         gaps and trimming the filter transients).
@@ -74,10 +82,19 @@ class CalibrationOptions:
     estimate_biases: bool = True
     min_samples: int = 200
     max_gap_s: float = 0.1
+    estimate_scale_factors: bool = True
+    scale_factor_sigma: float = 0.02
+    estimate_time_offsets: bool = True
+
+    @classmethod
+    def paper(cls, **overrides) -> 'CalibrationOptions':
+        """The paper's plain equations: no bias, scale-factor or time-offset terms."""
+        return cls(**{'estimate_biases': False, 'estimate_scale_factors': False,
+                      'estimate_time_offsets': False, **overrides})
 
     def __post_init__(self):
         for name in ('gyro_lowpass_hz', 'accel_lowpass_hz', 'sample_rate_hz',
-                     'min_excitation_rad_s', 'max_gap_s'):
+                     'min_excitation_rad_s', 'max_gap_s', 'scale_factor_sigma'):
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0.0):
                 raise CalibrationInputError(f'options.{name}: must be a positive number, '
@@ -110,6 +127,10 @@ class CalibrationResult:
     segments: number of contiguous segments (between gaps > max_gap_s) that gave samples;
     kept_duration_s s: samples used by the least squares times the grid spacing, over all
         segments. Both None for a result not solved from a recording (e.g. built by hand).
+    time_offsets_s (M,) s: each module's estimated time offset to module 0 (a sample stamped t
+        measured the motion at t - offset); accel_scale_errors (M, 3): each accelerometer's
+        estimated scale-factor error per module axis (reading = (1 + e) truth + bias). Zeros
+        when not estimated, None for a result not solved from a recording.
     """
     positions: np.ndarray
     rotations: np.ndarray
@@ -126,6 +147,8 @@ class CalibrationResult:
     gyro_residual_rms: float
     segments: Optional[int] = None
     kept_duration_s: Optional[float] = None
+    time_offsets_s: Optional[np.ndarray] = None
+    accel_scale_errors: Optional[np.ndarray] = None
 
     def __post_init__(self):
         freeze_array_fields(self)
@@ -190,7 +213,7 @@ def central_derivative(samples: np.ndarray, step_s: float) -> np.ndarray:
     return derivative
 
 
-def _checked_recording(stamps, gyro, accel, options: CalibrationOptions):
+def _checked_recording(stamps, gyro, accel, module_stamps, options: CalibrationOptions):
     stamps = np.asarray(stamps, dtype=float)
     gyro = np.asarray(gyro, dtype=float)
     accel = np.asarray(accel, dtype=float)
@@ -208,16 +231,25 @@ def _checked_recording(stamps, gyro, accel, options: CalibrationOptions):
     if stamps.size < options.min_samples:
         raise CalibrationInputError(f'stamps: {stamps.size} samples, fewer than '
                                     f'options.min_samples = {options.min_samples}')
-    for name, values in (('stamps', stamps), ('gyro', gyro), ('accel', accel)):
+    if module_stamps is None:
+        module_stamps = np.repeat(stamps[:, None], gyro.shape[1], axis=1)
+    module_stamps = np.asarray(module_stamps, dtype=float)
+    if module_stamps.shape != gyro.shape[:2]:
+        raise CalibrationInputError(f'module_stamps: expected shape {gyro.shape[:2]}, '
+                                    f'got {module_stamps.shape}')
+    for name, values in (('stamps', stamps), ('gyro', gyro), ('accel', accel),
+                         ('module_stamps', module_stamps)):
         if not np.all(np.isfinite(values)):
             first = np.argwhere(~np.isfinite(values))[0]
             raise CalibrationInputError(f'{name}: non-finite value at index {tuple(first)}')
-    steps = np.diff(stamps)
-    if np.any(steps <= 0.0):
-        k = int(np.argmax(steps <= 0.0))
-        raise CalibrationInputError(f'stamps: not strictly increasing at index {k + 1} '
-                                    f'({stamps[k]!r} then {stamps[k + 1]!r})')
-    return stamps, gyro, accel
+    for name, values in (('stamps', stamps[:, None]), ('module_stamps', module_stamps)):
+        steps = np.diff(values, axis=0)
+        if np.any(steps <= 0.0):
+            k, i = np.argwhere(steps <= 0.0)[0]
+            where = f'index {k + 1}' if name == 'stamps' else f'index {k + 1} of module {i}'
+            raise CalibrationInputError(f'{name}: not strictly increasing at {where} '
+                                        f'({values[k, i]!r} then {values[k + 1, i]!r})')
+    return stamps, gyro, accel, module_stamps
 
 
 def _contiguous_segments(stamps: np.ndarray, max_gap_s: float) -> np.ndarray:
@@ -246,15 +278,20 @@ def _uniform_count(stamps: np.ndarray, rate_hz: float) -> int:
     return int(np.floor((stamps[-1] - stamps[0]) * rate_hz + 1e-6)) + 1
 
 
-def _resample_uniform(stamps: np.ndarray, samples: np.ndarray, rate_hz: float):
-    """Linear interpolation of (K, ...) samples, K >= 2, onto t0 + n / rate_hz; the Butterworth
-    filter and the differentiator assume uniform sampling, and an aggregator may skip ticks."""
-    count = _uniform_count(stamps, rate_hz)
-    grid = stamps[0] + np.arange(count) / rate_hz
-    left = np.clip(np.searchsorted(stamps, grid, side='right') - 1, 0, stamps.size - 2)
-    weight = ((grid - stamps[left]) / (stamps[left + 1] - stamps[left])).reshape(
-        (-1,) + (1,) * (samples.ndim - 1))
-    return (1.0 - weight) * samples[left] + weight * samples[left + 1]
+def _resample_modules(module_stamps: np.ndarray, samples: np.ndarray, grid: np.ndarray,
+                      offsets: np.ndarray) -> np.ndarray:
+    """(G, M, C): module i's samples (K, M, C) taken at module_stamps[:, i] - offsets[i]
+    linearly interpolated onto ``grid`` (G,) s (held constant beyond the ends, which the
+    filter trims), so every module's row n is the motion at grid[n]."""
+    count, num_imus = module_stamps.shape
+    times = module_stamps - offsets
+    left = np.stack([np.searchsorted(times[:, i], grid, side='right') - 1
+                     for i in range(num_imus)], axis=1)
+    left = np.clip(left, 0, count - 2)                                        # (G, M)
+    columns = np.arange(num_imus)
+    t_left, t_right = times[left, columns], times[left + 1, columns]
+    weight = np.clip((grid[:, None] - t_left) / (t_right - t_left), 0.0, 1.0)[:, :, None]
+    return (1.0 - weight) * samples[left, columns] + weight * samples[left + 1, columns]
 
 
 def _noise_correlation_factor(sos: np.ndarray, length: int) -> float:
@@ -366,6 +403,135 @@ def _estimate_positions(regressor: np.ndarray, body_accel: np.ndarray, estimate_
     return positions, offsets, covariance, float(np.sqrt((residual ** 2).mean()))
 
 
+def _estimate_time_offsets(gyro_segments, gyro_sos: np.ndarray, rate_hz: float,
+                           edge: int) -> np.ndarray:
+    """Time offsets tau_i (M,) s of each module to module 0 from the gyros.
+
+    gyro_segments: list of (G, M, 3) rad/s resampled segments, low-passed here. A sample of
+    module i stamped t measured the rate at t - tau_i, so to first order
+        w_0(t) = L_i w_i(t) + c_i + tau_i w_0'(t),
+    linear in the unknowns L_i (3 x 3: rotation and relative scale), c_i (bias difference) and
+    tau_i: one least squares of 13 unknowns per module over all samples and axes. Unlike a
+    cross-correlation of the rate magnitudes, bias and scale differences cannot leak into
+    tau_i (a bias of 1 deg/s shifted the magnitude-based estimate by up to 1 ms). Linearised:
+    the caller shifts by the result and repeats.
+    """
+    filtered, slopes = [], []
+    for segment in gyro_segments:
+        smooth = sosfiltfilt(gyro_sos, segment, axis=0)
+        filtered.append(smooth[edge:-edge])
+        slopes.append(central_derivative(smooth[:, 0], 1.0 / rate_hz)[edge:-edge])
+    gyro, slope = np.concatenate(filtered), np.concatenate(slopes)
+    count, num_imus, _ = gyro.shape
+    # Normal equations of the 13 unknowns [L_i row q, c_i,q] (q = x, y, z) and tau_i, built from
+    # sums: the rows of axis q share the regressor [w_i, 1].
+    extended = np.concatenate([gyro, np.ones((count, num_imus, 1))], axis=2)    # (K, M, 4)
+    gram = np.einsum('kma,kmb->mab', extended, extended)                       # (M, 4, 4)
+    cross = np.einsum('kma,kq->mqa', extended, slope)                          # (M, 3, 4)
+    rhs_rows = np.einsum('kma,kq->mqa', extended, gyro[:, 0])                  # (M, 3, 4)
+    offsets = np.zeros(num_imus)
+    for i in range(1, num_imus):
+        normal = np.zeros((13, 13))
+        for q in range(3):
+            normal[4 * q:4 * q + 4, 4 * q:4 * q + 4] = gram[i]
+            normal[4 * q:4 * q + 4, 12] = normal[12, 4 * q:4 * q + 4] = cross[i, q]
+        normal[12, 12] = (slope ** 2).sum()
+        rhs = np.r_[rhs_rows[i].reshape(-1), (slope * gyro[:, 0]).sum()]
+        offsets[i] = np.linalg.solve(normal, rhs)[12]
+    return offsets
+
+
+def _estimate_positions_with_scale(regressor: np.ndarray, body_accel: np.ndarray,
+                                   module_accel: np.ndarray, rotations: np.ndarray,
+                                   estimate_biases: bool, correlation: float,
+                                   scale_factor_sigma: float, initial_variance: float):
+    """eqn.imualgorithm with accelerometer scale-factor errors, all modules jointly.
+
+    A reading is a = (I + E_i) a_true + b_i, E_i = diag(e_i) in the module frame, so to first
+    order R_i a_true = R_i a - B_i e_i - R_i b_i with B_i(t) = R_i diag(a_i(t)). Writing
+    f(t) for the specific force at the GC (common to all modules), every module gives
+        y_i(t) = R_i a_i(t) = W(t) r_i + d_i + B_i(t) e_i + f(t),
+    and f(t) is removed by subtracting the mean over modules: rows P (y - G x) with the
+    projection P = I - 11^T / M across modules. The e_i no longer separate per module, so the
+    unknowns x = [r_i, d_i, e_i] of all modules (9 M) are solved together from one normal
+    matrix sum_t G^T P G, assembled from sums of products (no K x 9M design matrix):
+        sum W^T W, sum W, sum W^T B_j, sum B_j, sum B_i^T B_j = (R_i^T R_j) o sum a_i a_j^T.
+    Gauge: the mean of r and of d is not observable (fixed at 0: positions from the GC, bias
+    differences); a common isotropic scale error looks exactly like a scaled geometry, so the
+    e_i carry a prior N(0, scale_factor_sigma^2) (Tikhonov weight c sigma^2 / sigma_e^2, with c
+    the filter's noise correlation factor and sigma^2 the residual variance, re-estimated once
+    from ``initial_variance``). The common scale error of all accelerometers (about
+    sigma_e / sqrt(3 M)) stays in the positions as a scale error.
+
+    regressor (K, 3, 3) 1/s^2 and body_accel (K, M, 3) m/s^2 as for _estimate_positions;
+    module_accel (K, M, 3) m/s^2 the filtered readings in module frames; rotations (M, 3, 3).
+    Returns positions (M, 3), bias offsets d (M, 3), scale errors e (M, 3), position
+    covariances (M, 3, 3) and the RMS residual.
+    """
+    count, num_imus, _ = body_accel.shape
+    # Sums over samples of the blocks of G_i^T G_j, G_i = [W, I, B_i], as matrix products.
+    flat_w = regressor.reshape(count, 9)                                        # (k, q p)
+    flat_a = module_accel.reshape(count, 3 * num_imus)                          # (k, j b)
+    ww = np.einsum('qpqr->pr', (flat_w.T @ flat_w).reshape(3, 3, 3, 3))
+    w_sum = regressor.sum(axis=0)
+    wa = (flat_w.T @ flat_a).reshape(3, 3, num_imus, 3)                         # (q, p, j, b)
+    wb = np.einsum('jqb,qpjb->jpb', rotations, wa)                              # sum W^T B_j
+    a_sum = module_accel.sum(axis=0)                                            # (M, 3)
+    b_sum = rotations * a_sum[:, None, :]                                       # sum B_j
+    aa = (flat_a.T @ flat_a).reshape(num_imus, 3, num_imus, 3)
+    bb = np.einsum('iqa,jqb->iajb', rotations, rotations) * aa                  # sum B_i^T B_j
+    blocks = np.zeros((num_imus, 9, num_imus, 9))
+    for i in range(num_imus):
+        for j in range(num_imus):
+            same = float(i == j)
+            blocks[i, :3, j, :3] = ww * (same - 1.0 / num_imus)
+            blocks[i, :3, j, 3:6] = w_sum.T * (same - 1.0 / num_imus)
+            blocks[i, 3:6, j, :3] = w_sum * (same - 1.0 / num_imus)
+            blocks[i, 3:6, j, 3:6] = count * np.eye(3) * (same - 1.0 / num_imus)
+            blocks[i, :3, j, 6:] = same * wb[j] - wb[j] / num_imus
+            blocks[i, 6:, j, :3] = same * wb[i].T - wb[i].T / num_imus
+            blocks[i, 3:6, j, 6:] = same * b_sum[j] - b_sum[j] / num_imus
+            blocks[i, 6:, j, 3:6] = same * b_sum[i].T - b_sum[i].T / num_imus
+            blocks[i, 6:, j, 6:] = same * bb[i, :, j, :] - bb[i, :, j, :] / num_imus
+    target = body_accel - body_accel.mean(axis=1, keepdims=True)
+    rhs = np.zeros((num_imus, 9))
+    rhs[:, :3] = np.einsum('qpmq->mp', (flat_w.T @ target.reshape(count, -1)).reshape(
+        3, 3, num_imus, 3))
+    rhs[:, 3:6] = target.sum(axis=0)
+    rhs[:, 6:] = (module_accel * np.einsum('mqa,kmq->kma', rotations, target)).sum(axis=0)
+    used = [0, 1, 2] + ([3, 4, 5] if estimate_biases else []) + [6, 7, 8]
+    size = len(used)
+    normal = blocks[:, used][:, :, :, used].reshape(num_imus * size, num_imus * size)
+    rhs = rhs[:, used].reshape(-1)
+    # Gauge of r and d: a penalty on their means, which the projected rows cannot see.
+    gauge = np.zeros((size, size))
+    gauge[:size - 3, :size - 3] = np.eye(size - 3) * np.trace(normal) / normal.shape[0]
+    normal = normal + np.kron(np.full((num_imus, num_imus), 1.0 / num_imus), gauge)
+    isotropic = np.tile(np.r_[np.zeros(size - 3), np.ones(3)], num_imus)
+    normal = normal + np.outer(isotropic, isotropic) * np.trace(normal) / normal.shape[0]
+    prior = np.zeros(size)
+    prior[-3:] = 1.0
+    prior = np.tile(prior, num_imus)
+    variance = initial_variance
+    for _ in range(2):
+        weighted = normal + np.diag(prior * correlation * variance / scale_factor_sigma ** 2)
+        normal_inverse = np.linalg.inv(weighted)
+        solution = (normal_inverse @ rhs).reshape(num_imus, size)
+        positions, scale_errors = solution[:, :3], solution[:, -3:]
+        offsets = solution[:, 3:6] if estimate_biases else np.zeros((num_imus, 3))
+        predicted = (np.swapaxes(regressor @ positions.T, 1, 2) + offsets
+                     + np.einsum('mqa,kma->kmq', rotations, module_accel * scale_errors))
+        residual = target - (predicted - predicted.mean(axis=1, keepdims=True))
+        variance = float((residual ** 2).mean() * 3 * count * num_imus
+                         / (3 * count * num_imus - normal.shape[0]))
+    module_variance = (residual ** 2).sum(axis=(0, 2)) / (3 * count - size)
+    position_blocks = normal_inverse.reshape(num_imus, size, num_imus, size)
+    covariance = correlation * module_variance[:, None, None] * np.stack(
+        [position_blocks[i, :3, i, :3] for i in range(num_imus)])
+    return (positions, offsets, scale_errors, covariance,
+            float(np.sqrt((residual ** 2).mean())))
+
+
 def _total_inertia(positions, rotations, modules: ModuleSpec, payload_mass: float):
     """eqn.inertia_estimation0: I = sum_i I_i + I_p about the estimated CM (the GC, origin).
 
@@ -401,12 +567,17 @@ def configuration_matrix(rotor_positions: np.ndarray, drag_torque_ratios: np.nda
 
 def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
                       spin: Optional[Sequence[str]] = None,
-                      options: Optional[CalibrationOptions] = None) -> CalibrationResult:
+                      options: Optional[CalibrationOptions] = None,
+                      module_stamps=None) -> CalibrationResult:
     """Estimate the platform's geometry, mass, inertia and configuration matrix (Section IV).
 
-    stamps (K,) s strictly increasing; gyro (K, M, 3) rad/s and accel (K, M, 3) m/s^2 specific
-    force, module i in its own frame, M = N + 1 >= 5 (module 0 = control module); modules: the
-    hardware the user knows; spin: 'cw'/'ccw' for modules 1..N (None = ``modules.spin``).
+    stamps (K,) s strictly increasing (the sets' ticks); gyro (K, M, 3) rad/s and accel
+    (K, M, 3) m/s^2 specific force, module i in its own frame, M = N + 1 >= 5 (module 0 =
+    control module); modules: the hardware the user knows; spin: 'cw'/'ccw' for modules 1..N
+    (None = ``modules.spin``); module_stamps (K, M) s, each column strictly increasing: every
+    sample's own stamp (an aggregated set holds samples up to half a tick off its tick; None =
+    ``stamps`` for all modules). Each module is resampled onto the tick grid by its own stamps,
+    shifted by its estimated time offset (options.estimate_time_offsets).
 
     Gaps: a step between stamps longer than options.max_gap_s splits the recording into
     contiguous segments. Each is resampled onto its own uniform grid (shorter gaps are
@@ -423,7 +594,8 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
     options.min_excitation_rad_s.
     """
     options = CalibrationOptions() if options is None else options
-    stamps, gyro, accel = _checked_recording(stamps, gyro, accel, options)
+    stamps, gyro, accel, module_stamps = _checked_recording(stamps, gyro, accel, module_stamps,
+                                                            options)
     num_imus = gyro.shape[1]
     drag_torque_ratios = _signed_drag_ratios(modules, spin, num_imus - 1)
     bounds = _contiguous_segments(stamps, options.max_gap_s)
@@ -453,11 +625,21 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
     # samples at 4 Hz, not 26).
     edge = int(np.ceil(rate_hz / min(options.gyro_lowpass_hz, accel_cutoff) - 1e-6))
     shortest = max(2 * edge + 1, _filter_padding(gyro_sos) + 1, _filter_padding(accel_sos) + 1)
-    segments = []
-    for first, stop in bounds:
-        if _uniform_count(stamps[first:stop], rate_hz) >= shortest:
-            segments.append((_resample_uniform(stamps[first:stop], gyro[first:stop], rate_hz),
-                             _resample_uniform(stamps[first:stop], accel[first:stop], rate_hz)))
+    kept_bounds = [(first, stop) for first, stop in bounds
+                   if _uniform_count(stamps[first:stop], rate_hz) >= shortest]
+    grids = [stamps[first] + np.arange(_uniform_count(stamps[first:stop], rate_hz)) / rate_hz
+             for first, stop in kept_bounds]
+
+    both = np.concatenate([gyro, accel], axis=2)
+
+    def resampled(offsets):
+        """[(gyro (G, M, 3), accel (G, M, 3))] per kept segment on its uniform grid."""
+        segments = [_resample_modules(module_stamps[first:stop], both[first:stop], grid,
+                                      offsets) for (first, stop), grid in zip(kept_bounds, grids)]
+        return [(segment[:, :, :3], segment[:, :, 3:]) for segment in segments]
+
+    time_offsets = np.zeros(num_imus)
+    segments = resampled(time_offsets)
     kept_count = sum(segment_gyro.shape[0] - 2 * edge for segment_gyro, _ in segments)
     kept_duration_s = kept_count / rate_hz
     if kept_count < options.min_samples:
@@ -467,13 +649,12 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
             f'options.max_gap_s = {options.max_gap_s} s, after trimming {edge / rate_hz:.3g} s '
             f'of filter transient at both ends of each; fewer than options.min_samples = '
             f'{options.min_samples}')
-
-    # eqn.modulerationmatrix on the low-passed gyros (the paper's 4 Hz).
-    gyro_filtered = np.concatenate([sosfiltfilt(gyro_sos, segment_gyro, axis=0)[edge:-edge]
-                                    for segment_gyro, _ in segments])
-    # Module 0's frame is the body frame, so its gyro measures the body rate before any R_i is
-    # known; refusing here keeps a motionless recording away from singular least squares.
-    excitation = np.sqrt((gyro_filtered[:, 0] ** 2).mean(axis=0))
+    # Module 0's frame is the body frame and its time offset is 0 by definition, so its gyro
+    # measures the body rate before any R_i or offset is known; refusing here keeps a
+    # motionless recording away from singular least squares.
+    excitation = np.sqrt((np.concatenate([
+        sosfiltfilt(gyro_sos, segment_gyro[:, 0], axis=0)[edge:-edge]
+        for segment_gyro, _ in segments]) ** 2).mean(axis=0))
     weak = tuple(axis for axis, value in zip(AXES, excitation)
                  if value < options.min_excitation_rad_s)
     if weak:
@@ -482,16 +663,35 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
             f'insufficient rotation about the {"/".join(weak)} axis ({detail} RMS body rate, '
             f'need {options.min_excitation_rad_s} rad/s); turn the platform about every axis',
             weak, excitation)
+    if options.estimate_time_offsets:
+        # Linearised estimate: shift, then estimate what is left (a 10 ms offset converges in
+        # two rounds to well under 0.1 ms).
+        for _ in range(TIME_OFFSET_ROUNDS):
+            time_offsets = time_offsets + _estimate_time_offsets(
+                [segment_gyro for segment_gyro, _ in segments], gyro_sos, rate_hz, edge)
+            segments = resampled(time_offsets)
+
+    # eqn.modulerationmatrix on the low-passed gyros (the paper's 4 Hz).
+    gyro_filtered = np.concatenate([sosfiltfilt(gyro_sos, segment_gyro, axis=0)[edge:-edge]
+                                    for segment_gyro, _ in segments])
     rotations, gyro_offsets, gyro_residual_rms = _estimate_rotations(
         gyro_filtered, options.estimate_biases)
 
     # eqn.imualgorithm, one regression over the rows of all segments.
     rows = [_position_rows(segment_gyro, segment_accel, rotations, accel_sos, rate_hz, edge)
             for segment_gyro, segment_accel in segments]
+    regressor = np.concatenate([regressor for regressor, _ in rows])
+    body_accel = np.concatenate([body_accel for _, body_accel in rows])
+    correlation = _noise_correlation_factor(accel_sos, 20 * edge + 1)
     positions, accel_offsets, covariance, accel_residual_rms = _estimate_positions(
-        np.concatenate([regressor for regressor, _ in rows]),
-        np.concatenate([body_accel for _, body_accel in rows]), options.estimate_biases,
-        _noise_correlation_factor(accel_sos, 20 * edge + 1))
+        regressor, body_accel, options.estimate_biases, correlation)
+    scale_errors = np.zeros((num_imus, 3))
+    if options.estimate_scale_factors:
+        module_accel = np.einsum('mji,kmj->kmi', rotations, body_accel)   # R_i^T R_i a_i
+        positions, accel_offsets, scale_errors, covariance, accel_residual_rms = \
+            _estimate_positions_with_scale(regressor, body_accel, module_accel, rotations,
+                                           options.estimate_biases, correlation,
+                                           options.scale_factor_sigma, accel_residual_rms ** 2)
     # The r_i sum to zero by construction (the targets do); re-centre against round-off.
     positions = positions - positions.mean(axis=0)
 
@@ -516,4 +716,5 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
         position_sigma=np.sqrt(np.trace(covariance, axis1=1, axis2=2)),
         accel_biases=accel_offsets, gyro_biases=gyro_biases,
         accel_residual_rms=accel_residual_rms, gyro_residual_rms=gyro_residual_rms,
-        segments=len(segments), kept_duration_s=kept_duration_s)
+        segments=len(segments), kept_duration_s=kept_duration_s, time_offsets_s=time_offsets,
+        accel_scale_errors=scale_errors)

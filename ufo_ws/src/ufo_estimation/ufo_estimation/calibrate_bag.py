@@ -1,0 +1,294 @@
+"""calibrate_bag: the platform's configuration from a recorded calibration (rosbag2 in, YAML out).
+
+    ./scripts/run ufo_estimation calibrate_bag BAG_DIR --modules MODULES.yaml \
+        [--output OUT.yaml] [--plot PNG] [--force] [--spin cw,ccw,...] [--paper]
+
+BAG_DIR is a rosbag2 directory (MCAP or sqlite3 storage) holding ``/ufo/module_<i>/imu``
+(sensor_msgs/msg/Imu, i = 0..N, 0 = control module), as the demo's calibration.mcap/ or
+``ros2 bag record /ufo/module_0/imu ...`` on a full ROS install writes it. The streams are
+aligned into sets by the imu_aggregator's core (``ImuAligner``) and solved by the calibration
+node's core (``solve_calibration``), so the result is the one the nodes would give. Samples are
+read by their header stamps (the IMU's clock), not by the recorder's receive times.
+
+Prints the per-axis excitation, each module's position with its predicted 1-sigma and the A-hat.
+Writes OUT.yaml (and the PNG) only after success, atomically; an existing file is replaced only
+with --force. Any problem with the input is one line on stderr naming it, exit code 2.
+"""
+
+import argparse
+import os
+import re
+import sys
+import tempfile
+from pathlib import Path
+from typing import List, Optional, Sequence
+
+import numpy as np
+import yaml
+from rosbags.rosbag2 import Reader, ReaderError
+
+from ufo_estimation.bag import BagReadError, read_messages
+from ufo_estimation.core.calibration import (AXES, MIN_IMUS, CalibrationOptions,
+                                             CalibrationResult, InsufficientExcitationError,
+                                             solve_calibration)
+from ufo_estimation.core.calibration_io import (CalibrationFileError, CalibrationFileExistsError,
+                                                write_calibration)
+from ufo_estimation.core.modules import ModuleSpecError, load_modules, parse_spin
+from ufo_estimation.core.recording import AlignedRecording, ModuleStream, align_streams
+
+IMU_TYPE = 'sensor_msgs/msg/Imu'
+MODULE_TOPIC = re.compile(r'^/ufo/module_(\d+)/imu$')
+EXIT_BAD_INPUT = 2
+
+
+class BagContentError(ValueError):
+    """The bag lacks what a calibration needs (module topics, messages); the message says what."""
+
+
+def module_topic(module_id: int) -> str:
+    return f'/ufo/module_{module_id}/imu'
+
+
+def bag_storage(path: Path) -> str:
+    """The storage identifier in a bag's metadata.yaml ('mcap', 'sqlite3'), or 'unknown'."""
+    try:
+        info = yaml.safe_load((path / 'metadata.yaml').read_text())
+        return str(info['rosbag2_bagfile_information']['storage_identifier'])
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return 'unknown'
+
+
+def _check_bag_dir(path: Path) -> None:
+    if not path.exists():
+        raise BagReadError(f'{path}: no such bag directory')
+    if not path.is_dir():
+        raise BagReadError(f'{path}: not a directory (a rosbag2 recording is a directory with '
+                           f'metadata.yaml)')
+    if not any(path.iterdir()):
+        raise BagReadError(f'{path}: empty directory, not a rosbag2 recording')
+    if not (path / 'metadata.yaml').is_file():
+        raise BagReadError(f'{path}: no metadata.yaml: not a rosbag2 directory, or the recording '
+                           f'was cut off before it was closed (truncated)')
+
+
+def module_topics(path: Path) -> List[str]:
+    """The module IMU topics of a bag, module 0 first: ``/ufo/module_<i>/imu`` for i = 0..N,
+    each of type sensor_msgs/msg/Imu with at least one message.
+
+    BagReadError for a missing, non-bag or unreadable directory; BagContentError for a module
+    topic of the wrong type, a gap in the ids, a silent topic or fewer than five IMUs.
+    """
+    path = Path(path)
+    _check_bag_dir(path)
+    try:
+        with Reader(path) as reader:
+            found = {c.topic: (c.msgtype, reader.topics[c.topic].msgcount)
+                     for c in reader.connections}
+    except (ReaderError, OSError, ValueError, KeyError) as err:
+        raise BagReadError(f'{path}: unreadable or truncated bag: {err}') from None
+    ids = {}
+    for topic, (msgtype, count) in found.items():
+        match = MODULE_TOPIC.match(topic)
+        if match:
+            if msgtype != IMU_TYPE:
+                raise BagContentError(f'{topic}: type {msgtype}, expected {IMU_TYPE}')
+            ids[int(match.group(1))] = count
+    if not ids:
+        listed = ', '.join(sorted(found)) or 'none'
+        raise BagContentError(f'{path}: no /ufo/module_<i>/imu topic ({IMU_TYPE}); topics in '
+                              f'the bag: {listed}')
+    missing = sorted(set(range(max(ids) + 1)) - set(ids))
+    if missing:
+        raise BagContentError(f'{module_topic(missing[0])}: missing from the bag (module topics '
+                              f'found: {", ".join(str(i) for i in sorted(ids))})')
+    silent = [i for i in sorted(ids) if ids[i] == 0]
+    if silent:
+        raise BagContentError(f'{module_topic(silent[0])}: no messages (the module was silent)')
+    if len(ids) < MIN_IMUS:
+        raise BagContentError(f'{path}: {len(ids)} module IMUs (modules 0..{max(ids)}); the '
+                              f'calibration needs at least {MIN_IMUS} (a control module and 4 '
+                              f'propelling modules)')
+    return [module_topic(i) for i in range(len(ids))]
+
+
+def read_module_streams(path: Path) -> List[ModuleStream]:
+    """Each module's IMU samples from a bag, module 0 first, by their header stamps."""
+    topics = module_topics(path)
+    messages = read_messages(Path(path), topics)
+    streams = []
+    for topic in topics:
+        samples = messages[topic]
+        stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+                           for _, m in samples])
+        gyro = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
+                         for _, m in samples])
+        accel = np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
+                           m.linear_acceleration.z] for _, m in samples])
+        streams.append(ModuleStream(topic, stamps, gyro, accel))
+    return streams
+
+
+def calibrate_recording(recording: AlignedRecording, modules, spin: Sequence[str],
+                        options: Optional[CalibrationOptions] = None) -> CalibrationResult:
+    """solve_calibration on aligned sets, with each module's own sample stamps."""
+    return solve_calibration(recording.stamps, recording.gyro, recording.accel, modules, spin,
+                             options, module_stamps=recording.module_stamps)
+
+
+def _resolve_spin(modules, spin_argument: Optional[str], num_rotors: int,
+                  modules_path: Path) -> tuple:
+    if spin_argument:
+        spin = tuple(s.strip().lower() for s in spin_argument.split(',') if s.strip())
+        for k, value in enumerate(spin):
+            parse_spin(value, f'--spin[{k}]')
+        source = '--spin'
+    elif modules.spin is not None:
+        spin, source = modules.spin, f'{modules_path}: spin'
+    else:
+        raise ModuleSpecError(f'{modules_path}: no spin list; add spin: [cw, ccw, ...] (one per '
+                              f'propelling module) or pass --spin')
+    if len(spin) != num_rotors:
+        raise ModuleSpecError(f'{source}: {len(spin)} entries, but the bag has N = {num_rotors} '
+                              f'propelling modules (/ufo/module_1..{num_rotors}/imu)')
+    return spin
+
+
+def format_report(bag: Path, recording: AlignedRecording, result: CalibrationResult) -> str:
+    """The short text report: input, excitation, positions with 1-sigma, mass, A-hat."""
+    num_imus = result.positions.shape[0]
+    duration = recording.stamps[-1] - recording.stamps[0]
+    lines = [f'bag {bag} ({bag_storage(bag)}): {num_imus} module IMUs (N = {num_imus - 1}), '
+             f'{recording.stamps.size} sets over {duration:.1f} s; {result.kept_duration_s:.1f} s '
+             f'used in {result.segments} segment(s)',
+             'excitation (RMS body rate, rad/s): ' + '  '.join(
+                 f'{axis} {value:.2f}' for axis, value in zip(AXES, result.excitation_rad_s)),
+             'module  position x, y, z (m, body axes, from the GC of the IMUs)   1-sigma (mm)']
+    for i, (position, sigma) in enumerate(zip(result.positions, result.position_sigma)):
+        role = 'control' if i == 0 else 'propel.'
+        lines.append(f'  {i:2d} {role}  [{position[0]:+.4f}, {position[1]:+.4f}, '
+                     f'{position[2]:+.4f}]{"":26s}{1e3 * sigma:.2f}')
+    lines.append(f'mass {result.mass:.3f} kg; time offsets to module 0 (ms): ' + ', '.join(
+        f'{1e3 * offset:+.1f}' for offset in result.time_offsets_s))
+    lines.append(f'A-hat (4 x {num_imus - 1}, eqn.dynamicmodel2; rows: thrust/m, roll, pitch, '
+                 f'yaw accelerations per N):')
+    for row in result.config_matrix:
+        lines.append('  [' + ', '.join(f'{value:+9.3f}' for value in row) + ']')
+    return '\n'.join(lines)
+
+
+def render_plot(path: Path, recording: AlignedRecording, result: CalibrationResult) -> None:
+    """PNG: module positions top and side view with 3-sigma circles, and module 0's gyro."""
+    import matplotlib
+    matplotlib.use('Agg')
+    from matplotlib import pyplot
+
+    figure, (top, side, rates) = pyplot.subplots(1, 3, figsize=(15, 4.6))
+    positions_cm = 100.0 * result.positions
+    sigma_cm = 100.0 * result.position_sigma
+    for axes, (u, v), title in ((top, (0, 1), 'top view'), (side, (0, 2), 'side view')):
+        for i, (position, sigma) in enumerate(zip(positions_cm, sigma_cm)):
+            axes.add_patch(pyplot.Circle((position[u], position[v]), 3.0 * sigma,
+                                         color='tab:red', alpha=0.3))
+            axes.plot(position[u], position[v], 'ks' if i == 0 else 'bo')
+            axes.annotate(str(i), (position[u], position[v]), textcoords='offset points',
+                          xytext=(5, 5))
+        axes.plot(0.0, 0.0, 'g+', markersize=12)
+        axes.set_xlabel(f'{AXES[u]} (cm)')
+        axes.set_ylabel(f'{AXES[v]} (cm)')
+        axes.set_title(f'{title}: IMUs from their GC (+), 3-sigma shaded')
+        axes.set_aspect('equal', adjustable='datalim')
+        axes.grid(True)
+    time_s = recording.stamps - recording.stamps[0]
+    for axis, name in enumerate(AXES):
+        rates.plot(time_s, recording.gyro[:, 0, axis], lw=0.6,
+                   label=f'{name}: RMS {result.excitation_rad_s[axis]:.2f} rad/s')
+    rates.set_xlabel('time (s)')
+    rates.set_ylabel('control-module gyro (rad/s)')
+    rates.set_title('excitation')
+    rates.legend(loc='upper right')
+    rates.grid(True)
+    figure.tight_layout()
+    handle, temporary = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.png', dir=path.parent)
+    os.close(handle)
+    try:
+        figure.savefig(temporary, dpi=110)
+        pyplot.close(figure)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='calibrate_bag', description='Compute the ufo configuration (module positions, '
+        'rotations, mass, inertia, A-hat) from a rosbag2 recording of the module IMUs.')
+    parser.add_argument('bag', type=Path, help='rosbag2 directory (MCAP or sqlite3)')
+    parser.add_argument('--modules', type=Path, required=True,
+                        help='MODULES.yaml: what is known of the modules before calibrating')
+    parser.add_argument('--output', type=Path, help='write the calibration here (YAML)')
+    parser.add_argument('--plot', type=Path, help='write a PNG of positions and excitation')
+    parser.add_argument('--force', action='store_true', help='replace existing output files')
+    parser.add_argument('--spin', help="cw/ccw per propelling module, comma-separated "
+                        "(default: the modules file's spin list)")
+    parser.add_argument('--paper', action='store_true',
+                        help="the paper's plain equations (no bias, scale or time-offset terms)")
+    parser.add_argument('--gyro-lowpass-hz', type=float, default=CalibrationOptions.gyro_lowpass_hz,
+                        help='low-pass cut-off, Hz (the paper: 4)')
+    parser.add_argument('--min-excitation', type=float,
+                        default=CalibrationOptions.min_excitation_rad_s,
+                        help='minimum RMS body rate about each axis, rad/s')
+    return parser
+
+
+def run(args: argparse.Namespace) -> str:
+    """The whole tool for parsed arguments: returns the report; raises the input's errors."""
+    for option, target in (('--output', args.output), ('--plot', args.plot)):
+        if target is None:
+            continue
+        if target.exists() and not args.force:
+            raise CalibrationFileExistsError(f'{option} {target}: exists; pass --force to '
+                                             f'replace it')
+        if not target.parent.is_dir():
+            raise CalibrationFileError(f'{option} {target}: directory {target.parent} does not '
+                                       f'exist')
+    modules = load_modules(args.modules)
+    options = (CalibrationOptions.paper if args.paper else CalibrationOptions)(
+        gyro_lowpass_hz=args.gyro_lowpass_hz, min_excitation_rad_s=args.min_excitation)
+    streams = read_module_streams(args.bag)
+    spin = _resolve_spin(modules, args.spin, len(streams) - 1, args.modules)
+    recording = align_streams(streams)
+    result = calibrate_recording(recording, modules, spin, options)
+    report = format_report(args.bag, recording, result)
+    if args.plot is not None:
+        render_plot(args.plot, recording, result)
+        report += f'\nplot written to {args.plot}'
+    if args.output is not None:
+        write_calibration(args.output, result, force=args.force, metadata={
+            'source': 'calibrate_bag', 'bag': str(args.bag.resolve()),
+            'modules_file': str(args.modules.resolve()), 'spin': list(spin),
+            'model': 'paper' if args.paper else 'extended', 'sets': int(recording.stamps.size)})
+        report += f'\ncalibration written to {args.output}'
+    return report
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Console entry point: 0 on success, 2 with one line on stderr for any bad input."""
+    args = _parser().parse_args(argv)
+    try:
+        report = run(args)
+    except InsufficientExcitationError as err:
+        print(f'calibrate_bag: {args.bag}: {err}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (ValueError, CalibrationFileExistsError) as err:
+        print(f'calibrate_bag: {err}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as err:
+        print(f'calibrate_bag: {err.filename or ""}: {err.strerror or err}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(report)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""A recording of the module IMU streams, checked and aligned into sets for the calibration.
+
+The offline calibration (``calibrate_bag``) reads each module's stream from a bag and aligns
+them here with the aggregator's own :class:`ImuAligner`, so an offline result sees the same sets
+the imu_aggregator node would have sent the calibration node.
+
+Units: s, rad/s, m/s^2 (specific force); each module's samples in its own frame.
+"""
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .aggregator import ImuAligner
+from .arrays import freeze_array_fields
+
+
+class RecordingError(ValueError):
+    """A module stream is unusable (empty, non-finite, stamps not increasing, misshapen); the
+    message names the module and the problem."""
+
+
+@dataclass(frozen=True, eq=False)
+class ModuleStream:
+    """One module's IMU samples as recorded: stamps (K,) s, gyro (K, 3) rad/s, accel (K, 3)
+    m/s^2, module frame. ``name`` (e.g. the topic) is what error messages call it."""
+    name: str
+    stamps: np.ndarray
+    gyro: np.ndarray
+    accel: np.ndarray
+
+    def __post_init__(self):
+        freeze_array_fields(self)
+
+
+@dataclass(frozen=True, eq=False)
+class AlignedRecording:
+    """Sets of one sample per module: stamps (K,) s the aggregation ticks; module_stamps (K, M)
+    s each chosen sample's own stamp; gyro (K, M, 3) rad/s, accel (K, M, 3) m/s^2 in the module
+    frames; period_s the tick, s; dropped the samples the aligner refused (per reason)."""
+    stamps: np.ndarray
+    module_stamps: np.ndarray
+    gyro: np.ndarray
+    accel: np.ndarray
+    period_s: float
+    dropped: dict
+
+    def __post_init__(self):
+        freeze_array_fields(self)
+
+
+def check_stream(stream: ModuleStream) -> None:
+    """RecordingError naming ``stream.name`` if it has no sample, a shape mismatch, a non-finite
+    value or a stamp that is not later than the one before (the message gives the sample index)."""
+    stamps, gyro, accel = stream.stamps, stream.gyro, stream.accel
+    if stamps.ndim != 1 or stamps.size == 0:
+        raise RecordingError(f'{stream.name}: no samples')
+    for key, values in (('gyro', gyro), ('accel', accel)):
+        if values.shape != (stamps.size, 3):
+            raise RecordingError(f'{stream.name}: {key} of shape {values.shape}, expected '
+                                 f'({stamps.size}, 3)')
+    for key, values in (('stamp', stamps), ('angular velocity', gyro),
+                        ('linear acceleration', accel)):
+        finite = np.isfinite(values.reshape(stamps.size, -1)).all(axis=1)
+        if not finite.all():
+            index = int(np.argmin(finite))
+            raise RecordingError(f'{stream.name}: non-finite {key} in sample {index}')
+    steps = np.diff(stamps)
+    if np.any(steps <= 0.0):
+        index = int(np.argmax(steps <= 0.0)) + 1
+        verb = 'goes backwards' if steps[index - 1] < 0.0 else 'repeats'
+        raise RecordingError(f'{stream.name}: stamp {verb} at sample {index} '
+                             f'({stamps[index - 1]:.6f} s then {stamps[index]:.6f} s)')
+
+
+def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> AlignedRecording:
+    """Check each stream and align them into sets with :class:`ImuAligner`.
+
+    streams: module 0 (control module) first, then 1..N. period_s: the tick, s; None = the
+    median stamp step of module 0 (the IMUs' sample period). The samples are offered to the
+    aligner in stamp order, as they would arrive; a tick becomes a set when every module has a
+    sample within period_s / 2 of it. A sample the aligner picks for two neighbouring ticks (its
+    neighbour was lost) is kept in the first set only, so each module's stamps in the sets are
+    strictly increasing. RecordingError for a bad stream or when no set could be formed.
+    """
+    if len(streams) == 0:
+        raise RecordingError('streams: no module stream given')
+    for stream in streams:
+        check_stream(stream)
+    if period_s is None:
+        steps = np.diff(streams[0].stamps)
+        if steps.size == 0:
+            raise RecordingError(f'{streams[0].name}: a single sample, no sample period')
+        period_s = float(np.median(steps))
+    duration = max(s.stamps[-1] for s in streams) - min(s.stamps[0] for s in streams)
+    aligner = ImuAligner(len(streams), period_s=period_s, tolerance_s=0.5 * period_s,
+                         max_age_s=max(1.0, 20.0 * period_s),
+                         max_pending_sets=int(duration / period_s) + 10)
+    module_ids = np.concatenate([np.full(s.stamps.size, i) for i, s in enumerate(streams)])
+    stamps = np.concatenate([s.stamps for s in streams])
+    rows = np.concatenate([np.arange(s.stamps.size) for s in streams])
+    for k in np.lexsort((module_ids, stamps)):
+        stream = streams[module_ids[k]]
+        aligner.add(int(module_ids[k]), float(stamps[k]), stream.gyro[rows[k]],
+                    stream.accel[rows[k]])
+    sets = aligner.pop_sets()
+    if not sets:
+        raise RecordingError('streams: no tick had a sample of every module within '
+                             f'{0.5 * period_s:.4g} s; the streams do not overlap in time')
+    module_stamps = np.stack([s.stamps for s in sets])
+    fresh = np.ones(len(sets), dtype=bool)
+    fresh[1:] = np.all(np.diff(module_stamps, axis=0) > 0.0, axis=1)
+    keep = np.flatnonzero(fresh)
+    return AlignedRecording(
+        stamps=np.array([sets[k].stamp_s for k in keep]), module_stamps=module_stamps[keep],
+        gyro=np.stack([sets[k].gyro for k in keep]), accel=np.stack([sets[k].accel for k in keep]),
+        period_s=period_s, dropped={reason: count for reason, count in aligner.drop_counts.items()
+                                    if count})
