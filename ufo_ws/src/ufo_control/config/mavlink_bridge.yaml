@@ -4,7 +4,7 @@ mavlink_bridge:
   ros__parameters:
     # The link. On the Pi: fcu_url /dev/serial0 with baud 921600 (PX4 TELEM2, MAV_1_CONFIG).
     # Tests and SITL: udpout:127.0.0.1:PORT (the bridge sends first), or udpin:0.0.0.0:PORT.
-    fcu_url: udpout:127.0.0.1:14540
+    fcu_url: /dev/serial0
     baud: 921600                  # serial only
     source_system: 1              # the bridge is component 191 (onboard computer) of this system
     target_system: 1              # the FC; messages of other systems are dropped and counted

@@ -120,7 +120,7 @@ class MavlinkBridgeNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('mavlink_bridge', **kwargs)
-        self.declare_parameter('fcu_url', 'udpout:127.0.0.1:14540', ParameterDescriptor(
+        self.declare_parameter('fcu_url', '/dev/serial0', ParameterDescriptor(
             description='pymavlink connection string: /dev/serial0 (baud apart), udpout:HOST:'
                         'PORT (the bridge sends first), udpin:HOST:PORT, tcp:HOST:PORT'))
         self.declare_parameter('baud', 921600, int_range('serial baud rate', 9600, 3000000))
