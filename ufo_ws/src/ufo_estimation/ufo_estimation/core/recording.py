@@ -36,7 +36,8 @@ class ModuleStream:
 
 @dataclass(frozen=True, eq=False)
 class AlignedRecording:
-    """Sets of one sample per module: stamps (K,) s the aggregation ticks; module_stamps (K, M)
+    """Sets of one sample per module: stamps (K,) s the aggregation ticks (k * period_s +
+    grid_offset_s); module_stamps (K, M)
     s each chosen sample's own stamp; gyro (K, M, 3) rad/s, accel (K, M, 3) m/s^2 in the module
     frames; period_s the tick, s; dropped the samples the aligner refused (per reason)."""
     stamps: np.ndarray
@@ -44,6 +45,7 @@ class AlignedRecording:
     gyro: np.ndarray
     accel: np.ndarray
     period_s: float
+    grid_offset_s: float
     dropped: dict
 
     def __post_init__(self):
@@ -77,12 +79,16 @@ def check_stream(stream: ModuleStream) -> None:
 def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> AlignedRecording:
     """Check each stream and align them into sets with :class:`ImuAligner`.
 
-    streams: module 0 (control module) first, then 1..N. period_s: the tick, s; None = the
-    median stamp step of module 0 (the IMUs' sample period). The samples are offered to the
+    streams: module 0 (control module) first, then 1..N. period_s: the tick, s; None = module
+    0's sample period (the slope of its stamps against their sample numbers). The samples are offered to the
     aligner in stamp order, as they would arrive; a tick becomes a set when every module has a
     sample within period_s / 2 of it. A sample the aligner picks for two neighbouring ticks (its
     neighbour was lost) is kept in the first set only, so each module's stamps in the sets are
-    strictly increasing. RecordingError for a bad stream or when no set could be formed.
+    strictly increasing. The aligner's grid k * period_s is moved by a constant offset to the
+    circular mean of the modules' sampling phases (stamps modulo the period), so modules that
+    sample up to half a period apart all stay within the tolerance (on the unmoved grid, a
+    module sampling near half a period from it would lose sets to its stamp jitter); the sets'
+    stamps are the moved ticks. RecordingError for a bad stream or when no set could be formed.
     """
     if len(streams) == 0:
         raise RecordingError('streams: no module stream given')
@@ -92,13 +98,21 @@ def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> Al
         steps = np.diff(streams[0].stamps)
         if steps.size == 0:
             raise RecordingError(f'{streams[0].name}: a single sample, no sample period')
-        period_s = float(np.median(steps))
+        # The median step is off by the stamp jitter's round-off; a line through the stamps
+        # against their sample numbers is exact to ~1e-8 s, so the grid does not drift
+        # against the samples over minutes.
+        numbers = np.r_[0.0, np.cumsum(np.maximum(np.round(steps / np.median(steps)), 1.0))]
+        period_s = float(np.polyfit(numbers, streams[0].stamps, 1)[0])
+    angles = [2.0 * np.pi * np.mod(s.stamps, period_s) / period_s for s in streams]
+    phases = np.array([np.angle(np.exp(1j * angle).mean()) for angle in angles])
+    grid_offset = float(np.mod(np.angle(np.exp(1j * phases).mean()), 2.0 * np.pi)
+                        / (2.0 * np.pi) * period_s)
     duration = max(s.stamps[-1] for s in streams) - min(s.stamps[0] for s in streams)
     aligner = ImuAligner(len(streams), period_s=period_s, tolerance_s=0.5 * period_s,
                          max_age_s=max(1.0, 20.0 * period_s),
                          max_pending_sets=int(duration / period_s) + 10)
     module_ids = np.concatenate([np.full(s.stamps.size, i) for i, s in enumerate(streams)])
-    stamps = np.concatenate([s.stamps for s in streams])
+    stamps = np.concatenate([s.stamps for s in streams]) - grid_offset
     rows = np.concatenate([np.arange(s.stamps.size) for s in streams])
     for k in np.lexsort((module_ids, stamps)):
         stream = streams[module_ids[k]]
@@ -108,12 +122,12 @@ def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> Al
     if not sets:
         raise RecordingError('streams: no tick had a sample of every module within '
                              f'{0.5 * period_s:.4g} s; the streams do not overlap in time')
-    module_stamps = np.stack([s.stamps for s in sets])
+    module_stamps = np.stack([s.stamps for s in sets]) + grid_offset
     fresh = np.ones(len(sets), dtype=bool)
     fresh[1:] = np.all(np.diff(module_stamps, axis=0) > 0.0, axis=1)
     keep = np.flatnonzero(fresh)
     return AlignedRecording(
-        stamps=np.array([sets[k].stamp_s for k in keep]), module_stamps=module_stamps[keep],
+        stamps=np.array([sets[k].stamp_s for k in keep]) + grid_offset, module_stamps=module_stamps[keep],
         gyro=np.stack([sets[k].gyro for k in keep]), accel=np.stack([sets[k].accel for k in keep]),
-        period_s=period_s, dropped={reason: count for reason, count in aligner.drop_counts.items()
+        period_s=period_s, grid_offset_s=grid_offset, dropped={reason: count for reason, count in aligner.drop_counts.items()
                                     if count})

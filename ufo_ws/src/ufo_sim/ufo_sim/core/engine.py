@@ -412,8 +412,9 @@ class SimulationEngine:
                 <= end_s + self._imu_lead_s + _TIME_EPS:
             stamp = self._next_imu_stamp_index * self.steps_per_imu * self.dt
             for module_id, sensor in enumerate(self._imus):
+                measured_s, sensor_stamp = sensor.sample_times(stamp)
                 heapq.heappush(self._pending_imu,
-                               _PendingImu(stamp - sensor.time_offset_s(), module_id, stamp))
+                               _PendingImu(measured_s, module_id, sensor_stamp))
             self._next_imu_stamp_index += 1
 
     def _measure_modules(self, measurements: list, kinematics: _Kinematics) -> None:

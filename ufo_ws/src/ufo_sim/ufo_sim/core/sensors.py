@@ -1,5 +1,5 @@
-"""Seeded sensor models: MEMS IMU errors (noise, bias, scale factor, read delay, jitter) and the
-motion-capture link (rate, latency, drops, noise).
+"""Seeded sensor models: MEMS IMU errors (noise, bias, scale factor, read delay, sample jitter,
+per-sensor sample phase, stamp noise) and the motion-capture link (rate, latency, drops, noise).
 
 Every random draw comes from the np.random.Generator passed in, so a seed fixes every output.
 """
@@ -28,7 +28,15 @@ class ImuErrorConfig:
     rad/s; accel_bias_sigma: m/s^2 (per axis, drawn once per sensor); scale_factor_sigma:
     fraction, per axis and sensor; time_jitter_sigma_s: s, per sample, between the stamp and the
     instant measured; read_delay_max_s: s, each sensor reads the state a constant delay, drawn
-    uniformly in [0, max], before its stamp.
+    uniformly in [0, max], before its stamp; sample_phase_max_s: s, each sensor samples on its
+    own clock phase, drawn uniformly in [0, max] once: its stamps are k / rate + phase, so the
+    modules' samples arrive at slightly different times (must be below the sample period);
+    stamp_jitter_sigma_s: s, per sample, Gaussian noise on the stamp itself (a host reading the
+    IMUs stamps them with its own scheduling jitter), clipped at 3 sigma, which must stay below a
+    quarter of the sample period so stamps keep their order.
+
+    Samples at the sensor's k-th tick: stamp = k / rate + phase + stamp noise, measured instant
+    = k / rate + phase - read delay - time jitter.
     """
     gyro_noise_density: float = float(np.radians(0.01))
     accel_noise_density: float = 300e-6 * STANDARD_GRAVITY
@@ -37,6 +45,8 @@ class ImuErrorConfig:
     scale_factor_sigma: float = 0.005
     time_jitter_sigma_s: float = 0.0
     read_delay_max_s: float = 0.0
+    sample_phase_max_s: float = 0.0
+    stamp_jitter_sigma_s: float = 0.0
 
     def __post_init__(self):
         for field in fields(self):
@@ -65,6 +75,14 @@ class ImuSensor:
             raise SensorConfigError(f'sample_rate_hz: must be positive, got {sample_rate_hz}')
         if not isinstance(rng, np.random.Generator):
             raise SensorConfigError('rng: a np.random.Generator is required')
+        period_s = 1.0 / sample_rate_hz
+        if config.sample_phase_max_s >= period_s:
+            raise SensorConfigError(f'sample_phase_max_s: must be below the sample period '
+                                    f'{period_s} s, got {config.sample_phase_max_s}')
+        if 3.0 * config.stamp_jitter_sigma_s >= 0.25 * period_s:
+            raise SensorConfigError(f'stamp_jitter_sigma_s: 3 sigma must stay below a quarter '
+                                    f'of the sample period {period_s} s, got '
+                                    f'{config.stamp_jitter_sigma_s}')
         self.config = config
         self._rng = rng
         self.gyro_bias = rng.normal(0.0, config.gyro_bias_sigma, 3)          # rad/s
@@ -72,15 +90,32 @@ class ImuSensor:
         self.gyro_scale = 1.0 + rng.normal(0.0, config.scale_factor_sigma, 3)
         self.accel_scale = 1.0 + rng.normal(0.0, config.scale_factor_sigma, 3)
         self.read_delay_s = float(rng.uniform(0.0, config.read_delay_max_s))
+        # Drawn only when enabled, so the default model's random stream (and every seeded run
+        # made before these errors existed) stays the same.
+        self.sample_phase_s = (float(rng.uniform(0.0, config.sample_phase_max_s))
+                               if config.sample_phase_max_s > 0.0 else 0.0)
         self.gyro_sigma = config.gyro_noise_density * np.sqrt(sample_rate_hz)    # rad/s
         self.accel_sigma = config.accel_noise_density * np.sqrt(sample_rate_hz)  # m/s^2
         self._noisy = self.gyro_sigma > 0.0 or self.accel_sigma > 0.0
 
     def time_offset_s(self) -> float:
-        """Stamp minus measured instant for the next sample, s: read delay + jitter draw."""
+        """Stamp minus measured instant for the next sample, s: read delay + jitter draw (no
+        phase, no stamp noise)."""
         if self.config.time_jitter_sigma_s == 0.0:
             return self.read_delay_s
         return self.read_delay_s + float(self._rng.normal(0.0, self.config.time_jitter_sigma_s))
+
+    def sample_times(self, nominal_s: float) -> Tuple[float, float]:
+        """(measured instant, stamp), s, of the sample of the tick at ``nominal_s`` (k / rate):
+        the sensor's phase added to both, the read delay and time jitter before the stamp, the
+        stamp noise on the stamp."""
+        tick_s = nominal_s + self.sample_phase_s
+        measured_s = tick_s - self.time_offset_s()
+        sigma = self.config.stamp_jitter_sigma_s
+        if sigma == 0.0:
+            return measured_s, tick_s
+        return measured_s, tick_s + float(np.clip(self._rng.normal(0.0, sigma), -3.0 * sigma,
+                                                  3.0 * sigma))
 
     def measure(self, gyro_true: np.ndarray,
                 accel_true: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
