@@ -80,8 +80,8 @@ def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> Al
     """Check each stream and align them into sets with :class:`ImuAligner`.
 
     streams: module 0 (control module) first, then 1..N. period_s: the tick, s; None = module
-    0's sample period (the slope of its stamps against their sample numbers). The samples are offered to the
-    aligner in stamp order, as they would arrive; a tick becomes a set when every module has a
+    0's sample period (the slope of its stamps against their sample numbers). The samples are
+    offered to the aligner in stamp order, as they would arrive; a tick becomes a set when every module has a
     sample within period_s / 2 of it. A sample the aligner picks for two neighbouring ticks (its
     neighbour was lost) is kept in the first set only, so each module's stamps in the sets are
     strictly increasing. The aligner's grid k * period_s is moved by a constant offset to the
@@ -127,7 +127,8 @@ def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> Al
     fresh[1:] = np.all(np.diff(module_stamps, axis=0) > 0.0, axis=1)
     keep = np.flatnonzero(fresh)
     return AlignedRecording(
-        stamps=np.array([sets[k].stamp_s for k in keep]) + grid_offset, module_stamps=module_stamps[keep],
+        stamps=np.array([sets[k].stamp_s for k in keep]) + grid_offset,
+        module_stamps=module_stamps[keep],
         gyro=np.stack([sets[k].gyro for k in keep]), accel=np.stack([sets[k].accel for k in keep]),
-        period_s=period_s, grid_offset_s=grid_offset, dropped={reason: count for reason, count in aligner.drop_counts.items()
-                                    if count})
+        period_s=period_s, grid_offset_s=grid_offset,
+        dropped={reason: count for reason, count in aligner.drop_counts.items() if count})
