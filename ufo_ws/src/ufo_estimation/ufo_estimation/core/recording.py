@@ -84,11 +84,13 @@ def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> Al
     offered to the aligner in stamp order, as they would arrive; a tick becomes a set when every
     module has a sample within period_s / 2 of it. A sample the aligner picks for two
     neighbouring ticks (its neighbour was lost) is kept in the first set only, so each module's
-    stamps in the sets are strictly increasing. The aligner's grid k * period_s is moved by a constant offset to the
-    circular mean of the modules' sampling phases (stamps modulo the period), so modules that
-    sample up to half a period apart all stay within the tolerance (on the unmoved grid, a
-    module sampling near half a period from it would lose sets to its stamp jitter); the sets'
-    stamps are the moved ticks. RecordingError for a bad stream or when no set could be formed.
+    stamps in the sets are strictly increasing.
+
+    The aligner's grid k * period_s is moved by a constant offset to the circular mean of the
+    modules' sampling phases (stamps modulo the period), so modules that sample up to half a
+    period apart all stay within the tolerance (on the unmoved grid, a module sampling near half
+    a period from it would lose sets to its stamp jitter); the sets' stamps are the moved
+    ticks. RecordingError for a bad stream or when no set could be formed.
     """
     if len(streams) == 0:
         raise RecordingError('streams: no module stream given')
