@@ -2,7 +2,7 @@
 
 Thin node around ufo_sim.core.engine.SimulationEngine. It owns time: it publishes /clock, and in
 lockstep (the default) it advances one control tick only once /ufo/rotor_thrusts stamped with that
-tick's /ufo/imu sample has arrived, so a run is deterministic for a seed and as fast as the graph
+tick's /ufo/imu sample has arrived, so a run repeats for a seed and is as fast as the graph
 allows. With ``lockstep:=false`` it runs paced at ``real_time_factor`` with the newest command.
 
 It stops advancing at each of ``pause_times`` (sim seconds) until /ufo/sim/resume is called, so a

@@ -1,0 +1,83 @@
+"""The ROS-free flight stack: arming rules, the mission's modes, the failsafe, A-hat rules."""
+
+import numpy as np
+import pytest
+
+from ufo_control.core.flight import (ConfigMatrixRejected, FlightConfig, FlightConfigError,
+                                     FlightStack)
+
+# Platform A of the paper, CAD configuration matrix (tables.yaml)
+A_CAD = np.array([[1.02, 1.02, 1.02, 1.02], [0.25, -26.21, -0.11, 26.29],
+                  [-26.37, 0.88, 26.39, 0.27], [1.16, -1.23, 1.21, -1.13]])
+MAX_THRUST = np.full(4, 6.5)
+LEVEL = np.eye(3)
+REST_FORCE = np.array([0.0, 0.0, 9.81])
+PERIOD = 1.0 / 150.0
+
+
+def run(stack, t0, duration, mocap=True):
+    """Feed a vehicle at rest at the origin: IMU at 150 Hz, mocap at 75 Hz (0.1 s late)."""
+    outputs = []
+    for k in range(int(round(duration / PERIOD))):
+        t = t0 + k * PERIOD
+        if mocap and k % 2 == 0 and t - 0.1 > 0:
+            stack.add_mocap(t - 0.1, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+        outputs.append(stack.step(t, LEVEL, np.zeros(3), REST_FORCE))
+    return outputs
+
+
+def test_arming_needs_an_a_hat_an_imu_sample_and_fresh_mocap():
+    stack = FlightStack(FlightConfig())
+    assert stack.arm() == (False, 'refused: no A-hat on /ufo/config_matrix yet (run the '
+                                  'calibration first)')
+    stack.set_config_matrix(A_CAD, MAX_THRUST)
+    accepted, message = stack.arm()
+    assert not accepted and 'no /ufo/imu sample' in message
+    run(stack, 0.0, 0.5, mocap=False)
+    accepted, message = stack.arm()
+    assert not accepted and 'mocap' in message
+    run(stack, 0.5, 0.5)
+    assert stack.arm() == (True, 'armed')
+    assert stack.arm()[0] is False               # already armed
+
+
+def test_takeoff_flies_the_mission_and_the_a_hat_is_locked_in_flight():
+    stack = FlightStack(FlightConfig())
+    stack.set_config_matrix(A_CAD, MAX_THRUST)
+    run(stack, 0.0, 1.0)
+    assert run(stack, 1.0, 0.1)[-1].thrust.tolist() == [0.0] * 4   # disarmed: zero thrust
+    stack.arm()
+    accepted, message = stack.takeoff()
+    assert accepted and message.startswith('taking off from')
+    out = run(stack, 1.1, 0.5)
+    assert stack.mode == 'takeoff'
+    assert np.all(out[-1].thrust > 0.5) and out[-1].step is not None
+    with pytest.raises(ConfigMatrixRejected, match='only on the ground'):
+        stack.set_config_matrix(A_CAD, MAX_THRUST)
+    assert stack.land() == (True, 'landing')
+
+
+def test_stale_mocap_in_flight_lands_by_dead_reckoning_then_disarms():
+    stack = FlightStack(FlightConfig(landing_duration_s=1.0, failsafe_disarm_after_s=0.5))
+    stack.set_config_matrix(A_CAD, MAX_THRUST)
+    run(stack, 0.0, 1.0)
+    stack.arm()
+    stack.takeoff()
+    out = run(stack, 1.0, 1.0, mocap=False)
+    events = [text for o in out for _, text in o.events]
+    assert any('failsafe landing' in text for text in events)
+    assert stack.failsafe_count == 1
+    run(stack, 2.0, 1.5, mocap=False)
+    assert stack.mode == 'disarmed'
+
+
+def test_bad_settings_and_a_hat_are_named():
+    with pytest.raises(FlightConfigError, match='position_source'):
+        FlightConfig(position_source='gps')
+    with pytest.raises(FlightConfigError, match='hover_position'):
+        FlightConfig(hover_position=(0.0, np.nan, 1.0))
+    stack = FlightStack(FlightConfig())
+    with pytest.raises(ConfigMatrixRejected, match='4 x N'):
+        stack.set_config_matrix(A_CAD[:, :3], MAX_THRUST[:3])
+    with pytest.raises(ConfigMatrixRejected):
+        stack.set_config_matrix(np.zeros((4, 4)), MAX_THRUST)      # singular

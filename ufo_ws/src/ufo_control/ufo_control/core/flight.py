@@ -1,0 +1,285 @@
+"""The flight stack behind the controller node, ROS-free: modes, mission, feedback and failsafe.
+
+:class:`FlightStack` takes what the node receives as arrays (the control module's IMU sample,
+delayed mocap, the A-hat) and the operator's commands (arm, take off, land, disarm), and returns
+the rotor thrusts for every IMU sample. The controller node is a thin layer around it; a ROS-free
+closed loop (ufo_sim.core.closed_loop) drives the same object, so both fly identically.
+
+Clocking: one control step per IMU sample (150 Hz, as PX4's rate loop runs on the gyro), the A-hat
+update (eqn.adaptivelaw) every ``control_rate / adaptation_rate`` steps: 25 Hz of sample time.
+
+Modes: disarmed -> armed (needs an A-hat, an IMU sample and fresh mocap) -> takeoff -> hover ->
+landing -> disarmed (automatically once landed). Thrusts are zero unless flying.
+
+Position feedback (``position_source``): 'filter' (default) fuses the delayed mocap with the
+control module's accelerometer and predicts over the latency (core.position_filter, our
+extension); 'mocap' is the paper's way (a line fit through the latest mocap samples).
+
+Failsafe (mocap older than ``mocap_timeout`` while flying): the vehicle lands where it is. The
+filter dead-reckons on the IMU alone, the landing segment starts from there, and the motors stop
+``failsafe_disarm_after`` s after it ends, whatever the mocap does meanwhile.
+
+Units: s, m, rad, N; world ENU, body FLU (the control module's IMU frame).
+"""
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+from ufo_estimation.core.arrays import checked_array
+
+from .controller import (
+    AdaptiveGeometricController,
+    ControllerGains,
+    ControllerInputError,
+    ControlStep,
+    SingularConfigurationError,
+    VehicleState,
+)
+from .position_filter import InertialMocapFilter, NoMocapError
+from .state_estimation import MocapTracker
+from .trajectory import FlatOutput, HoverMission
+
+FLYING_MODES = ('takeoff', 'hover', 'landing', 'failsafe')
+POSITION_SOURCES = ('filter', 'mocap')
+
+
+class FlightConfigError(ValueError):
+    """A flight-stack setting is out of range; the message names it."""
+
+
+class ConfigMatrixRejected(ValueError):
+    """An A-hat was not taken; the message says why."""
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """Settings of the flight stack. gains: ControllerGains (paper Table "Controller gains");
+    control_rate_hz: IMU rate that clocks the step, Hz; adaptation_rate_hz: A-hat update rate,
+    Hz (0: no adaptation); mocap_timeout_s: mocap older than this (since capture) triggers the
+    failsafe, s; mocap_velocity_window: samples of the paper's line fit; mocap_latency_compensation:
+    extrapolate that fit to the IMU time; position_source: 'filter' or 'mocap';
+    takeoff_duration_s, landing_duration_s: mission segments, s; hover_position: (3,) m world ENU;
+    failsafe_disarm_after_s: motors stop this long after the failsafe landing ends, s."""
+    gains: ControllerGains = field(default_factory=ControllerGains.hover)
+    control_rate_hz: float = 150.0
+    adaptation_rate_hz: float = 25.0
+    mocap_timeout_s: float = 0.5
+    mocap_velocity_window: int = 5
+    mocap_latency_compensation: bool = False
+    position_source: str = 'filter'
+    takeoff_duration_s: float = 5.0
+    landing_duration_s: float = 6.0
+    hover_position: tuple = (0.0, 0.0, 0.8)
+    failsafe_disarm_after_s: float = 1.0
+
+    def __post_init__(self):
+        if self.position_source not in POSITION_SOURCES:
+            raise FlightConfigError(f"position_source: one of {POSITION_SOURCES}, got "
+                                    f"{self.position_source!r}")
+        if not self.control_rate_hz > 0:
+            raise FlightConfigError(f'control_rate_hz: must be > 0, got {self.control_rate_hz}')
+        if not self.adaptation_rate_hz >= 0:
+            raise FlightConfigError(f'adaptation_rate_hz: must be >= 0, got '
+                                    f'{self.adaptation_rate_hz}')
+        object.__setattr__(self, 'hover_position', tuple(float(v) for v in checked_array(
+            self.hover_position, 'hover_position', (3,), FlightConfigError)))
+
+
+@dataclass(frozen=True)
+class FlightOutput:
+    """What one IMU sample produced. thrust (N,) N (zeros unless flying; N = 0 before an A-hat);
+    step: the controller's ControlStep or None when it did not run; setpoint: the FlatOutput it
+    tracked or None; state: the VehicleState it used or None; events: (level, text) pairs to log,
+    level 'info', 'warning' or 'error'."""
+    thrust: np.ndarray
+    step: Optional[ControlStep]
+    setpoint: Optional[FlatOutput]
+    state: Optional[VehicleState]
+    events: tuple
+
+
+class FlightStack:
+    """Modes, mission, position feedback, control and adaptation for one vehicle (module
+    docstring). Feed it with :meth:`add_mocap` and :meth:`step`; command it with :meth:`arm`,
+    :meth:`takeoff`, :meth:`land`, :meth:`disarm`, each returning (accepted, message)."""
+
+    def __init__(self, config: FlightConfig):
+        self.config = config
+        rate = config.control_rate_hz
+        self._adapt_every = (max(1, round(rate / config.adaptation_rate_hz))
+                             if config.adaptation_rate_hz > 0 else 0)
+        self._adapt_dt = self._adapt_every / rate if self._adapt_every else 0.0
+        self.filter = InertialMocapFilter()
+        self._tracker = MocapTracker(window=config.mocap_velocity_window,
+                                     max_age_s=config.mocap_timeout_s,
+                                     latency_compensation=config.mocap_latency_compensation)
+        self._mission = HoverMission(takeoff_duration_s=config.takeoff_duration_s,
+                                     landing_duration_s=config.landing_duration_s,
+                                     hover_position=np.asarray(config.hover_position))
+        self.controller: Optional[AdaptiveGeometricController] = None
+        self.mode = 'disarmed'
+        self.steps = 0                    # control steps flown
+        self.failsafe_count = 0
+        self._last_imu_time: Optional[float] = None
+        self._failsafe_end: Optional[float] = None
+
+    @property
+    def num_rotors(self) -> int:
+        return 0 if self.controller is None else self.controller.num_rotors
+
+    @property
+    def last_imu_time(self) -> Optional[float]:
+        """Stamp of the newest IMU sample taken, s (None before the first)."""
+        return self._last_imu_time
+
+    # --- inputs -------------------------------------------------------------------------------
+    def set_config_matrix(self, a_hat, max_thrust) -> None:
+        """Take a calibrated A-hat (4, N), N >= 4, and the modules' max thrusts (N,) N. Only on
+        the ground (disarmed or armed); ConfigMatrixRejected says why otherwise."""
+        a_hat = np.asarray(a_hat, dtype=float)
+        max_thrust = np.asarray(max_thrust, dtype=float)
+        if a_hat.ndim != 2 or a_hat.shape[0] != 4 or a_hat.shape[1] < 4 \
+                or max_thrust.shape != (a_hat.shape[1],) or not np.all(np.isfinite(a_hat)) \
+                or not np.all(max_thrust > 0):
+            raise ConfigMatrixRejected(
+                f'A-hat of shape {a_hat.shape} (need 4 x N, N >= 4, finite) with max_thrust of '
+                f'shape {max_thrust.shape} (need N values > 0)')
+        if self.mode not in ('disarmed', 'armed'):
+            raise ConfigMatrixRejected('a new A-hat is taken only on the ground')
+        try:
+            self.controller = AdaptiveGeometricController(self.config.gains, a_hat, max_thrust)
+        except SingularConfigurationError as err:
+            raise ConfigMatrixRejected(str(err)) from None
+
+    def add_mocap(self, capture_stamp_s: float, position, quaternion) -> None:
+        """One mocap sample: capture time s, position (3,) m world ENU, quaternion (4,)
+        [x, y, z, w] world-from-body. Non-finite or out-of-order samples are dropped."""
+        if self._tracker.add(capture_stamp_s, position, quaternion):
+            self.filter.add_mocap(capture_stamp_s, position)
+
+    def step(self, t: float, rotation: np.ndarray, angular_velocity: np.ndarray,
+             specific_force: np.ndarray) -> FlightOutput:
+        """One IMU sample of the control module at t s (after the previous one): rotation (3, 3)
+        world-from-body, angular_velocity (3,) rad/s and specific_force (3,) m/s^2 in body axes,
+        all finite. Returns the thrusts for it (FlightOutput)."""
+        events = []
+        self._last_imu_time = t
+        self.filter.add_imu(t, rotation, specific_force)
+        thrust = np.zeros(self.num_rotors)
+        step = setpoint = state = None
+        if self.mode in FLYING_MODES:
+            setpoint = self._mission.sample(t)
+            try:
+                state = self._vehicle_state(t, rotation, angular_velocity, events)
+                step = self.controller.step(state, setpoint)
+            except (ControllerInputError, NoMocapError) as err:
+                events.append(('error', f'control step impossible ({err}): motors stopped, '
+                                        f'disarmed'))
+                self.mode = 'disarmed'
+            else:
+                thrust = step.thrust
+                self.steps += 1
+                if self._adapt_every and self.steps % self._adapt_every == 0 \
+                        and self.mode != 'failsafe':
+                    self._adapt(events)
+                self._advance_mode(t, events)
+        if not np.all(np.isfinite(thrust)):
+            events.append(('error', 'non-finite thrust computed: motors stopped, disarmed'))
+            self.mode = 'disarmed'
+            thrust = np.zeros(self.num_rotors)
+        return FlightOutput(thrust=thrust, step=step, setpoint=setpoint, state=state,
+                            events=tuple(events))
+
+    def mocap_age(self, t: float) -> float:
+        """s since the newest used mocap capture (NoMocapError before the first)."""
+        return self.filter.age(t)
+
+    # --- commands -----------------------------------------------------------------------------
+    def arm(self) -> tuple:
+        now = self._now()
+        if self.controller is None:
+            return False, 'refused: no A-hat on /ufo/config_matrix yet (run the calibration first)'
+        if self.mode != 'disarmed':
+            return False, f'refused: already {self.mode}'
+        if not math.isfinite(now):
+            return False, 'refused: no /ufo/imu sample yet'
+        if self._tracker.is_stale(now, self.config.mocap_timeout_s):
+            return False, ('refused: no fresh /ufo/mocap/pose (the controller needs position '
+                           'feedback)')
+        self.mode = 'armed'
+        self.controller.reset_accumulator()
+        return True, 'armed'
+
+    def disarm(self) -> tuple:
+        self.mode = 'disarmed'
+        return True, 'disarmed: motors stopped'
+
+    def takeoff(self) -> tuple:
+        if self.mode != 'armed':
+            return False, f'refused: {self.mode}, not armed'
+        now = self._now()
+        position, _ = self._position_velocity(now)
+        self._mission.takeoff(now, position, yaw=0.0)
+        self.mode = 'takeoff'
+        return True, (f'taking off from [{position[0]:.2f}, {position[1]:.2f}, '
+                      f'{position[2]:.2f}] m ({self._mocap_report()})')
+
+    def land(self) -> tuple:
+        if self.mode not in ('takeoff', 'hover'):
+            return False, f'refused: {self.mode}, not flying'
+        now = self._now()
+        self._mission.land(now, self._position_velocity(now)[0])
+        self.mode = 'landing'
+        return True, 'landing'
+
+    # --- internals ----------------------------------------------------------------------------
+    def _mocap_report(self) -> str:
+        f, tracker = self.filter, self._tracker
+        late = tracker.dropped_out_of_order + f.dropped_mocap_out_of_order
+        unusable = tracker.dropped_non_finite + f.dropped_mocap_outside_history
+        return f'mocap: {f.mocap_used} samples fused, {late} out of order, {unusable} unusable'
+
+    def _now(self) -> float:
+        return self._last_imu_time if self._last_imu_time is not None else math.nan
+
+    def _position_velocity(self, t: float):
+        if self.config.position_source == 'filter' or self.mode == 'failsafe':
+            return self.filter.estimate(t)
+        position, velocity, _ = self._tracker.estimate(t)
+        return position, velocity
+
+    def _vehicle_state(self, t, rotation, omega, events) -> VehicleState:
+        if self.mode != 'failsafe' and self._tracker.is_stale(t, self.config.mocap_timeout_s):
+            self._enter_failsafe(t, events)
+        position, velocity = self._position_velocity(t)
+        return VehicleState(position=position, velocity=velocity, rotation=rotation,
+                            angular_velocity=omega)
+
+    def _adapt(self, events) -> None:
+        try:
+            self.controller.adapt(self._adapt_dt)
+        except SingularConfigurationError as err:
+            events.append(('warning', f'adaptation step skipped, A-hat kept: {err}'))
+
+    def _enter_failsafe(self, t: float, events) -> None:
+        events.append(('error', f'mocap stale ({self.filter.age(t):.2f} s): failsafe landing '
+                                f'by dead reckoning'))
+        self.failsafe_count += 1
+        self.mode = 'failsafe'
+        self._mission.land(t, self.filter.estimate(t)[0])
+        self._failsafe_end = (t + self._mission.landing_duration_s
+                              + self.config.failsafe_disarm_after_s)
+
+    def _advance_mode(self, t: float, events) -> None:
+        phase = self._mission.phase(t)
+        if self.mode == 'failsafe':
+            if t >= self._failsafe_end:
+                events.append(('warning', 'failsafe landing finished: disarmed'))
+                self.mode = 'disarmed'
+        elif phase == 'landed':
+            events.append(('info', 'landed: disarmed'))
+            self.mode = 'disarmed'
+        elif phase in ('takeoff', 'hover', 'landing'):
+            self.mode = phase
