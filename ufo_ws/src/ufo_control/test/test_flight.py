@@ -81,3 +81,22 @@ def test_bad_settings_and_a_hat_are_named():
         stack.set_config_matrix(A_CAD[:, :3], MAX_THRUST[:3])
     with pytest.raises(ConfigMatrixRejected):
         stack.set_config_matrix(np.zeros((4, 4)), MAX_THRUST)      # singular
+
+
+def test_the_controller_parameters_file_builds_the_stack():
+    from pathlib import Path
+
+    import yaml
+    from ufo_control.core.flight import GAIN_NAMES, PARAMETER_FIELDS
+    path = Path(__file__).resolve().parents[1] / 'config' / 'controller.yaml'
+    values = yaml.safe_load(path.read_text())['controller']['ros__parameters']
+    node_settings = {'sensor_reliability', 'state_divider'}
+    known = set(PARAMETER_FIELDS) | {f'gains.{g}' for g in GAIN_NAMES} | node_settings
+    assert set(values) <= known, set(values) - known
+    config = FlightConfig.from_parameters(values)
+    assert config.gains.k_phi == values['gains.k_phi']
+    assert config.hover_position == tuple(values['mission.hover_position'])
+    assert config.control_rate_hz == values['control_rate']
+    assert FlightConfig.from_parameters({}) == FlightConfig()
+    with pytest.raises(FlightConfigError, match='position_source'):
+        FlightConfig.from_parameters({'position_source': 'radar'})

@@ -29,11 +29,10 @@ from ufo_msgs.msg import (
 )
 
 from ufo_control.core.controller import ControllerGains
-from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig, FlightStack
+from ufo_control.core.flight import (GAIN_NAMES, ConfigMatrixRejected, FlightConfig,
+                                     FlightStack)
 from ufo_control.core.rotation import quaternion_to_matrix
 
-GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
-              'lambda_z', 'lambda_phi', 'lambda_theta', 'lambda_psi')
 
 CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -84,21 +83,10 @@ class ControllerNode(Node):
         self.declare_parameter('state_divider', 3, int_range(
             'publish /ufo/controller/state and /ufo/setpoint every n-th step', 1, 1000))
 
-        gains = ControllerGains.from_mapping(
-            {name: self.get_parameter(f'gains.{name}').value for name in GAIN_NAMES})
         self._state_divider = max(1, self.get_parameter('state_divider').value)
-        self._flight = FlightStack(FlightConfig(
-            gains=gains,
-            control_rate_hz=self.get_parameter('control_rate').value,
-            adaptation_rate_hz=self.get_parameter('adaptation_rate').value,
-            mocap_timeout_s=self.get_parameter('mocap_timeout').value,
-            mocap_velocity_window=self.get_parameter('mocap_velocity_window').value,
-            mocap_latency_compensation=self.get_parameter('mocap_latency_compensation').value,
-            position_source=self.get_parameter('position_source').value,
-            takeoff_duration_s=self.get_parameter('mission.takeoff_duration').value,
-            landing_duration_s=self.get_parameter('mission.landing_duration').value,
-            hover_position=tuple(self.get_parameter('mission.hover_position').value),
-            failsafe_disarm_after_s=self.get_parameter('failsafe.disarm_after').value))
+        self._flight = FlightStack(FlightConfig.from_parameters(
+            {name: parameter.value
+             for name, parameter in self.get_parameters_by_prefix('').items()}))
         self._last_command = None        # RotorThrusts answering the newest /ufo/imu sample
 
         self._thrust_pub = self.create_publisher(RotorThrusts, '/ufo/rotor_thrusts', OUTPUT_QOS)

@@ -24,7 +24,7 @@ Units: s, m, rad, N; world ENU, body FLU (the control module's IMU frame).
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Mapping, Optional
 
 import numpy as np
 from ufo_estimation.core.arrays import checked_array
@@ -41,6 +41,16 @@ from .position_filter import InertialMocapFilter, NoMocapError
 from .state_estimation import MocapTracker
 from .trajectory import FlatOutput, HoverMission
 
+GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
+              'lambda_z', 'lambda_phi', 'lambda_theta', 'lambda_psi')
+PARAMETER_FIELDS = {     # controller node parameter -> FlightConfig field
+    'control_rate': 'control_rate_hz', 'adaptation_rate': 'adaptation_rate_hz',
+    'mocap_timeout': 'mocap_timeout_s', 'mocap_velocity_window': 'mocap_velocity_window',
+    'mocap_latency_compensation': 'mocap_latency_compensation',
+    'position_source': 'position_source', 'mission.takeoff_duration': 'takeoff_duration_s',
+    'mission.landing_duration': 'landing_duration_s',
+    'mission.hover_position': 'hover_position', 'failsafe.disarm_after': 'failsafe_disarm_after_s',
+}
 FLYING_MODES = ('takeoff', 'hover', 'landing', 'failsafe')
 POSITION_SOURCES = ('filter', 'mocap')
 
@@ -85,6 +95,22 @@ class FlightConfig:
                                     f'{self.adaptation_rate_hz}')
         object.__setattr__(self, 'hover_position', tuple(float(v) for v in checked_array(
             self.hover_position, 'hover_position', (3,), FlightConfigError)))
+
+    @classmethod
+    def from_parameters(cls, values: Mapping) -> 'FlightConfig':
+        """From the controller node's parameters by name (config/controller.yaml: 'gains.k_d',
+        'control_rate', 'mission.hover_position', ...); keys it does not name are node settings
+        and ignored, missing ones keep their defaults. The node and the ROS-free closed loop
+        both build their stack this way."""
+        defaults = cls()
+        gains = ControllerGains.from_mapping({
+            name: values.get(f'gains.{name}', getattr(defaults.gains, name))
+            for name in GAIN_NAMES})
+        settings = {field_name: values[key] for key, field_name in PARAMETER_FIELDS.items()
+                    if key in values}
+        if 'hover_position' in settings:
+            settings['hover_position'] = tuple(settings['hover_position'])
+        return cls(gains=gains, **settings)
 
 
 @dataclass(frozen=True)
