@@ -90,12 +90,14 @@ class NodeProcesses:
         self._log_dir = log_dir
         self._procs = {}
 
-    def start(self, package: str, executable: str, ros_args: list) -> None:
+    def start(self, package: str, executable: str, ros_args: list, name: str = '') -> None:
+        """Start ``executable``; ``name`` (default: the executable) keys its log and errors."""
+        name = name or executable
         exe = Path(get_package_prefix(package)) / 'lib' / package / executable
         if not exe.exists():
             raise DemoError(f'{package} {executable}: not installed (run ./scripts/setup.sh)')
-        log = open(self._log_dir / f'{executable}.log', 'w')
-        self._procs[executable] = (subprocess.Popen(
+        log = open(self._log_dir / f'{name}.log', 'w')
+        self._procs[name] = (subprocess.Popen(
             [str(exe), '--ros-args', *ros_args], stdout=log, stderr=subprocess.STDOUT,
             start_new_session=True), log)
 
@@ -270,6 +272,15 @@ def run(args) -> int:
             *sim_time, '-p', f'output:={(out / "flight.mcap").resolve()}', '-p',
             f'topics:={topics}'])
         _wait_for_subscriber(node, procs, '/ufo/sim/ground_truth')
+        # The module IMUs of the calibration window, for `calibrate_bag RUN/calibration.mcap`.
+        imu_topics = [f'/ufo/module_{i}/imu' for i in range(n + 1)]
+        procs.start('ufo_sim', 'recorder', [
+            *sim_time, '-r', '__node:=calibration_recorder', '-p',
+            f'output:={(out / "calibration.mcap").resolve()}', '-p', 'topics:=[' + ','.join(
+                f"'{topic} sensor_msgs/msg/Imu'" for topic in imu_topics) + ']'],
+            name='calibration_recorder')
+        for topic in imu_topics:
+            _wait_for_subscriber(node, procs, topic)
         procs.start('ufo_estimation', 'imu_aggregator', [
             '--params-file', str(share['ufo_estimation'] / 'config' / 'imu_aggregator.yaml'),
             *sim_time, '-p', f'num_propelling_modules:={n}', '-p', 'reliability:=reliable'])
