@@ -92,3 +92,35 @@ def test_a_second_run_with_the_same_seed_repeats(short_demo, tmp_path):
     for key in ('platform', 'seed', 'crashed', 'calibration', 'num_rotors', 'mass_kg'):
         assert first[key] == second[key], key
     assert abs(first['max_error_cm'] - second['max_error_cm']) < 0.05
+
+
+def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
+    """ufo_sim.core.closed_loop drives the nodes' cores without DDS (for sweeps): same config
+    files, same seed, the same commands as the graph (bit for bit when DDS lost nothing)."""
+    from ufo_control.core.flight import FlightConfig
+    from ufo_estimation.core.modules import load_modules
+    from ufo_estimation.core.yaml_files import load_node_parameters
+    from ufo_sim.core.closed_loop import Mission, fly_mission
+    from ufo_sim.core.engine import sim_config_from_parameters
+    from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
+    out, _ = short_demo
+    src = ROOT / 'ufo_ws' / 'src'
+    modules = load_modules(src / 'ufo_estimation' / 'config' / 'modules_paper.yaml')
+    aggregator = load_node_parameters(src / 'ufo_estimation' / 'config' / 'imu_aggregator.yaml',
+                                      'imu_aggregator')
+    run = fly_mission(
+        build_model(load_platform(paper_platform_path('A')), modules), modules,
+        Mission(calibration_s=20.0, flight_s=30.0), np.random.default_rng(3),
+        sim_config_from_parameters(load_node_parameters(src / 'ufo_sim' / 'config' / 'sim.yaml',
+                                                        'sim')),
+        FlightConfig.from_parameters(load_node_parameters(
+            src / 'ufo_control' / 'config' / 'controller.yaml', 'controller')),
+        aligner_period_s=aggregator['period'], aligner_tolerance_s=aggregator['tolerance'],
+        aligner_max_age_s=aggregator['max_age'])
+    stamps, thrusts = rotor_thrusts(out / 'flight.mcap')
+    assert np.array_equal(np.round(run.thrust[:, 0] * 1e9).astype(np.int64), stamps)
+    assert np.max(np.abs(run.thrust[:, 1:] - thrusts)) < 0.05
+    from ufo_estimation.bag import read_messages
+    published = read_messages(out / 'flight.mcap', ['/ufo/config_matrix'])['/ufo/config_matrix']
+    assert np.allclose(published[0][1].matrix, run.calibration.config_matrix.ravel(),
+                       rtol=1e-9, atol=1e-12)

@@ -35,22 +35,14 @@ from ufo_estimation.core.modules import load_modules
 from ufo_estimation.node_support import float_range, int_range, run_node
 from ufo_msgs.msg import RotorThrusts
 
-from ufo_sim.core.engine import SimConfig, SimulationEngine
+from ufo_sim.core.engine import (IMU_ERROR_PARAMETERS, SimConfig, SimulationEngine,
+                                 sim_config_from_parameters)
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 from ufo_sim.core.sensors import ImuErrorConfig
 
 # Deep enough that a slow reliable reader (a recorder on a loaded machine) loses nothing.
 SENSOR_PUB_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
-IMU_ERROR_PARAMETERS = {  # parameter -> (ImuErrorConfig field, description, upper bound)
-    'imu.gyro_noise_density': ('gyro_noise_density', 'gyro white noise, rad/s/sqrt(Hz)', 1.0),
-    'imu.accel_noise_density': ('accel_noise_density', 'accel white noise, m/s^2/sqrt(Hz)', 1.0),
-    'imu.gyro_bias_sigma': ('gyro_bias_sigma', 'gyro bias 1-sigma, rad/s', 1.0),
-    'imu.accel_bias_sigma': ('accel_bias_sigma', 'accel bias 1-sigma, m/s^2', 5.0),
-    'imu.scale_factor_sigma': ('scale_factor_sigma', 'scale-factor error 1-sigma, fraction', 0.2),
-}
-
 
 def to_time(seconds: float) -> Time:
     nanoseconds = int(round(seconds * 1e9))
@@ -117,17 +109,9 @@ class SimNode(Node):
         modules = load_modules(self.get_parameter('modules_file').value
                                or _default_modules_file())
         self.model = build_model(platform, modules)
-        imu_errors = ImuErrorConfig(**{
-            field: self.get_parameter(name).value
-            for name, (field, _, _) in IMU_ERROR_PARAMETERS.items()})
-        config = SimConfig(
-            calibration_seconds=self.get_parameter('calibration_seconds').value,
-            calibration_still_seconds=self.get_parameter('still_seconds').value,
-            imu_errors=imu_errors,
-            mocap_latency_s=(self.get_parameter('mocap.latency_min').value,
-                             self.get_parameter('mocap.latency_max').value),
-            mocap_drop_probability=self.get_parameter('mocap.drop_probability').value,
-            motor_time_constant_s=self.get_parameter('motor_time_constant').value)
+        config = sim_config_from_parameters(
+            {name: parameter.value
+             for name, parameter in self.get_parameters_by_prefix('').items()})
         rng = np.random.default_rng(self.get_parameter('seed').value)
         self.engine = SimulationEngine(self.model, config, rng)
         self._lockstep = self.get_parameter('lockstep').value

@@ -1,4 +1,4 @@
-"""Reading the project's YAML files (MODULES.yaml, platform files, calibrations)."""
+"""Reading the project's YAML files: MODULES.yaml, platforms, calibrations, ROS 2 parameters."""
 
 from pathlib import Path
 from typing import Type, Union
@@ -16,3 +16,18 @@ def load_yaml(path: Union[str, Path], error: Type[Exception] = ValueError):
         raise error(f'{path}: cannot read: {err.strerror}') from None
     except yaml.YAMLError as err:
         raise error(f'{path}: not valid YAML: {err}') from None
+
+
+def load_node_parameters(path: Union[str, Path], node: str,
+                         error: Type[Exception] = ValueError) -> dict:
+    """The ``node: ros__parameters:`` mapping of a ROS 2 parameters file (config/*.yaml), keys as
+    written ('gains.k_d', 'mission.hover_position', ...); ``error`` naming the path and the node
+    when the file has none."""
+    document = load_yaml(path, error)
+    try:
+        parameters = document[node]['ros__parameters']
+    except (KeyError, TypeError):
+        raise error(f'{path}: no {node}: ros__parameters: section') from None
+    if not isinstance(parameters, dict):
+        raise error(f'{path}: {node}.ros__parameters is not a mapping')
+    return dict(parameters)

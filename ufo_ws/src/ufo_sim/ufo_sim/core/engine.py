@@ -11,8 +11,8 @@ with p_i the IMU position from the CM in body axes.
 
 import heapq
 import math
-from dataclasses import dataclass, field
-from typing import Optional, Tuple
+from dataclasses import dataclass, field, replace
+from typing import Mapping, Optional, Tuple
 
 import numpy as np
 
@@ -116,6 +116,35 @@ class SimConfig:
             raise SimConfigError(f'initial_xy_m / initial_yaw_rad: expected 2 finite numbers and '
                                  f'a finite angle, got {self.initial_xy_m!r}, '
                                  f'{self.initial_yaw_rad!r}')
+
+
+IMU_ERROR_PARAMETERS = {  # sim node parameter -> (ImuErrorConfig field, description, upper bound)
+    'imu.gyro_noise_density': ('gyro_noise_density', 'gyro white noise, rad/s/sqrt(Hz)', 1.0),
+    'imu.accel_noise_density': ('accel_noise_density', 'accel white noise, m/s^2/sqrt(Hz)', 1.0),
+    'imu.gyro_bias_sigma': ('gyro_bias_sigma', 'gyro bias 1-sigma, rad/s', 1.0),
+    'imu.accel_bias_sigma': ('accel_bias_sigma', 'accel bias 1-sigma, m/s^2', 5.0),
+    'imu.scale_factor_sigma': ('scale_factor_sigma', 'scale-factor error 1-sigma, fraction', 0.2),
+}
+
+
+def sim_config_from_parameters(values: Mapping) -> SimConfig:
+    """SimConfig from the sim node's parameters by name (config/sim.yaml: 'calibration_seconds',
+    'still_seconds', 'mocap.latency_min', 'imu.accel_bias_sigma', ...); keys it does not name are
+    node settings and ignored, missing ones keep SimConfig's defaults. The sim node and the
+    ROS-free closed loop both build their engine this way."""
+    defaults = SimConfig()
+    imu_errors = replace(defaults.imu_errors, **{
+        field_name: values[key] for key, (field_name, _, _) in IMU_ERROR_PARAMETERS.items()
+        if key in values})
+    return SimConfig(
+        calibration_seconds=values.get('calibration_seconds', defaults.calibration_seconds),
+        calibration_still_seconds=values.get('still_seconds', defaults.calibration_still_seconds),
+        imu_errors=imu_errors,
+        mocap_latency_s=(values.get('mocap.latency_min', defaults.mocap_latency_s[0]),
+                         values.get('mocap.latency_max', defaults.mocap_latency_s[1])),
+        mocap_drop_probability=values.get('mocap.drop_probability',
+                                          defaults.mocap_drop_probability),
+        motor_time_constant_s=values.get('motor_time_constant', defaults.motor_time_constant_s))
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,167 @@
+"""The demo's mission without DDS: sim engine, IMU alignment, calibration and flight stack in one
+process, for sweeps and experiments that need hundreds of flights.
+
+It drives the very objects the nodes wrap, in the order the lockstep graph delivers their inputs
+(docs/architecture.md, "Lockstep"): per control tick the module IMU samples go to the
+ImuAligner (imu_aggregator), the mocap deliveries and then the tick's attitude sample to the
+FlightStack (controller), whose thrusts drive the next tick. The operator's calls come at the
+demo's pause ticks, after the flight stack has answered the tick, as the demo makes them:
+
+    0 .. T_cal            hand-held calibration; the sets of the window are solved at T_cal
+    T_cal + settle        arm and take off to the hover point (or fly the trajectory)
+    T_land                land (the last ``landing_reserve_s`` of the flight)
+
+Only the transport is left out, so a run is exactly repeatable for a seed. Units: s, m, N; world
+ENU, body FLU.
+"""
+
+from dataclasses import dataclass, replace
+from typing import Optional
+
+import numpy as np
+from ufo_control.core.flight import FlightConfig, FlightStack
+from ufo_control.core.rotation import quaternion_to_matrix
+from ufo_estimation.core.aggregator import ImuAligner
+from ufo_estimation.core.calibration import (CalibrationOptions, CalibrationResult,
+                                             solve_calibration)
+from ufo_estimation.core.modules import ModuleSpec
+
+from .engine import SimConfig, SimulationEngine
+from .platform import RigidBodyModel
+
+SETTLE_SECONDS = 2.0            # on the ground after calibration (the demo's SETTLE_SECONDS)
+LANDING_RESERVE_SECONDS = 10.0  # the paper's last 10 s of a flight are for landing
+TRUTH_DIVIDER = 3               # ground truth kept at 50 Hz, as the sim publishes it
+STATE_DIVIDER = 3               # setpoint and V_s kept every 3rd control step, as the controller
+
+
+class ClosedLoopError(ValueError):
+    """A mission setting is out of range; the message names it."""
+
+
+@dataclass(frozen=True)
+class Mission:
+    """calibration_s: hand-held calibration window, s (> 0); flight_s: from the take-off call to
+    the end of the run, s, landing included (> landing_reserve_s); landing_reserve_s: the land
+    call comes this long before the end, s; settle_s: on the ground between calibration and
+    take-off, s."""
+    calibration_s: float = 60.0
+    flight_s: float = 120.0
+    landing_reserve_s: float = LANDING_RESERVE_SECONDS
+    settle_s: float = SETTLE_SECONDS
+
+    def __post_init__(self):
+        if not self.calibration_s > 0:
+            raise ClosedLoopError(f'calibration_s: must be > 0, got {self.calibration_s}')
+        if not self.flight_s > self.landing_reserve_s >= 0:
+            raise ClosedLoopError(f'flight_s: must exceed landing_reserve_s '
+                                  f'({self.landing_reserve_s} s), got {self.flight_s}')
+
+    @property
+    def takeoff_s(self) -> float:
+        return self.calibration_s + self.settle_s
+
+    @property
+    def land_s(self) -> float:
+        return self.takeoff_s + self.flight_s - self.landing_reserve_s
+
+    @property
+    def end_s(self) -> float:
+        return self.takeoff_s + self.flight_s
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoopRun:
+    """One run. truth (K, 8): t, position (3,) m world ENU of the reference point, quaternion
+    [x, y, z, w] world-from-body, at 50 Hz; setpoints (L, 4): t, position (3,) m; lyapunov
+    (L, 2): t, V_s of eqn.lyapunov; thrust (J, 1 + N): t and the commanded thrusts, N, every
+    tick; calibration: the CalibrationResult flown; a_hat_final (4, N): A-hat at the end;
+    events: (t, level, text) of the flight stack; commands: (t, name, accepted, message)."""
+    truth: np.ndarray
+    setpoints: np.ndarray
+    lyapunov: np.ndarray
+    thrust: np.ndarray
+    calibration: CalibrationResult
+    a_hat_final: np.ndarray
+    events: tuple
+    commands: tuple
+
+
+def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
+                rng: np.random.Generator, sim_config: Optional[SimConfig] = None,
+                flight_config: Optional[FlightConfig] = None,
+                calibration_options: Optional[CalibrationOptions] = None,
+                aligner_period_s: float = 0.01, aligner_tolerance_s: float = 0.005,
+                aligner_max_age_s: float = 1.0) -> ClosedLoopRun:
+    """Calibrate ``model`` by hand motion, then fly ``mission`` with the flight stack, seeded by
+    ``rng`` (the sim's Generator: the same seed as the demo's gives the same sim). sim_config's
+    calibration_seconds is replaced by mission.calibration_s. Raises what the calibration raises
+    (InsufficientExcitationError, CalibrationInputError) when it cannot solve, and
+    ConfigMatrixRejected when the flight stack refuses the A-hat."""
+    base = sim_config or SimConfig()
+    sim_config = replace(base, calibration_seconds=mission.calibration_s)
+    engine = SimulationEngine(model, sim_config, rng)
+    stack = FlightStack(flight_config or FlightConfig())
+    aligner = ImuAligner(model.num_rotors + 1, period_s=aligner_period_s,
+                         tolerance_s=aligner_tolerance_s, max_age_s=aligner_max_age_s)
+    sets, events, commands = [], [], []
+    truth, setpoints, lyapunov, thrusts = [], [], [], []
+    calibration = None
+    pauses = [(mission.calibration_s, 'calibrate'), (mission.takeoff_s, 'takeoff'),
+              (mission.land_s, 'land')]
+    out = engine.start()
+    tick = 0
+    while True:
+        t = message_time(out.time_s)
+        for sample in out.module_imu:
+            aligner.add(sample.module_id, message_time(sample.stamp_s), sample.gyro,
+                        sample.accel)
+        sets.extend(aligner.pop_sets())
+        for sample in out.mocap:
+            stack.add_mocap(message_time(sample.stamp_s), sample.position, sample.quaternion)
+        attitude = out.attitude
+        flown = stack.step(t, quaternion_to_matrix(*attitude.quaternion),
+                           attitude.gyro, attitude.accel)
+        events.extend((t, level, text) for level, text in flown.events)
+        # no A-hat yet: the stack commands no rotor, the sim applies zeros
+        thrust = flown.thrust if flown.thrust.size else np.zeros(model.num_rotors)
+        thrusts.append(np.concatenate([[t], thrust]))
+        if tick % TRUTH_DIVIDER == 0:
+            truth.append(np.concatenate([[t], out.truth.position, out.truth.quaternion]))
+        if flown.step is not None and stack.steps % STATE_DIVIDER == 0:
+            setpoints.append(np.concatenate([[t], flown.setpoint.position]))
+            lyapunov.append([t, flown.step.v_s])
+        while pauses and t >= pauses[0][0] - 1e-9:
+            action = pauses.pop(0)[1]
+            if action == 'calibrate':
+                calibration = _solve(sets, t, modules, model, calibration_options)
+                stack.set_config_matrix(calibration.config_matrix, calibration.max_thrust)
+            else:
+                for name in (('arm', 'takeoff') if action == 'takeoff' else ('land',)):
+                    accepted, message = getattr(stack, name)()
+                    commands.append((t, name, accepted, message))
+        if t >= mission.end_s - 1e-9:
+            break
+        out = engine.advance(thrust)
+        tick += 1
+    return ClosedLoopRun(
+        truth=np.array(truth), setpoints=np.array(setpoints).reshape(-1, 4),
+        lyapunov=np.array(lyapunov).reshape(-1, 2), thrust=np.array(thrusts),
+        calibration=calibration, a_hat_final=stack.controller.a_hat.copy(),
+        events=tuple(events), commands=tuple(commands))
+
+
+def _solve(sets, t_end, modules, model, options) -> CalibrationResult:
+    window = [s for s in sets if message_time(s.stamp_s) <= t_end + 1e-9]
+    return solve_calibration(np.array([message_time(s.stamp_s) for s in window]),
+                             np.array([s.gyro for s in window]),
+                             np.array([s.accel for s in window]), modules, model.spins,
+                             options or CalibrationOptions(),
+                             module_stamps=np.array([s.stamps for s in window]))
+
+
+def message_time(seconds: float) -> float:
+    """``seconds`` as a node reads it back from a builtin_interfaces/Time stamp (integer
+    nanoseconds, then sec + nanosec * 1e-9): the graph's nodes compute on these values."""
+    nanoseconds = int(round(seconds * 1e9))
+    return nanoseconds // 1_000_000_000 + (nanoseconds % 1_000_000_000) * 1e-9
