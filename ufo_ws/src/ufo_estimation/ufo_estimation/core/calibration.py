@@ -9,12 +9,38 @@ mass, the inertia tensor and the 4 x N configuration matrix A.
 Units: s, rad/s, m/s^2 (specific force, about +9.81 on the up axis at rest), m, kg, kg m^2.
 Input arrays are indexed (sample k, module i, axis), each module in its own frame.
 
-Extensions over the paper: (1) ``CalibrationOptions.estimate_biases``, on by default: constant
-gyro and accelerometer biases enter the two least-squares problems as extra unknowns; with it off
-the paper's plain equations are solved. (2) Gaps: aggregated IMU sets get lost in bursts (DDS on
-a busy host, a Raspberry Pi reading 9 IMUs), so the recording is split at gaps longer than
-``CalibrationOptions.max_gap_s`` and each contiguous segment is resampled, filtered and
-differentiated on its own; the regression rows of all segments are stacked.
+Measurement model (what real MPU9250-class IMUs read by a host do). Module i's sample stamped
+t_ik measured the motion at t_ik - tau_i (a constant read delay relative to module 0, plus
+jitter that stays noise), and reads
+    w_i = (I + G_i) R_i^T w + g_i + noise,    a_i = (I + E_i) R_i^T f_i + b_i + noise,
+with w the body rate, f_i = R^T (a_GC - g) + (w x w x + w_dot x) r_i the specific force at the
+IMU (eqn.imu0), b_i, g_i constant biases (module frame), E_i = diag(e_i) and G_i per-axis
+scale-factor errors. The paper's equations have none of tau_i, b_i, g_i, E_i, G_i.
+
+Extensions over the paper (``CalibrationOptions``; :meth:`CalibrationOptions.paper` turns all
+off and solves the paper's plain equations):
+(1) Time: each module is resampled onto the set grid by its own stamps (``module_stamps``;
+    aggregated sets hold samples up to half a tick apart), shifted by tau_i, which is estimated
+    from the gyros first (``estimate_time_offsets``: w_0(t) = L_i w_i(t) + c_i + tau_i w_0'(t),
+    linear least squares, two linearised rounds).
+(2) Gyro biases: a constant column in eqn.modulerationmatrix (``estimate_biases``). The relative
+    gyro scale errors stay in the 3 x 3 least-squares solution, whose polar factor (the SO(3)
+    projection) is R_i to second order in them.
+(3) Accelerometer biases and scale factors: d_i = R_i b_i and e_i are solved jointly with the
+    r_i in eqn.imualgorithm (``estimate_biases``, ``estimate_scale_factors``); a common
+    isotropic scale error of all accelerometers cannot be told from a scaled geometry and is
+    fixed at zero, the e_i carry a prior of ``scale_factor_sigma``.
+(4) Gaps: aggregated IMU sets get lost in bursts (DDS on a busy host, a Raspberry Pi reading 9
+    IMUs), so the recording is split at gaps longer than ``CalibrationOptions.max_gap_s`` and
+    each contiguous segment is resampled, filtered and differentiated on its own; the regression
+    rows of all segments are stacked.
+Filtering and differentiation: zero-phase Butterworth low-pass (the paper's 4 Hz) on the gyros;
+the regressor W of eqn.imualgorithm is built from the unfiltered averaged rates and then passes
+the accelerometers' filter, so both sides see one linear filter; w_bar_dot by fourth-order
+central differences; one cutoff period trimmed at each segment end.
+Not observable from relative measurements, and so left: the common part of the scale errors
+(the mean accelerometer scale, the mean gyro scale twice since W is quadratic in w), which scales
+the whole geometry; about 1-2 mm for 1.5 % scale errors (docs/calibration.md).
 """
 
 from dataclasses import dataclass
@@ -457,11 +483,13 @@ def _estimate_positions_with_scale(regressor: np.ndarray, body_accel: np.ndarray
     matrix sum_t G^T P G, assembled from sums of products (no K x 9M design matrix):
         sum W^T W, sum W, sum W^T B_j, sum B_j, sum B_i^T B_j = (R_i^T R_j) o sum a_i a_j^T.
     Gauge: the mean of r and of d is not observable (fixed at 0: positions from the GC, bias
-    differences); a common isotropic scale error looks exactly like a scaled geometry, so the
-    e_i carry a prior N(0, scale_factor_sigma^2) (Tikhonov weight c sigma^2 / sigma_e^2, with c
-    the filter's noise correlation factor and sigma^2 the residual variance, re-estimated once
-    from ``initial_variance``). The common scale error of all accelerometers (about
-    sigma_e / sqrt(3 M)) stays in the positions as a scale error.
+    differences); a common isotropic scale error (e_i = s (1, 1, 1) for all i) looks exactly
+    like the geometry scaled by 1 / (1 - s), so the mean of all e_i is fixed at 0 by a penalty
+    of the normal matrix's size (left free, model errors of the linearisation pushed it to 13 %).
+    The other directions of the e_i carry a prior N(0, scale_factor_sigma^2) (Tikhonov weight
+    c sigma^2 / sigma_e^2, with c the filter's noise correlation factor and sigma^2 the residual
+    variance, re-estimated once from ``initial_variance``). The true common scale error of all
+    accelerometers (about sigma_e / sqrt(3 M)) stays in the positions as a scale error.
 
     regressor (K, 3, 3) 1/s^2 and body_accel (K, M, 3) m/s^2 as for _estimate_positions;
     module_accel (K, M, 3) m/s^2 the filtered readings in module frames; rotations (M, 3, 3).
