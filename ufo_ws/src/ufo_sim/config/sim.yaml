@@ -23,3 +23,7 @@ sim:
     imu.gyro_bias_sigma: 8.7e-3        # rad/s (0.5 deg/s)
     imu.accel_bias_sigma: 0.05         # m/s^2
     imu.scale_factor_sigma: 0.005
+    imu.read_delay_max: 0.0            # s; the calibration tests use a few ms (docs/calibration.md)
+    imu.time_jitter_sigma: 0.0         # s
+    imu.sample_phase_max: 0.0          # s, each module IMU samples at its own phase
+    imu.stamp_jitter_sigma: 0.0        # s

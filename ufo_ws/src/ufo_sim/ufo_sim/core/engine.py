@@ -124,6 +124,13 @@ IMU_ERROR_PARAMETERS = {  # sim node parameter -> (ImuErrorConfig field, descrip
     'imu.gyro_bias_sigma': ('gyro_bias_sigma', 'gyro bias 1-sigma, rad/s', 1.0),
     'imu.accel_bias_sigma': ('accel_bias_sigma', 'accel bias 1-sigma, m/s^2', 5.0),
     'imu.scale_factor_sigma': ('scale_factor_sigma', 'scale-factor error 1-sigma, fraction', 0.2),
+    'imu.read_delay_max': ('read_delay_max_s', 'constant read delay per IMU, uniform up to, s',
+                           0.05),
+    'imu.time_jitter_sigma': ('time_jitter_sigma_s', 'jitter of the sampled instant, s', 0.005),
+    'imu.sample_phase_max': ('sample_phase_max_s', 'sampling phase per IMU, uniform up to, s '
+                             '(below the sample period)', 0.05),
+    'imu.stamp_jitter_sigma': ('stamp_jitter_sigma_s', 'noise on the stamps, s (3 sigma below '
+                               'a quarter period)', 0.005),
 }
 
 
