@@ -14,6 +14,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.xml')),
         ('share/' + package_name + '/platforms', glob('platforms/*.yaml')),
+        ('share/' + package_name + '/paper', glob('paper/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -27,6 +28,7 @@ setup(
             'demo = ufo_sim.demo:main',
             'recorder = ufo_sim.recorder_node:main',
             'random_platform = ufo_sim.random_platform:main',
+            'experiments = ufo_sim.experiments:main',
         ],
     },
 )

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from ufo_sim.core.metrics import (calibration_errors, crash_verdict, hover_errors_cm,
-                                  max_error_cm, missing_samples, tilt_angles)
+from ufo_sim.core.metrics import (calibration_errors, convergence_time_s, crash_verdict,
+                                  hover_errors_cm, max_error_cm, missing_samples, tilt_angles)
 
 
 def _level(k):
@@ -85,3 +85,18 @@ def test_missing_samples_rejects_bad_input():
         missing_samples(np.zeros(3), 0.0)
     with pytest.raises(ValueError, match='stamps_s'):
         missing_samples(np.array([0.0, np.nan]), 0.01)
+
+
+def test_convergence_is_the_end_of_the_last_window_over_the_threshold():
+    t = np.arange(0.0, 60.0, 0.02)
+    sp_t, sp = t, np.tile([0.0, 0.0, 0.8], (t.size, 1))
+    truth = sp.copy()
+    truth[:, 0] += np.where(t < 20.0, 0.05, 0.002)       # 5 cm off until 20 s, then 2 mm
+    converged = convergence_time_s(t, truth, sp_t, sp, start_s=5.0, end_s=55.0)
+    # the 2 s mean, (5 (22 - t) + 0.2 (t - 20)) / 2 cm, falls under 1.5 cm at t = 21.46 s
+    assert converged == pytest.approx(21.46, abs=0.03)
+    assert convergence_time_s(t, sp, sp_t, sp, start_s=5.0, end_s=55.0) == 5.0
+    truth[t > 54.0, 2] += 0.1                                # diverges at the end: never
+    assert convergence_time_s(t, truth, sp_t, sp, start_s=5.0, end_s=55.0) is None
+    with pytest.raises(ValueError, match='window_s'):
+        convergence_time_s(t, sp, sp_t, sp, start_s=5.0, end_s=5.0)

@@ -40,14 +40,12 @@ from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix
 
 from ufo_estimation.bag import BagReadError, read_messages
 from ufo_estimation.core.modules import ModuleSpecError, load_modules
-from ufo_sim.core.metrics import (calibration_errors, crash_verdict, hover_errors_cm, max_error_cm,
-                                  missing_samples, tilt_angles)
+from ufo_sim.core.closed_loop import LANDING_RESERVE_SECONDS, SETTLE_SECONDS
+from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, calibration_errors, crash_verdict,
+                                  hover_errors_cm, max_error_cm, missing_samples, tilt_angles)
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
 from ufo_sim.plots import plot_flight
 
-SETTLE_SECONDS = 2.0          # on the ground after calibration, so mocap is fresh before arming
-LANDING_RESERVE_SECONDS = 10.0  # the paper's last 10 s of a flight are for landing
-AIRBORNE_AFTER_TAKEOFF_S = 8.0  # take-off takes 5 s: from here on, touching the ground is a crash
 
 RECORDED_TOPICS = {
     '/ufo/sim/ground_truth': 'nav_msgs/msg/Odometry',

@@ -14,6 +14,7 @@ MAX_TILT_RAD = np.deg2rad(75.0)
 GROUND_HIT_HEIGHT_M = 0.12   # the reference point below this while it should fly: it hit the ground
 
 HOVER_WINDOWS_S = {'t20_50': (20.0, 50.0), 't50_110': (50.0, 110.0)}
+AIRBORNE_AFTER_TAKEOFF_S = 8.0  # take-off takes 5 s: from here on, touching the ground is a crash
 
 
 @dataclass(frozen=True)
@@ -141,3 +142,42 @@ def missing_samples(stamps_s: np.ndarray, period_s: float) -> int:
         return 0
     ticks = np.unique(np.round(stamps / period_s).astype(np.int64))
     return int(ticks[-1] - ticks[0] + 1 - ticks.size)
+
+
+def convergence_time_s(times: np.ndarray, positions: np.ndarray, setpoint_times: np.ndarray,
+                       setpoints: np.ndarray, start_s: float, end_s: float,
+                       threshold_cm: float = 1.5, window_s: float = 2.0) -> Optional[float]:
+    """When the flight converged: the first time t_c >= ``start_s`` (s of flight) after which
+    the mean absolute error on every axis, over every ``window_s`` window ending by ``end_s``,
+    stays within ``threshold_cm``; None if the last window still exceeds it. Arrays as
+    :func:`hover_errors_cm` (truth (K,) and (K, 3), setpoints (L,) and (L, 3), m)."""
+    times, positions = np.asarray(times, float), np.asarray(positions, float)
+    setpoint_times, setpoints = np.asarray(setpoint_times, float), np.asarray(setpoints, float)
+    if setpoints.shape != (setpoint_times.size, 3) or positions.shape != (times.size, 3):
+        raise ValueError('positions (K, 3) with times (K,) and setpoints (L, 3) with '
+                         'setpoint_times (L,) expected')
+    if not window_s > 0 or not end_s > start_s:
+        raise ValueError(f'window_s must be > 0 and end_s > start_s, got {window_s}, '
+                         f'{start_s}, {end_s}')
+    selected = (times >= start_s) & (times <= end_s)
+    if not np.any(selected) or setpoint_times.size == 0:
+        return None
+    t = times[selected]
+    index = np.clip(np.searchsorted(setpoint_times, t, side='right') - 1, 0,
+                    setpoint_times.size - 1)
+    error_cm = np.abs(positions[selected] - setpoints[index]) * 100.0
+    # windows [t_j - window_s, t_j] for every sample t_j at least one window into the span
+    cumulative = np.vstack([np.zeros(3), np.cumsum(error_cm, axis=0)])
+    first = np.searchsorted(t, t - window_s, side='left')
+    ends = np.nonzero(t >= start_s + window_s)[0]
+    if ends.size == 0:
+        return None
+    counts = (ends + 1 - first[ends])[:, None]
+    means = (cumulative[ends + 1] - cumulative[first[ends]]) / counts
+    violating = np.nonzero(np.any(means > threshold_cm, axis=1))[0]
+    if violating.size == 0:
+        return float(start_s)
+    last = ends[violating[-1]]
+    if last == ends[-1]:
+        return None
+    return float(t[last])

@@ -1,0 +1,196 @@
+"""experiments: the paper's flights, and platforms nobody has seen, in the ROS-free closed loop.
+
+    ./scripts/experiments.sh [--quick] [--workers N] [--out DIR]
+
+Runs, in parallel across cores (ufo_sim.core.closed_loop: the nodes' cores without DDS, the same
+config files; a lockstep ROS run of the same seed gives the same commands):
+  hover      five flights on each of A-F: calibration, take-off to (0, 0, 0.8) m, 120 s of
+             flight with the last 10 s for landing (the paper's protocol), hover gains;
+  ablation   Lambda = 0 (no adaptation) on A and D, three flights each;
+  random     100 random platforms (4-8 modules): 60 s of hover each.
+Writes DIR/experiments.md (tables beside the paper's figures) and DIR/figures/*.png, printing
+progress with an ETA. --quick: a few short flights, to try the pipeline.
+"""
+
+import argparse
+import multiprocessing
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+from ament_index_python.packages import get_package_share_directory
+from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig
+from ufo_estimation.core.calibration import CalibrationInputError
+from ufo_estimation.core.modules import load_modules
+from ufo_estimation.core.yaml_files import load_node_parameters
+
+from ufo_sim.core.closed_loop import Mission, fly_mission
+from ufo_sim.core.engine import sim_config_from_parameters
+from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, calibration_errors,
+                                  convergence_time_s, crash_verdict, hover_errors_cm,
+                                  tilt_angles)
+from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
+from ufo_sim.core.random_platform import random_platform
+from ufo_sim.experiment_report import TRACE_STEP_S, write_report
+
+
+
+def config_file(package: str, name: str) -> Path:
+    return Path(get_package_share_directory(package)) / 'config' / name
+
+
+@dataclass(frozen=True)
+class Job:
+    """One flight: kind ('hover', 'ablation', 'random'), platform 'A'..'F' or None (random),
+    seed (sim and, for 'random', the platform draw), num_modules (random platforms),
+    calibration_s and flight_s (s)."""
+    kind: str
+    platform: Optional[str]
+    seed: int
+    calibration_s: float
+    flight_s: float
+    num_modules: int = 0
+
+    @property
+    def label(self) -> str:
+        name = self.platform or f'random N={self.num_modules}'
+        return f'{self.kind} {name} seed {self.seed}'
+
+
+def plan(quick: bool) -> list:
+    """The jobs of a full run, or of --quick."""
+    if quick:
+        return ([Job('hover', p, 1, 12.0, 25.0) for p in ('A', 'D')]
+                + [Job('ablation', 'A', 1, 12.0, 25.0)]
+                + [Job('random', None, s, 12.0, 25.0, 4 + s % 5) for s in (1, 2)])
+    return ([Job('hover', p, s, 60.0, 120.0) for p in 'ABCDEF' for s in range(1, 6)]
+            + [Job('ablation', p, s, 60.0, 120.0) for p in 'AD' for s in range(1, 4)]
+            + [Job('random', None, s, 30.0, 70.0, 4 + s % 5) for s in range(1, 101)])
+
+
+def fly(job: Job) -> dict:
+    """Fly ``job``; its figures (a failure to calibrate or to take the A-hat is a result too)."""
+    modules = load_modules(config_file('ufo_estimation', 'modules_paper.yaml'))
+    controller = load_node_parameters(config_file('ufo_control', 'controller.yaml'),
+                                      'controller')
+    flight_config = FlightConfig.from_parameters(controller)
+    if job.kind == 'ablation':
+        gains = replace(flight_config.gains, lambda_z=0.0, lambda_phi=0.0, lambda_theta=0.0,
+                        lambda_psi=0.0)
+        flight_config = replace(flight_config, gains=gains)
+    aggregator = load_node_parameters(config_file('ufo_estimation', 'imu_aggregator.yaml'),
+                                      'imu_aggregator')
+    sim_config = sim_config_from_parameters(
+        load_node_parameters(config_file('ufo_sim', 'sim.yaml'), 'sim'))
+    result = {'job': job.__dict__, 'label': job.label}
+    try:
+        if job.platform is None:
+            spec = random_platform(np.random.default_rng(job.seed), job.num_modules, modules)
+            platform = load_platform(spec)
+        else:
+            platform = load_platform(paper_platform_path(job.platform))
+        model = build_model(platform, modules)
+        mission = Mission(calibration_s=job.calibration_s, flight_s=job.flight_s)
+        run = fly_mission(model, modules, mission, np.random.default_rng(job.seed), sim_config,
+                          flight_config, aligner_period_s=aggregator['period'],
+                          aligner_tolerance_s=aggregator['tolerance'],
+                          aligner_max_age_s=aggregator['max_age'])
+    except (PlatformError, CalibrationInputError, ConfigMatrixRejected) as err:
+        result.update(crashed=True, crash_reason=f'{type(err).__name__}: {err}')
+        return result
+    t = run.truth[:, 0] - mission.takeoff_s
+    sp_t = run.setpoints[:, 0] - mission.takeoff_s
+    hover_until = mission.land_s - mission.takeoff_s
+    verdict = crash_verdict(t, run.truth[:, 1:4], tilt_angles(run.truth[:, 4:8]),
+                            airborne_from_s=AIRBORNE_AFTER_TAKEOFF_S,
+                            airborne_until_s=hover_until)
+    calibration = calibration_errors(run.calibration.positions, model.imu_positions_body,
+                                     run.calibration.rotations, model.imu_rotations)
+    result.update(
+        crashed=verdict.crashed, crash_reason=verdict.reason,
+        crash_time_s=verdict.time_s, calibration=calibration,
+        hover_error_cm=hover_errors_cm(t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:],
+                                       hover_until_s=hover_until),
+        convergence_s=(None if verdict.crashed else convergence_time_s(
+            t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:], start_s=AIRBORNE_AFTER_TAKEOFF_S,
+            end_s=hover_until)),
+        trace=_error_trace(t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:], hover_until),
+        lyapunov=_resampled(run.lyapunov[:, 0] - mission.takeoff_s, run.lyapunov[:, 1],
+                            hover_until))
+    return result
+
+
+def _error_trace(t, truth, sp_t, setpoints, until_s) -> list:
+    """Absolute error per axis, cm, every TRACE_STEP_S s of flight up to ``until_s``."""
+    grid = np.arange(0.0, until_s, TRACE_STEP_S)
+    if sp_t.size == 0:
+        return []
+    index = np.clip(np.searchsorted(sp_t, t, side='right') - 1, 0, sp_t.size - 1)
+    error = np.abs(truth - setpoints[index]) * 100.0
+    return [np.interp(grid, t, error[:, axis]).round(3).tolist() for axis in range(3)]
+
+
+def _resampled(t, values, until_s) -> list:
+    grid = np.arange(0.0, until_s, TRACE_STEP_S)
+    if t.size == 0:
+        return []
+    return np.interp(grid, t, values).tolist()
+
+
+def run_all(jobs: list, workers: int) -> list:
+    """Fly every job on ``workers`` processes, printing progress; results in job order."""
+    results = [None] * len(jobs)
+    start = time.monotonic()
+    context = multiprocessing.get_context('spawn')    # PyBullet: a fresh process per worker
+    with context.Pool(workers) as pool:
+        for done, (index, result) in enumerate(
+                pool.imap_unordered(_indexed_fly, list(enumerate(jobs))), start=1):
+            results[index] = result
+            elapsed = time.monotonic() - start
+            eta = elapsed / done * (len(jobs) - done)
+            print(f'[experiments] {done:3d}/{len(jobs)}  {result["label"]:<28} '
+                  f'{_one_line(result):<34} elapsed {elapsed:5.0f} s  ETA {eta:5.0f} s',
+                  flush=True)
+    return results
+
+
+def _indexed_fly(item):
+    index, job = item
+    return index, fly(job)
+
+
+def _one_line(result: dict) -> str:
+    if result['crashed']:
+        return f'CRASHED ({(result["crash_reason"] or "")[:24]})'
+    late = result['hover_error_cm'].get('t50_110') or result['hover_error_cm'].get('t20_50')
+    if not late:
+        return 'flew'
+    return 'flew, {x:.2f}/{y:.2f}/{z:.2f} cm'.format(**late)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog='experiments', description=__doc__.split('\n')[0])
+    parser.add_argument('--quick', action='store_true', help='a few short flights')
+    parser.add_argument('--workers', type=int, default=multiprocessing.cpu_count(),
+                        help='parallel flights (default: one per core)')
+    parser.add_argument('--out', type=Path, default=Path('docs'),
+                        help='where experiments.md and figures/ go (default: docs)')
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.workers < 1:
+        print(f'experiments: --workers must be >= 1, got {args.workers}', file=sys.stderr)
+        return 2
+    jobs = plan(args.quick)
+    print(f'[experiments] {len(jobs)} flights on {args.workers} workers', flush=True)
+    started = time.monotonic()
+    results = run_all(jobs, args.workers)
+    path = write_report(results, args.out, wall_s=time.monotonic() - started,
+                        workers=args.workers, quick=args.quick)
+    print(f'[experiments] wrote {path} and {args.out / "figures"}/', flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
