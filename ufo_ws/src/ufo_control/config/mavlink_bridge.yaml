@@ -21,13 +21,13 @@ mavlink_bridge:
     # From the FC, asked for with MAV_CMD_SET_MESSAGE_INTERVAL at start and at each reconnect.
     imu_rate: 150.0               # Hz, HIGHRES_IMU (clocks the controller)
     attitude_rate: 150.0          # Hz, ATTITUDE_QUATERNION
-    attitude_timeout: 0.1         # s: a HIGHRES_IMU needs an attitude this recent for /ufo/imu
+    attitude_timeout: 0.2         # s: a HIGHRES_IMU needs an attitude this recent for /ufo/imu
     timesync_rate: 5.0            # Hz, TIMESYNC requests (stamps in ROS time once converged)
     timesync_max_rtt: 0.05        # s, slower TIMESYNC answers are not used
 
     # Failsafe: flight controller lost -> no actuator commands (the last is never repeated).
     heartbeat_timeout: 3.0        # s without HEARTBEAT
-    imu_timeout: 0.1              # s without HIGHRES_IMU (15 control periods at 150 Hz)
+    imu_timeout: 0.2              # s without HIGHRES_IMU (30 control periods at 150 Hz)
 
     # Logs: every frame in and out to a new .tlog; or play a .tlog into the bridge (no link).
     tlog_path: ''

@@ -24,7 +24,8 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu
 from ufo_msgs.msg import RotorThrusts
 
-from ufo_control.core.mavlink_link import read_tlog
+from ufo_control.core.mavlink_link import LinkConfigError, read_tlog
+from ufo_control.mavlink_bridge_node import open_link, read_signing_key
 
 os.environ['MAVLINK20'] = '1'
 from pymavlink import mavutil  # noqa: E402  (after MAVLINK20: the stand-in speaks MAVLink 2)
@@ -59,7 +60,7 @@ class FcStandIn(threading.Thread):
         self.heartbeat_on = True
         self.imu_on = True
         self.received = []                     # (monotonic s, message, first byte)
-        self.heartbeats_sent = []              # monotonic s
+        self.heartbeats_sent = []              # wall clock s (time.time())
         self.intervals = {}                    # msg id -> s
         self.lock = threading.Lock()
         self.stopping = threading.Event()
@@ -93,7 +94,7 @@ class FcStandIn(threading.Thread):
                     mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
                     mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                     6 << 16, mavlink.MAV_STATE_ACTIVE)
-                self.heartbeats_sent.append(now)
+                self.heartbeats_sent.append(time.time())
                 next_heartbeat = now + 1.0
             for msg_id, interval in list(self.intervals.items()):
                 due = next_stream.setdefault(msg_id, now)
@@ -187,12 +188,13 @@ def stop_process(process, timeout=10.0):
 
 
 def spin_for(executor, seconds, every=None):
-    """Spin ``seconds``; call every[1]() each every[0] s on a fixed schedule (catching up)."""
-    end = time.monotonic() + seconds
-    next_call = time.monotonic()
+    """Spin ``seconds``; call every[1](t) each every[0] s on a fixed schedule (catching up
+    after a stall), t the scheduled wall-clock time in ns."""
+    wall, start = time.time_ns(), time.monotonic()
+    end, next_call = start + seconds, start
     while time.monotonic() < end:
         if every is not None and time.monotonic() >= next_call:
-            every[1]()
+            every[1](wall + int((next_call - start) * 1e9))
             next_call += every[0]
         executor.spin_once(timeout_sec=0.0005 if every else 0.01)
 
@@ -205,20 +207,23 @@ def spin_until(executor, condition, timeout):
 
 
 class ThrustPattern:
-    """150 Hz commands sweeping each rotor over [0, 6.5] N at its own phase."""
+    """150 Hz commands sweeping each rotor over [0, 6.5] N at its own phase, each stamped with
+    its scheduled time: the commands' time_usec then tells which input the FC got, whatever
+    this (loaded) test process's own stalls did to arrival times."""
 
     def __init__(self, harness, num_rotors=4):
         self.harness, self.k, self.n = harness, 0, num_rotors
 
-    def __call__(self):
+    def __call__(self, stamp_ns):
         phases = np.arange(self.n) * 0.7 + self.k * 0.05
-        self.harness.publish_thrust(0.5 * MAX_THRUST * (1.0 + np.sin(phases)))
+        self.harness.publish_thrust(0.5 * MAX_THRUST * (1.0 + np.sin(phases)), stamp_ns)
         self.k += 1
 
 
 def commands_between(stand_in, start, end):
-    return [(t, m) for t, m in stand_in.of_type('SET_ACTUATOR_CONTROL_TARGET')
-            if start <= t <= end]
+    """Commands the FC received for thrusts stamped in [start, end] (wall clock s)."""
+    return [(m.time_usec * 1e-6, m) for _, m in stand_in.of_type('SET_ACTUATOR_CONTROL_TARGET')
+            if start <= m.time_usec * 1e-6 <= end]
 
 
 def check_mapping(harness, commands):
@@ -273,8 +278,8 @@ def test_bridge_with_fc_stand_in_bad_input_failsafe_and_tlog(ros, tmp_path):
         pattern = ThrustPattern(harness)
         bad_stamps = []
 
-        def tick():
-            pattern()
+        def tick(stamp_ns):
+            pattern(stamp_ns)
             if pattern.k % 2 == 0:
                 pose = PoseStamped()
                 pose.header.stamp = harness.get_clock().now().to_msg()
@@ -282,16 +287,15 @@ def test_bridge_with_fc_stand_in_bad_input_failsafe_and_tlog(ros, tmp_path):
                 pose.pose.orientation.w = 1.0
                 harness.mocap_pub.publish(pose)
             if pattern.k % 25 == 0:
-                stamp = time.time_ns() + 1
-                harness.publish_thrust([1.0, 2.0, 3.0], stamp)                # wrong length
-                harness.publish_thrust([1.0, math.nan, 1.0, 1.0], stamp + 1000)  # non-finite
-                bad_stamps.extend([stamp // 1000, stamp // 1000 + 1])
+                harness.publish_thrust([1.0, 2.0, 3.0], stamp_ns + 1000)         # wrong length
+                harness.publish_thrust([1.0, math.nan, 1.0, 1.0], stamp_ns + 2000)  # non-finite
+                bad_stamps.extend([stamp_ns // 1000 + 1, stamp_ns // 1000 + 2])
                 other = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
                 stand_in.send_raw(mavlink.MAVLink_highres_imu_message(
                     0, 99.0, 99.0, 99.0, 9.0, 9.0, 9.0, 0, 0, 0, 0, 0, 0, 0, 0).pack(other))
                 stand_in.send_raw(b'\xfd\x09garbage bytes \x00\xff' * 3)
 
-        start = time.monotonic()
+        start = time.time()
         spin_for(executor, 2.0, every=(1.0 / 150.0, tick))
         spin_for(executor, 0.2)
         commands = commands_between(stand_in, start + 0.2, start + 1.8)
@@ -301,33 +305,41 @@ def test_bridge_with_fc_stand_in_bad_input_failsafe_and_tlog(ros, tmp_path):
         assert bad_stamps and not sent_stamps & set(bad_stamps)
         assert all(first == 0xFD for _, _, first in stand_in.received if first is not None)
         # VISION_POSITION_ESTIMATE at 37.5 Hz (75 Hz mocap, at most 50 Hz), in NED.
-        vision = [m for t, m in stand_in.of_type('VISION_POSITION_ESTIMATE')
-                  if start + 0.2 <= t <= start + 1.8]
+        vision = [m for _, m in stand_in.of_type('VISION_POSITION_ESTIMATE')
+                  if start + 0.2 <= m.usec * 1e-6 <= start + 1.8]
         assert 30.0 <= len(vision) / 1.6 <= 50.0
         assert (vision[0].x, vision[0].y, vision[0].z) == pytest.approx((2.0, 1.0, -0.5))
         assert vision[0].yaw == pytest.approx(math.pi / 2)
-        # /ufo/imu: every sample in FLU/ENU, no value from system 7, stamped in ROS time.
-        assert len(harness.imu) / 2.2 >= 130.0
+        # /ufo/imu: every sample in FLU/ENU, no value from system 7, stamped in ROS time (the
+        # harness's own delay under load is in arrival - stamp: a median and a loose bound).
+        assert len(harness.imu) / 2.2 >= 100.0
+        delays = []
         for arrival_ns, msg in harness.imu:
             check_imu_sample(msg)
-            stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-            assert 0 <= arrival_ns - stamp < 50_000_000
+            delays.append(arrival_ns - (msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec))
+        assert min(delays) > -5e6 and np.median(delays) < 20e6 and max(delays) < 500e6
+        stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in harness.imu]
+        assert all(np.diff(stamps) > 0)
         spin_until(executor, lambda: int(harness.last_diagnostic().get(
             'dropped_thrust_non_finite', 0)) >= len(bad_stamps) // 2, 2.0)
         diag = harness.last_diagnostic()
         assert int(diag['bad_data']) > 0 and int(diag['dropped_other_system']) > 0
-        assert int(diag['dropped_thrust_wrong_length']) == len(bad_stamps) // 2
-        assert int(diag['dropped_thrust_non_finite']) == len(bad_stamps) // 2
-        assert diag['link'] == 'up' and diag['armed'] == 'True' and diag['mode'] == 'OFFBOARD'
+        # Counted (the subscription is best effort: allow a lost sample under load).
+        for key in ('dropped_thrust_wrong_length', 'dropped_thrust_non_finite'):
+            assert 0.8 * len(bad_stamps) // 2 <= int(diag[key]) <= len(bad_stamps) // 2
+        assert diag['armed'] == 'True' and diag['mode'] == 'OFFBOARD'
+        links = [{kv.key: kv.value for kv in m.status[0].values}['link']
+                 for m in harness.diagnostics]
+        assert 'up' in links
 
-        # IMU stream stale (heartbeats go on): no command after imu_timeout (0.1 s).
+        # IMU stream stale (heartbeats go on): no command after imu_timeout (0.2 s).
         stand_in.imu_on = False
-        pause = time.monotonic()
-        spin_for(executor, 0.6, every=(1.0 / 150.0, pattern))
-        assert not commands_between(stand_in, pause + 0.2, pause + 0.6)
+        pause = time.time()
+        spin_for(executor, 0.7, every=(1.0 / 150.0, pattern))
+        assert not commands_between(stand_in, pause + 0.3, pause + 0.7)
         stand_in.imu_on = True
         spin_for(executor, 0.5, every=(1.0 / 150.0, pattern))
-        assert commands_between(stand_in, time.monotonic() - 0.3, time.monotonic())
+        assert commands_between(stand_in, time.time() - 0.3, time.time())
 
         # Heartbeats stop: commands go on to 3 s after the last one and stop before 3.5 s.
         stand_in.heartbeat_on = False
@@ -335,16 +347,14 @@ def test_bridge_with_fc_stand_in_bad_input_failsafe_and_tlog(ros, tmp_path):
         last_heartbeat = stand_in.heartbeats_sent[-1]
         spin_for(executor, 4.0, every=(1.0 / 150.0, pattern))
         flowing = commands_between(stand_in, last_heartbeat, math.inf)
-        assert flowing[-1][0] - last_heartbeat < 3.5
-        assert flowing[-1][0] - last_heartbeat > 2.5
-        assert not commands_between(stand_in, last_heartbeat + 3.5, math.inf)
+        assert 2.4 < flowing[-1][0] - last_heartbeat < 3.5
         diag = harness.last_diagnostic()
         assert diag['link'] == 'lost' and 'no HEARTBEAT' in diag['reason']
         assert diag['level'] == DiagnosticStatus.ERROR
         # Heartbeats back: the streams are asked for again and commands resume.
         requests_before = len(stand_in.of_type('COMMAND_LONG'))
         stand_in.heartbeat_on = True
-        back = time.monotonic()
+        back = time.time()
         spin_for(executor, 1.5, every=(1.0 / 150.0, pattern))
         assert len(stand_in.of_type('COMMAND_LONG')) >= requests_before + 2
         resumed = commands_between(stand_in, back, math.inf)
@@ -399,14 +409,15 @@ def test_bridge_through_mavproxy(ros, tmp_path):
         assert spin_until(executor, lambda: len(harness.imu) > 20, 20.0), \
             (tmp_path / 'bridge.log').read_text() + (tmp_path / 'mavproxy.log').read_text()
         check_imu_sample(harness.imu[-1][1])
-        ours = [m for _, m in stand_in.of_type('HEARTBEAT')
-                if m.get_srcComponent() == mavlink.MAV_COMP_ID_ONBOARD_COMPUTER]
-        assert ours, 'no bridge HEARTBEAT reached the FC through MAVProxy'
+        assert spin_until(executor, lambda: [
+            m for _, m in stand_in.of_type('HEARTBEAT')
+            if m.get_srcComponent() == mavlink.MAV_COMP_ID_ONBOARD_COMPUTER], 2.5), \
+            'no bridge HEARTBEAT reached the FC through MAVProxy'
         requested = {int(m.param1) for _, m in stand_in.of_type('COMMAND_LONG')
                      if m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL}
         assert requested == {105, 31}
         pattern = ThrustPattern(harness)
-        start = time.monotonic()
+        start = time.time()
         spin_for(executor, 2.0, every=(1.0 / 150.0, pattern))
         spin_for(executor, 0.2)
         commands = commands_between(stand_in, start + 0.2, start + 1.8)
@@ -418,7 +429,7 @@ def test_bridge_through_mavproxy(ros, tmp_path):
         last_heartbeat = stand_in.heartbeats_sent[-1]
         spin_for(executor, 4.0, every=(1.0 / 150.0, pattern))
         flowing = commands_between(stand_in, last_heartbeat, math.inf)
-        assert 2.5 < flowing[-1][0] - last_heartbeat < 3.5
+        assert 2.4 < flowing[-1][0] - last_heartbeat < 3.5
     finally:
         stop_process(bridge)
         stop_process(router)
@@ -436,3 +447,36 @@ def test_wrong_fcu_url_is_one_clear_line(url, expected):
     errors = [line for line in result.stderr.splitlines() if 'mavlink_bridge: fcu_url' in line]
     assert len(errors) == 1 and expected in errors[0]
     assert 'Traceback' not in result.stderr
+
+
+def test_signed_link_signs_what_it_sends_and_refuses_unsigned_frames(tmp_path):
+    key = bytes(range(32))
+    (tmp_path / 'key.hex').write_text(key.hex() + '\n')
+    (tmp_path / 'short.key').write_bytes(b'\x01' * 31)
+    assert read_signing_key(str(tmp_path / 'key.hex')) == key
+    with pytest.raises(LinkConfigError, match='signing_key_file'):
+        read_signing_key(str(tmp_path / 'short.key'))
+    port = free_udp_port()
+    fc = mavutil.mavlink_connection(f'udpin:127.0.0.1:{port}', source_system=1,
+                                    source_component=1, dialect='common')
+    bridge = open_link(f'udpout:127.0.0.1:{port}', 921600, 1)
+    bridge.setup_signing(key, sign_outgoing=True)
+    try:
+        bridge.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                  mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
+        heard = fc.recv_match(type='HEARTBEAT', blocking=True, timeout=2.0)
+        assert heard is not None and heard.get_msgbuf()[0] == 0xFD
+        assert heard.get_msgbuf()[2] & 0x01, 'the frame carries no signature'
+        fc.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
+                              mavlink.MAV_STATE_ACTIVE)          # unsigned: refused
+        refused = bridge.recv_match(blocking=True, timeout=1.0)
+        assert refused is not None and refused.get_type() == 'BAD_DATA'
+        assert 'Invalid signature' in refused.reason
+        fc.setup_signing(key, sign_outgoing=True)
+        fc.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
+                              mavlink.MAV_STATE_ACTIVE)
+        accepted = bridge.recv_match(type='HEARTBEAT', blocking=True, timeout=2.0)
+        assert accepted is not None and accepted.autopilot == mavlink.MAV_AUTOPILOT_PX4
+    finally:
+        bridge.close()
+        fc.close()

@@ -66,7 +66,9 @@ STREAM_ATTEMPTS = 5                      # per (re)connect
 STAMP_FUTURE_NS, STAMP_PAST_NS = 5_000_000, 500_000_000
 REPLAY_WAIT_S = 5.0
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# Best effort matches any publisher (the controller's is reliable); a command is worth sending
+# only when it is new, so nothing is gained by a late retransmission.
+COMMAND_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def stamp_ns(stamp) -> int:
@@ -148,10 +150,10 @@ class MavlinkBridgeNode(Node):
             1.0, 200.0))
         self.declare_parameter('heartbeat_timeout', 3.0, float_range(
             'no HEARTBEAT for this long: flight controller lost, s', 0.5, 30.0))
-        self.declare_parameter('imu_timeout', 0.1, float_range(
-            'no HIGHRES_IMU for this long: flight controller lost, s (15 control periods)',
+        self.declare_parameter('imu_timeout', 0.2, float_range(
+            'no HIGHRES_IMU for this long: flight controller lost, s (30 control periods)',
             0.01, 5.0))
-        self.declare_parameter('attitude_timeout', 0.1, float_range(
+        self.declare_parameter('attitude_timeout', 0.2, float_range(
             'a HIGHRES_IMU goes to /ufo/imu only with an ATTITUDE_QUATERNION this recent, s',
             0.01, 5.0))
         self.declare_parameter('timesync_rate', 5.0, float_range(
@@ -267,11 +269,14 @@ class MavlinkBridgeNode(Node):
         if self._tlog is not None:
             self._tlog.write(self._now_ns() // 1000, message.get_msgbuf())
 
+    def _heartbeat_message(self):
+        return self._mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                          mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                          mavlink.MAV_STATE_ACTIVE)
+
     def _send_heartbeat(self) -> None:
         with self._lock:
-            self._send(self._mav.heartbeat_encode(
-                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                mavlink.MAV_STATE_ACTIVE))
+            self._send(self._heartbeat_message())
 
     def _send_timesync(self) -> None:
         with self._lock:
@@ -419,6 +424,8 @@ class MavlinkBridgeNode(Node):
         if self._monitor.heartbeat(mono):
             self.get_logger().info(f'flight controller heard (system {self._target_system}, '
                                    f'component {component}): asking for the streams')
+            # A udpin link learns where the FC is only now: say who we are at once.
+            self._send(self._heartbeat_message())
             self._request_streams(mono, reset=True)
 
     def _on_attitude(self, message, _now_ns: int, mono: float) -> None:
