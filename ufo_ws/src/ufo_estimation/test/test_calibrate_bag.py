@@ -229,3 +229,25 @@ def test_module_entry_point_runs_as_python_module(tmp_path):
     completed = subprocess.run([sys.executable, '-m', 'ufo_estimation.calibrate_bag', '--help'],
                                capture_output=True, text=True, timeout=60)
     assert completed.returncode == 0 and '--modules' in completed.stdout
+
+
+@pytest.mark.parametrize('frame_id', ['', 'm', 'module_1', 'module_10', 'a_longer_frame_id'])
+@pytest.mark.parametrize('little_endian', [True, False])
+def test_imu_cdr_reader_matches_the_typestore(frame_id, little_endian):
+    from rosbags.typesys import Stores, get_typestore
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    types = typestore.types
+    msg = types['sensor_msgs/msg/Imu'](
+        header=types['std_msgs/msg/Header'](
+            stamp=types['builtin_interfaces/msg/Time'](sec=1765, nanosec=123456789),
+            frame_id=frame_id),
+        orientation=types['geometry_msgs/msg/Quaternion'](x=0.1, y=0.2, z=0.3, w=0.9),
+        orientation_covariance=np.arange(9.0),
+        angular_velocity=types['geometry_msgs/msg/Vector3'](x=1.5, y=-2.25, z=3.125),
+        angular_velocity_covariance=np.arange(9.0) + 10.0,
+        linear_acceleration=types['geometry_msgs/msg/Vector3'](x=-0.5, y=0.75, z=9.81),
+        linear_acceleration_covariance=np.arange(9.0) + 20.0)
+    raw = bytes(typestore.serialize_cdr(msg, 'sensor_msgs/msg/Imu', little_endian=little_endian))
+    stamp, gyro, accel = calibrate_bag.imu_sample(raw, typestore)
+    assert stamp == pytest.approx(1765.123456789, abs=1e-9)
+    assert tuple(gyro) == (1.5, -2.25, 3.125) and tuple(accel) == (-0.5, 0.75, 9.81)

@@ -18,6 +18,7 @@ with --force. Any problem with the input is one line on stderr naming it, exit c
 import argparse
 import os
 import re
+import struct
 import sys
 import tempfile
 from pathlib import Path
@@ -27,7 +28,7 @@ import numpy as np
 import yaml
 from rosbags.rosbag2 import Reader, ReaderError
 
-from ufo_estimation.bag import BagReadError, read_messages
+from ufo_estimation.bag import BagReadError, ufo_typestore
 from ufo_estimation.core.calibration import (AXES, MIN_IMUS, CalibrationOptions,
                                              CalibrationResult, InsufficientExcitationError,
                                              solve_calibration)
@@ -111,19 +112,46 @@ def module_topics(path: Path) -> List[str]:
     return [module_topic(i) for i in range(len(ids))]
 
 
+def imu_sample(raw: bytes, typestore=None):
+    """(stamp s, gyro (3,) rad/s, accel (3,) m/s^2) of one sensor_msgs/msg/Imu in CDR.
+
+    Little-endian CDR (what every ROS 2 host writes) is read in place: after the 4-byte
+    encapsulation header come header.stamp (int32 sec, uint32 nanosec), frame_id (uint32 length
+    with its NUL, the bytes) and, aligned to 8 bytes from the header's end, 37 float64:
+    orientation (4), its covariance (9), angular_velocity (3), its covariance (9),
+    linear_acceleration (3), its covariance (9). Any other encoding goes through the typestore
+    (``typestore``, default the Jazzy one). struct.error for a message cut short.
+    """
+    if raw[:2] == b'\x00\x01':
+        sec, nanosec, length = struct.unpack_from('<iII', raw, 4)
+        floats = 4 + (((12 + length) + 7) // 8) * 8
+        values = struct.unpack_from('<37d', raw, floats)
+        return sec + 1e-9 * nanosec, values[13:16], values[25:28]
+    msg = (typestore or ufo_typestore()).deserialize_cdr(raw, IMU_TYPE)
+    w, a = msg.angular_velocity, msg.linear_acceleration
+    return (msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, (w.x, w.y, w.z),
+            (a.x, a.y, a.z))
+
+
 def read_module_streams(path: Path) -> List[ModuleStream]:
-    """Each module's IMU samples from a bag, module 0 first, by their header stamps."""
+    """Each module's IMU samples from a bag, module 0 first, in recording order, by their
+    header stamps. BagReadError for an unreadable or truncated bag (see module_topics for the
+    content checks)."""
+    path = Path(path)
     topics = module_topics(path)
-    messages = read_messages(Path(path), topics)
+    index = {topic: i for i, topic in enumerate(topics)}
+    samples = [[] for _ in topics]
+    typestore = ufo_typestore()
+    try:
+        with Reader(path) as reader:
+            connections = [c for c in reader.connections if c.topic in index]
+            for connection, _, raw in reader.messages(connections=connections):
+                samples[index[connection.topic]].append(imu_sample(raw, typestore))
+    except (ReaderError, OSError, ValueError, KeyError, struct.error) as err:
+        raise BagReadError(f'{path}: unreadable or truncated bag: {err}') from None
     streams = []
-    for topic in topics:
-        samples = messages[topic]
-        stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-                           for _, m in samples])
-        gyro = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
-                         for _, m in samples])
-        accel = np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
-                           m.linear_acceleration.z] for _, m in samples])
+    for topic, rows in zip(topics, samples):
+        stamps, gyro, accel = (np.array(column, dtype=float) for column in zip(*rows))
         streams.append(ModuleStream(topic, stamps, gyro, accel))
     return streams
 

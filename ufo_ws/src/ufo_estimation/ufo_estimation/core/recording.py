@@ -76,6 +76,18 @@ def check_stream(stream: ModuleStream) -> None:
                              f'({stamps[index - 1]:.6f} s then {stamps[index]:.6f} s)')
 
 
+def _grid_offset(streams: Sequence[ModuleStream], period_s: float) -> float:
+    """Grid offset, s in [0, period_s): the centre of the shortest arc (of the circle of
+    period_s) holding every module's sampling phase, the circular mean of its stamps modulo
+    the period; the tick then lies as close to every module's samples as it can."""
+    phases = np.sort([np.mod(np.angle(np.exp(2j * np.pi * s.stamps / period_s).mean())
+                             / (2.0 * np.pi) * period_s, period_s) for s in streams])
+    gaps = np.diff(np.r_[phases, phases[0] + period_s])
+    widest = int(np.argmax(gaps))
+    start = phases[(widest + 1) % phases.size]
+    return float(np.mod(start + 0.5 * (period_s - gaps[widest]), period_s))
+
+
 def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> AlignedRecording:
     """Check each stream and align them into sets with :class:`ImuAligner`.
 
@@ -86,11 +98,11 @@ def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> Al
     neighbouring ticks (its neighbour was lost) is kept in the first set only, so each module's
     stamps in the sets are strictly increasing.
 
-    The aligner's grid k * period_s is moved by a constant offset to the circular mean of the
-    modules' sampling phases (stamps modulo the period), so modules that sample up to half a
-    period apart all stay within the tolerance (on the unmoved grid, a module sampling near half
-    a period from it would lose sets to its stamp jitter); the sets' stamps are the moved
-    ticks. RecordingError for a bad stream or when no set could be formed.
+    The aligner's grid k * period_s is moved by a constant offset to the middle of the modules'
+    sampling phases (stamps modulo the period), so modules that sample up to a period less the
+    stamp jitter's span apart all stay within the tolerance (on the unmoved grid, a module
+    sampling near half a period from it would lose sets to its jitter); the sets' stamps are
+    the moved ticks. RecordingError for a bad stream or when no set could be formed.
     """
     if len(streams) == 0:
         raise RecordingError('streams: no module stream given')
@@ -105,10 +117,7 @@ def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> Al
         # against the samples over minutes.
         numbers = np.r_[0.0, np.cumsum(np.maximum(np.round(steps / np.median(steps)), 1.0))]
         period_s = float(np.polyfit(numbers, streams[0].stamps, 1)[0])
-    angles = [2.0 * np.pi * np.mod(s.stamps, period_s) / period_s for s in streams]
-    phases = np.array([np.angle(np.exp(1j * angle).mean()) for angle in angles])
-    grid_offset = float(np.mod(np.angle(np.exp(1j * phases).mean()), 2.0 * np.pi)
-                        / (2.0 * np.pi) * period_s)
+    grid_offset = _grid_offset(streams, period_s)
     duration = max(s.stamps[-1] for s in streams) - min(s.stamps[0] for s in streams)
     aligner = ImuAligner(len(streams), period_s=period_s, tolerance_s=0.5 * period_s,
                          max_age_s=max(1.0, 20.0 * period_s),
