@@ -231,8 +231,6 @@ class MavlinkBridgeNode(Node):
         self.create_subscription(RotorThrusts, '/ufo/rotor_thrusts', self._on_thrusts,
                                  COMMAND_QOS)
         self.create_subscription(PoseStamped, '/ufo/mocap/pose', self._on_mocap, sensors)
-        self.create_timer(1.0, self._send_heartbeat)
-        self.create_timer(1.0 / value('timesync_rate'), self._send_timesync)
         self.create_timer(0.02, self._check_health)
         self.create_timer(1.0, self._publish_diagnostics)
         self._stop = threading.Event()
@@ -240,6 +238,8 @@ class MavlinkBridgeNode(Node):
         if self._replay is not None:
             self.create_timer(0.002, self._replay_step)
         else:
+            self.create_timer(1.0, self._send_heartbeat)
+            self.create_timer(1.0 / value('timesync_rate'), self._send_timesync)
             self._send_heartbeat()
             with self._lock:
                 self._request_streams(time.monotonic(), reset=True)
@@ -311,6 +311,9 @@ class MavlinkBridgeNode(Node):
                 self.counts['dropped_thrust_non_finite'] += 1
                 self.get_logger().error('/ufo/rotor_thrusts with a non-finite thrust dropped: no '
                                         'command sent', throttle_duration_sec=1.0)
+                return
+            if self._link is None:
+                self.counts['not_sent_replay'] += 1
                 return
             if not self._monitor.commands_allowed(time.monotonic()):
                 self.counts['withheld_link_down'] += 1
