@@ -204,8 +204,10 @@ def format_report(bag: Path, recording: AlignedRecording, result: CalibrationRes
     return '\n'.join(lines)
 
 
-def render_plot(path: Path, recording: AlignedRecording, result: CalibrationResult) -> None:
-    """PNG: module positions top and side view with 3-sigma circles, and module 0's gyro."""
+def render_plot(path: Path, recording: AlignedRecording, result: CalibrationResult) -> Path:
+    """PNG of module positions (top and side view, 3-sigma circles) and module 0's gyro, written
+    to a temporary file beside ``path``, whose path is returned: the caller moves it into place
+    (os.replace) once everything else succeeded, or deletes it."""
     import matplotlib
     matplotlib.use('Agg')
     from matplotlib import pyplot
@@ -239,12 +241,13 @@ def render_plot(path: Path, recording: AlignedRecording, result: CalibrationResu
     handle, temporary = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.png', dir=path.parent)
     os.close(handle)
     try:
-        figure.savefig(temporary, dpi=110)
-        pyplot.close(figure)
-        os.replace(temporary, path)
+        figure.savefig(temporary, dpi=110, format='png')
+    except (OSError, ValueError):
+        os.unlink(temporary)
+        raise
     finally:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
+        pyplot.close(figure)
+    return Path(temporary)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -288,15 +291,21 @@ def run(args: argparse.Namespace) -> str:
     recording = align_streams(streams)
     result = calibrate_recording(recording, modules, spin, options)
     report = format_report(args.bag, recording, result)
-    if args.plot is not None:
-        render_plot(args.plot, recording, result)
-        report += f'\nplot written to {args.plot}'
-    if args.output is not None:
-        write_calibration(args.output, result, force=args.force, metadata={
-            'source': 'calibrate_bag', 'bag': str(args.bag.resolve()),
-            'modules_file': str(args.modules.resolve()), 'spin': list(spin),
-            'model': 'paper' if args.paper else 'extended', 'sets': int(recording.stamps.size)})
-        report += f'\ncalibration written to {args.output}'
+    plot = render_plot(args.plot, recording, result) if args.plot is not None else None
+    try:
+        if args.output is not None:
+            write_calibration(args.output, result, force=args.force, metadata={
+                'source': 'calibrate_bag', 'bag': str(args.bag.resolve()),
+                'modules_file': str(args.modules.resolve()), 'spin': list(spin),
+                'model': 'paper' if args.paper else 'extended',
+                'sets': int(recording.stamps.size)})
+            report += f'\ncalibration written to {args.output}'
+        if plot is not None:
+            os.replace(plot, args.plot)
+            report += f'\nplot written to {args.plot}'
+    finally:
+        if plot is not None and plot.exists():
+            plot.unlink()
     return report
 
 
