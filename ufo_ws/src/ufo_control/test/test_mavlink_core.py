@@ -61,6 +61,7 @@ def test_attitude_conversion_agrees_with_converting_the_vectors():
     for q in random_quaternions(rng, 200):
         v_flu = rng.normal(size=3)
         q_ros = attitude_ned_frd_to_enu_flu(q)
+        assert q_ros[3] >= 0.0 and abs(np.linalg.norm(q_ros) - 1.0) < 1e-12
         via_px4 = ned_to_enu(matrix(q) @ frd_to_flu(v_flu))
         np.testing.assert_allclose(matrix(q_ros) @ v_flu, via_px4, atol=1e-12)
         np.testing.assert_allclose(abs(np.dot(attitude_enu_flu_to_ned_frd(q_ros), q)), 1.0,
@@ -68,7 +69,9 @@ def test_attitude_conversion_agrees_with_converting_the_vectors():
 
 
 def test_attitude_known_cases():
-    # Level, nose north in NED/FRD = nose along ENU +y: yaw +90 deg in ROS.
+    # Level, nose north in NED/FRD = nose along ENU +y: yaw +90 deg in ROS (w >= 0 form).
+    np.testing.assert_allclose(attitude_ned_frd_to_enu_flu([0, 0, 0, 1]),
+                               [0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)], atol=1e-12)
     np.testing.assert_allclose(euler_zyx(attitude_ned_frd_to_enu_flu([0, 0, 0, 1])),
                                [0.0, 0.0, math.pi / 2], atol=1e-12)
     # Nose east (NED yaw +90 deg) = ENU yaw 0.

@@ -72,17 +72,25 @@ def _unit_quaternion(value, name: str) -> np.ndarray:
     return q / norm
 
 
+def _canonical(q: np.ndarray) -> np.ndarray:
+    return q if q[3] >= 0.0 else -q
+
+
 def attitude_ned_frd_to_enu_flu(q_ned_frd) -> np.ndarray:
-    """World-from-body attitude [x, y, z, w] (4,), unit: NED/FRD (PX4) -> ENU/FLU (ROS)."""
+    """World-from-body attitude [x, y, z, w] (4,), unit: NED/FRD (PX4) -> ENU/FLU (ROS), with
+    w >= 0 (q and -q are the same rotation; the project's convention, as matrix_to_quaternion)."""
     q = _unit_quaternion(q_ned_frd, 'q_ned_frd')
-    return quaternion_multiply(quaternion_multiply(Q_WORLD_NED_ENU, q), Q_BODY_FRD_FLU)
+    return _canonical(quaternion_multiply(quaternion_multiply(Q_WORLD_NED_ENU, q),
+                                          Q_BODY_FRD_FLU))
 
 
 def attitude_enu_flu_to_ned_frd(q_enu_flu) -> np.ndarray:
-    """World-from-body attitude [x, y, z, w] (4,), unit: ENU/FLU (ROS) -> NED/FRD (PX4). Both
-    constant rotations are half-turns (their own inverses), so the formula is the same."""
+    """World-from-body attitude [x, y, z, w] (4,), unit: ENU/FLU (ROS) -> NED/FRD (PX4), with
+    w >= 0. Both constant rotations are half-turns (their own inverses), so the formula is the
+    same."""
     q = _unit_quaternion(q_enu_flu, 'q_enu_flu')
-    return quaternion_multiply(quaternion_multiply(Q_WORLD_NED_ENU, q), Q_BODY_FRD_FLU)
+    return _canonical(quaternion_multiply(quaternion_multiply(Q_WORLD_NED_ENU, q),
+                                          Q_BODY_FRD_FLU))
 
 
 def wxyz_to_xyzw(q_wxyz) -> np.ndarray:
