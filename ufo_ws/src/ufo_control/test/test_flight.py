@@ -100,3 +100,33 @@ def test_the_controller_parameters_file_builds_the_stack():
     assert FlightConfig.from_parameters({}) == FlightConfig()
     with pytest.raises(FlightConfigError, match='position_source'):
         FlightConfig.from_parameters({'position_source': 'radar'})
+
+
+def test_a_helix_is_flown_and_one_the_thrust_cannot_follow_is_refused_by_name():
+    from ufo_control.core.trajectory import HelixPlan
+    stack = FlightStack(FlightConfig(helix=HelixPlan(start_after_s=6.0, duration_s=10.0,
+                                                     turns=1.0)))
+    stack.set_config_matrix(A_CAD, MAX_THRUST)
+    run(stack, 0.0, 1.0)
+    stack.arm()
+    accepted, message = stack.takeoff()
+    assert accepted, message
+    run(stack, 1.0, 7.5)
+    assert stack.mode == 'trajectory'
+    greedy = FlightStack(FlightConfig(helix=HelixPlan(start_after_s=6.0, duration_s=2.0,
+                                                      radius_m=2.0, turns=3.0)))
+    greedy.set_config_matrix(A_CAD, MAX_THRUST)
+    run(greedy, 0.0, 1.0)
+    greedy.arm()
+    accepted, message = greedy.takeoff()
+    assert not accepted and 'the helix segment needs' in message, message
+    assert greedy.mode == 'armed'
+
+
+def test_a_platform_too_heavy_for_its_modules_cannot_take_off():
+    stack = FlightStack(FlightConfig())
+    stack.set_config_matrix(A_CAD, np.full(4, 2.5))    # 10 N for a 1 kg platform
+    run(stack, 0.0, 1.0)
+    stack.arm()
+    accepted, message = stack.takeoff()
+    assert not accepted and message.startswith('refused: cannot hover'), message

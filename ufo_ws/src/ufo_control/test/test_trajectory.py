@@ -138,3 +138,45 @@ def test_mission_validation():
     with pytest.raises(TrajectoryInputError, match='current_position'):
         mission.takeoff(0.0, [0, 0, 1.0], yaw=0.0)
     assert (mission.takeoff_duration_s, mission.landing_duration_s) == (5.0, 6.0)
+
+
+def test_helix_derivatives_match_finite_differences_and_rest_at_both_ends():
+    from ufo_control.core.trajectory import HelixSegment
+    helix = HelixSegment(20.0, 30.0, np.array([0.0, 0.0, 0.8]), 0.5, 2.0, 0.4, 0.0)
+    h = 1e-4
+    for t in (21.0, 27.3, 35.0, 48.9):
+        samples = [helix.sample(t + k * h) for k in (-2, -1, 0, 1, 2)]
+        fields = ('position', 'velocity', 'acceleration', 'jerk', 'snap')
+        for lower, higher in zip(fields, fields[1:]):
+            values = [getattr(s, lower) for s in samples]
+            numeric = (values[3] - values[1]) / (2 * h)
+            assert np.allclose(numeric, getattr(samples[2], higher), rtol=1e-5, atol=1e-6), \
+                (t, higher)
+    start, end = helix.sample(20.0), helix.sample(50.0)
+    assert np.allclose(start.position, [0.0, 0.0, 0.8])
+    assert np.allclose(end.position, [0.0, 0.0, 1.2], atol=1e-12)
+    for point in (start, end, helix.sample(10.0), helix.sample(60.0)):
+        for field in ('velocity', 'acceleration', 'jerk', 'snap'):
+            assert np.allclose(getattr(point, field), 0.0, atol=1e-12)
+    radii = [np.linalg.norm(helix.sample(t).position[:2] - [-0.5, 0.0])
+             for t in np.linspace(20, 50, 31)]
+    assert np.allclose(radii, 0.5)
+
+
+def test_a_mission_with_a_helix_hovers_flies_it_and_lands_from_it():
+    from ufo_control.core.trajectory import HelixPlan
+    mission = HoverMission(5.0, 6.0, [0.0, 0.0, 0.8], helix=HelixPlan())
+    names = [name for name, _ in mission.plan(100.0, [0.0, 0.0, 0.05], 0.0)]
+    assert names == ['takeoff', 'helix']
+    assert mission.phase(100.0) == 'idle'                  # plan() does not take off
+    mission.takeoff(100.0, [0.0, 0.0, 0.05], 0.0)
+    assert [mission.phase(t) for t in (102.0, 110.0, 125.0, 155.0)] == \
+        ['takeoff', 'hover', 'trajectory', 'hover']
+    assert np.allclose(mission.sample(155.0).position, [0.0, 0.0, 1.2])
+    mission.land(130.0, mission.sample(130.0).position)
+    assert mission.phase(131.0) == 'landing'
+    assert mission.sample(140.0).position[2] == pytest.approx(0.05)
+    with pytest.raises(TrajectoryInputError, match='start_after_s'):
+        HoverMission(5.0, 6.0, [0.0, 0.0, 0.8], helix=HelixPlan(start_after_s=3.0))
+    with pytest.raises(TrajectoryInputError, match='radius_m'):
+        HelixPlan(radius_m=0.0)

@@ -255,6 +255,16 @@ class AdaptiveGeometricController:
     def num_rotors(self) -> int:
         return self._num_rotors
 
+    @property
+    def max_thrust(self) -> np.ndarray:
+        """Each rotor's upper thrust limit, (N,) N (read-only)."""
+        return self._max_thrust
+
+    @property
+    def gravity(self) -> float:
+        """g, m/s^2."""
+        return self._gravity
+
     def set_a_hat(self, a_hat) -> None:
         """Replace A_hat (4, N), e.g. after trimming; the s u^T accumulator is kept."""
         self._install(a_hat)

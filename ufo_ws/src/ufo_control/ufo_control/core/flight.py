@@ -8,8 +8,10 @@ closed loop (ufo_sim.core.closed_loop) drives the same object, so both fly ident
 Clocking: one control step per IMU sample (150 Hz, as PX4's rate loop runs on the gyro), the A-hat
 update (eqn.adaptivelaw) every ``control_rate / adaptation_rate`` steps: 25 Hz of sample time.
 
-Modes: disarmed -> armed (needs an A-hat, an IMU sample and fresh mocap) -> takeoff -> hover ->
-landing -> disarmed (automatically once landed). Thrusts are zero unless flying.
+Modes: disarmed -> armed (needs an A-hat, an IMU sample and fresh mocap) -> takeoff -> hover
+(-> trajectory -> hover, with a helix) -> landing -> disarmed (automatically once landed).
+Thrusts are zero unless flying. A take-off is refused, with the segment named, when its
+setpoints need more than THRUST_MARGIN of the modules' full collective thrust.
 
 Position feedback (``position_source``): 'filter' (default) fuses the delayed mocap with the
 control module's accelerometer and predicts over the latency (core.position_filter, our
@@ -39,7 +41,7 @@ from .controller import (
 )
 from .position_filter import InertialMocapFilter, NoMocapError
 from .state_estimation import MocapTracker
-from .trajectory import FlatOutput, HoverMission
+from .trajectory import FlatOutput, HelixPlan, HoverMission
 
 GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
               'lambda_z', 'lambda_phi', 'lambda_theta', 'lambda_psi')
@@ -51,8 +53,18 @@ PARAMETER_FIELDS = {     # controller node parameter -> FlightConfig field
     'mission.landing_duration': 'landing_duration_s',
     'mission.hover_position': 'hover_position', 'failsafe.disarm_after': 'failsafe_disarm_after_s',
 }
-FLYING_MODES = ('takeoff', 'hover', 'landing', 'failsafe')
+FLYING_MODES = ('takeoff', 'hover', 'trajectory', 'landing', 'failsafe')
 POSITION_SOURCES = ('filter', 'mocap')
+TRAJECTORIES = ('hover', 'helix')
+HELIX_PARAMETERS = {     # controller node parameter -> HelixPlan field
+    'mission.helix.start_after': 'start_after_s', 'mission.helix.duration': 'duration_s',
+    'mission.helix.radius': 'radius_m', 'mission.helix.turns': 'turns',
+    'mission.helix.climb': 'climb_m',
+}
+# A take-off is refused when its setpoints ask for more than this share of the modules' full
+# collective thrust: the rest is the attitude loop's authority.
+THRUST_MARGIN = 0.8
+FEASIBILITY_STEP_S = 0.02   # s between the setpoints a take-off checks
 
 
 class FlightConfigError(ValueError):
@@ -71,7 +83,8 @@ class FlightConfig:
     failsafe, s; mocap_velocity_window: samples of the paper's line fit; mocap_latency_compensation:
     extrapolate that fit to the IMU time; position_source: 'filter' or 'mocap';
     takeoff_duration_s, landing_duration_s: mission segments, s; hover_position: (3,) m world ENU;
-    failsafe_disarm_after_s: motors stop this long after the failsafe landing ends, s."""
+    failsafe_disarm_after_s: motors stop this long after the failsafe landing ends, s;
+    helix: the paper's trajectory flight (a HelixPlan) after the take-off, or None: hover."""
     gains: ControllerGains = field(default_factory=ControllerGains.hover)
     control_rate_hz: float = 150.0
     adaptation_rate_hz: float = 25.0
@@ -83,6 +96,7 @@ class FlightConfig:
     landing_duration_s: float = 6.0
     hover_position: tuple = (0.0, 0.0, 0.8)
     failsafe_disarm_after_s: float = 1.0
+    helix: Optional[HelixPlan] = None
 
     def __post_init__(self):
         if self.position_source not in POSITION_SOURCES:
@@ -110,6 +124,13 @@ class FlightConfig:
                     if key in values}
         if 'hover_position' in settings:
             settings['hover_position'] = tuple(settings['hover_position'])
+        trajectory = values.get('mission.trajectory', 'hover')
+        if trajectory not in TRAJECTORIES:
+            raise FlightConfigError(f'mission.trajectory: one of {TRAJECTORIES}, got '
+                                    f'{trajectory!r}')
+        if trajectory == 'helix':
+            settings['helix'] = HelixPlan(**{field_name: values[key] for key, field_name
+                                             in HELIX_PARAMETERS.items() if key in values})
         return cls(gains=gains, **settings)
 
 
@@ -143,7 +164,8 @@ class FlightStack:
                                      latency_compensation=config.mocap_latency_compensation)
         self._mission = HoverMission(takeoff_duration_s=config.takeoff_duration_s,
                                      landing_duration_s=config.landing_duration_s,
-                                     hover_position=np.asarray(config.hover_position))
+                                     hover_position=np.asarray(config.hover_position),
+                                     helix=config.helix)
         self.controller: Optional[AdaptiveGeometricController] = None
         self.mode = 'disarmed'
         self.steps = 0                    # control steps flown
@@ -247,13 +269,16 @@ class FlightStack:
             return False, f'refused: {self.mode}, not armed'
         now = self._now()
         position, _ = self._position_velocity(now)
+        refusal = self._infeasible(self._mission.plan(now, position, 0.0), now)
+        if refusal:
+            return False, f'refused: {refusal}'
         self._mission.takeoff(now, position, yaw=0.0)
         self.mode = 'takeoff'
         return True, (f'taking off from [{position[0]:.2f}, {position[1]:.2f}, '
                       f'{position[2]:.2f}] m ({self._mocap_report()})')
 
     def land(self) -> tuple:
-        if self.mode not in ('takeoff', 'hover'):
+        if self.mode not in ('takeoff', 'hover', 'trajectory'):
             return False, f'refused: {self.mode}, not flying'
         now = self._now()
         self._mission.land(now, self._position_velocity(now)[0])
@@ -261,6 +286,29 @@ class FlightStack:
         return True, 'landing'
 
     # --- internals ----------------------------------------------------------------------------
+    def _infeasible(self, segments, now: float) -> Optional[str]:
+        """Why the planned flight asks for more thrust than the modules have, or None. The
+        thrust per unit mass a setpoint needs is |P_d'' + g e_z|; at full throttle the modules
+        give sum_i A_hat[0, i] T_max,i (row 0 of A-hat is 1/m per rotor, eqn.dynamicmodel2)."""
+        gravity = self.controller.gravity
+        available = float(self.controller.a_hat[0] @ self.controller.max_thrust)
+        limit = THRUST_MARGIN * available
+        if gravity > limit:
+            return (f'cannot hover: it needs {gravity:.2f} m/s^2 of thrust per unit mass, the '
+                    f'modules give {available:.2f} at full throttle ({limit:.2f} usable)')
+        for name, segment in segments:
+            times = np.arange(segment.start_time_s, segment.end_time_s + FEASIBILITY_STEP_S,
+                              FEASIBILITY_STEP_S)
+            needed = [np.linalg.norm(segment.sample(t).acceleration + [0.0, 0.0, gravity])
+                      for t in times]
+            worst = int(np.argmax(needed))
+            if needed[worst] > limit:
+                return (f'the {name} segment needs {needed[worst]:.2f} m/s^2 of thrust per unit '
+                        f'mass at {times[worst] - now:.1f} s after take-off; the modules give '
+                        f'{limit:.2f} ({THRUST_MARGIN:.0%} of full throttle, the rest for '
+                        f'attitude)')
+        return None
+
     def _mocap_report(self) -> str:
         f, tracker = self.filter, self._tracker
         late = tracker.dropped_out_of_order + f.dropped_mocap_out_of_order
@@ -307,5 +355,5 @@ class FlightStack:
         elif phase == 'landed':
             events.append(('info', 'landed: disarmed'))
             self.mode = 'disarmed'
-        elif phase in ('takeoff', 'hover', 'landing'):
+        elif phase in ('takeoff', 'hover', 'trajectory', 'landing'):
             self.mode = phase

@@ -7,6 +7,7 @@ here is kinematics in the world frame (ENU, z up), SI units, times in s of the c
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from ufo_estimation.core.arrays import checked_array
@@ -131,6 +132,86 @@ class RestToRestSegment:
             yaw_rate=delta_yaw * d1 * rate)
 
 
+@dataclass(frozen=True)
+class HelixPlan:
+    """The paper's trajectory flight (sec.exp.traj): after the take-off, hover, then a helix,
+    then hover again until the land call. start_after_s: the helix starts this long after the
+    take-off command, s (the paper: 20, after S1 take-off and S2 hover); duration_s: its length,
+    s (30); radius_m: m (0.5); turns: full turns (> 0); climb_m: height gained over it, m (may be
+    negative). Config keys ``mission.helix.*`` in controller_trajectory.yaml."""
+    start_after_s: float = 20.0
+    duration_s: float = 30.0
+    radius_m: float = 0.5
+    turns: float = 2.0
+    climb_m: float = 0.4
+
+    def __post_init__(self):
+        for name in ('start_after_s', 'duration_s', 'radius_m', 'turns', 'climb_m'):
+            object.__setattr__(self, name, _finite_scalar(getattr(self, name), name))
+        for name in ('duration_s', 'radius_m', 'turns'):
+            if getattr(self, name) <= 0.0:
+                raise TrajectoryInputError(f'{name}: must be > 0, got {getattr(self, name)}')
+
+
+@dataclass(frozen=True)
+class HelixSegment:
+    """A helix about a vertical axis from rest to rest (9th-order path primitive on the angle and
+    the height, sinusoids on x and y: the paper's setpoint generation).
+
+    start_time_s, duration_s (> 0) s; start (3,) m world ENU: where it starts, on the circle;
+    radius_m m; turns (> 0); climb_m m; yaw rad, held. With sigma = smoothstep9(tau),
+    theta = 2 pi turns sigma and c = start - [radius, 0, 0]:
+        P = c + radius [cos theta, sin theta, 0] + [0, 0, climb sigma],
+    with exact derivatives to snap (chain rule through theta), zero from the velocity on at both
+    ends; outside the segment the setpoint holds the nearer end.
+    """
+    start_time_s: float
+    duration_s: float
+    start: np.ndarray
+    radius_m: float
+    turns: float
+    climb_m: float
+    yaw: float
+
+    def __post_init__(self):
+        for name in ('start_time_s', 'duration_s', 'radius_m', 'turns', 'climb_m', 'yaw'):
+            object.__setattr__(self, name, _finite_scalar(getattr(self, name), name))
+        object.__setattr__(self, 'start', checked_array(self.start, 'start', (3,),
+                                                        TrajectoryInputError, read_only=True))
+
+    @property
+    def end_time_s(self) -> float:
+        return self.start_time_s + self.duration_s
+
+    def sample(self, t: float) -> FlatOutput:
+        """The setpoint at time ``t`` s."""
+        t = _finite_scalar(t, 't')
+        rate = 1.0 / self.duration_s
+        sigma, s1, s2, s3, s4 = smoothstep9((t - self.start_time_s) * rate)
+        angle_span = 2.0 * math.pi * self.turns
+        theta = angle_span * sigma
+        th1, th2 = angle_span * s1 * rate, angle_span * s2 * rate ** 2
+        th3, th4 = angle_span * s3 * rate ** 3, angle_span * s4 * rate ** 4
+        c, s = math.cos(theta), math.sin(theta)
+        # d^k/dt^k of (cos theta, sin theta) by Faa di Bruno, k = 1..4
+        cos_d = (-s * th1,
+                 -c * th1 ** 2 - s * th2,
+                 s * th1 ** 3 - 3 * c * th1 * th2 - s * th3,
+                 c * th1 ** 4 + 6 * s * th1 ** 2 * th2 - 3 * c * th2 ** 2 - 4 * c * th1 * th3
+                 - s * th4)
+        sin_d = (c * th1,
+                 -s * th1 ** 2 + c * th2,
+                 -c * th1 ** 3 - 3 * s * th1 * th2 + c * th3,
+                 s * th1 ** 4 - 6 * c * th1 ** 2 * th2 - 3 * s * th2 ** 2 - 4 * s * th1 * th3
+                 + c * th4)
+        climb = (s1 * rate, s2 * rate ** 2, s3 * rate ** 3, s4 * rate ** 4)
+        r = self.radius_m
+        derivatives = [np.array([r * cos_d[k], r * sin_d[k], self.climb_m * climb[k]])
+                       for k in range(4)]
+        position = self.start + np.array([r * (c - 1.0), r * s, self.climb_m * sigma])
+        return FlatOutput(position, *derivatives, yaw=self.yaw, yaw_rate=0.0)
+
+
 class HoverMission:
     """Take-off to a hover point, hover, land: the setpoint source of a hover flight.
 
@@ -139,12 +220,16 @@ class HoverMission:
     hovers at [0, 0, 0.8] m). Config keys: ``mission.takeoff_duration``,
     ``mission.landing_duration``, ``mission.hover_position`` in controller.yaml.
 
+    helix: an optional HelixPlan (the paper's trajectory flight) flown from the hover point.
+
     Phases (see :meth:`phase`): 'idle' until :meth:`takeoff`; 'takeoff' while the take-off segment
-    runs; 'hover' at the hover point until :meth:`land`; 'landing' while the landing segment runs;
+    runs; 'hover' at the hover point until :meth:`land` ('trajectory' while the helix runs; after
+    it, hover where it ended); 'landing' while the landing segment runs;
     'landed' after it. Pure kinematics: no thrust or state feedback here.
     """
 
-    def __init__(self, takeoff_duration_s: float, landing_duration_s: float, hover_position):
+    def __init__(self, takeoff_duration_s: float, landing_duration_s: float, hover_position,
+                 helix: Optional[HelixPlan] = None):
         self._takeoff_duration_s = _finite_scalar(takeoff_duration_s, 'takeoff_duration_s')
         self._landing_duration_s = _finite_scalar(landing_duration_s, 'landing_duration_s')
         for name, value in (('takeoff_duration_s', self._takeoff_duration_s),
@@ -153,6 +238,12 @@ class HoverMission:
                 raise TrajectoryInputError(f'{name}: must be > 0, got {value}')
         self._hover_position = checked_array(hover_position, 'hover_position', (3,),
                                              TrajectoryInputError, read_only=True)
+        if helix is not None and helix.start_after_s < self._takeoff_duration_s:
+            raise TrajectoryInputError(f'helix.start_after_s: must be at least the take-off '
+                                       f'duration ({self._takeoff_duration_s} s), got '
+                                       f'{helix.start_after_s}')
+        self._helix_plan = helix
+        self._helix = None              # HelixSegment of this flight, once taken off
         self._segment = None            # RestToRestSegment of the current take-off or landing
         self._landing = False           # whether _segment is the landing segment
         self._ground_height = math.nan  # m, z where the take-off started
@@ -178,7 +269,31 @@ class HoverMission:
         in_segment = t < self._segment.end_time_s
         if self._landing:
             return 'landing' if in_segment else 'landed'
-        return 'takeoff' if in_segment else 'hover'
+        if in_segment:
+            return 'takeoff'
+        if self._helix is not None and self._helix.start_time_s <= t < self._helix.end_time_s:
+            return 'trajectory'
+        return 'hover'
+
+    def plan(self, t_now: float, current_position, yaw: float) -> tuple:
+        """The segments a take-off at ``t_now`` s from ``current_position`` (3,) m with ``yaw``
+        rad would fly, as (name, segment) pairs ('takeoff', then 'helix' with a HelixPlan), without
+        taking off: what a feasibility check looks at. TrajectoryInputError as :meth:`takeoff`."""
+        start = checked_array(current_position, 'current_position', (3,), TrajectoryInputError,
+                              read_only=True)
+        if self._hover_position[2] <= start[2]:
+            raise TrajectoryInputError(
+                f'current_position: z = {start[2]:.3f} m is not below the hover point '
+                f'z = {self._hover_position[2]:.3f} m')
+        yaw = _finite_scalar(yaw, 'yaw')
+        segments = [('takeoff', RestToRestSegment(t_now, self._takeoff_duration_s, start,
+                                                  self._hover_position, yaw, yaw))]
+        helix = self._helix_plan
+        if helix is not None:
+            segments.append(('helix', HelixSegment(
+                t_now + helix.start_after_s, helix.duration_s, self._hover_position,
+                helix.radius_m, helix.turns, helix.climb_m, yaw)))
+        return tuple(segments)
 
     def takeoff(self, t_now: float, current_position, yaw: float) -> None:
         """Start a take-off at ``t_now`` s from ``current_position`` (3,) m to the hover point.
@@ -190,18 +305,12 @@ class HoverMission:
         phase = self.phase(t_now)
         if phase not in ('idle', 'landed'):
             raise MissionPhaseError(f'takeoff: refused while {phase}')
-        start = checked_array(current_position, 'current_position', (3,), TrajectoryInputError,
-                              read_only=True)
-        if self._hover_position[2] <= start[2]:
-            raise TrajectoryInputError(
-                f'current_position: z = {start[2]:.3f} m is not below the hover point '
-                f'z = {self._hover_position[2]:.3f} m')
-        yaw = _finite_scalar(yaw, 'yaw')
-        self._segment = RestToRestSegment(t_now, self._takeoff_duration_s, start,
-                                          self._hover_position, yaw, yaw)
+        segments = dict(self.plan(t_now, current_position, yaw))
+        self._segment = segments['takeoff']
+        self._helix = segments.get('helix')
         self._landing = False
-        self._ground_height = float(start[2])
-        self._yaw = yaw
+        self._ground_height = float(self._segment.start[2])
+        self._yaw = float(yaw)
 
     def land(self, t_now: float, current_position) -> None:
         """Start a vertical landing at ``t_now`` s from ``current_position`` (3,) m.
@@ -211,7 +320,7 @@ class HoverMission:
         landing (a re-plan, e.g. the failsafe); MissionPhaseError otherwise.
         """
         phase = self.phase(t_now)
-        if phase not in ('takeoff', 'hover', 'landing'):
+        if phase not in ('takeoff', 'hover', 'trajectory', 'landing'):
             raise MissionPhaseError(f'land: refused while {phase}')
         start = checked_array(current_position, 'current_position', (3,), TrajectoryInputError,
                               read_only=True)
@@ -219,6 +328,7 @@ class HoverMission:
         self._segment = RestToRestSegment(t_now, self._landing_duration_s, start, end,
                                           self._yaw, self._yaw)
         self._landing = True
+        self._helix = None
 
     def sample(self, t: float) -> FlatOutput:
         """The setpoint at ``t`` s; the hover point after take-off, the ground after landing.
@@ -227,4 +337,6 @@ class HoverMission:
         """
         if self._segment is None:
             raise MissionPhaseError('sample: no setpoint while idle (call takeoff first)')
+        if not self._landing and self._helix is not None and t >= self._helix.start_time_s:
+            return self._helix.sample(t)
         return self._segment.sample(t)
