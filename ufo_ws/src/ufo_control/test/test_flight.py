@@ -87,12 +87,20 @@ def test_the_controller_parameters_file_builds_the_stack():
     from pathlib import Path
 
     import yaml
-    from ufo_control.core.flight import GAIN_NAMES, PARAMETER_FIELDS
-    path = Path(__file__).resolve().parents[1] / 'config' / 'controller.yaml'
-    values = yaml.safe_load(path.read_text())['controller']['ros__parameters']
+    from ufo_control.core.flight import GAIN_NAMES, HELIX_PARAMETERS, PARAMETER_FIELDS
+    config_dir = Path(__file__).resolve().parents[1] / 'config'
+    values = yaml.safe_load((config_dir / 'controller.yaml').read_text())['controller'][
+        'ros__parameters']
     node_settings = {'sensor_reliability', 'state_divider'}
-    known = set(PARAMETER_FIELDS) | {f'gains.{g}' for g in GAIN_NAMES} | node_settings
+    known = (set(PARAMETER_FIELDS) | {f'gains.{g}' for g in GAIN_NAMES} | set(HELIX_PARAMETERS)
+             | {'mission.trajectory'} | node_settings)
     assert set(values) <= known, set(values) - known
+    trajectory = yaml.safe_load((config_dir / 'controller_trajectory.yaml').read_text())[
+        'controller']['ros__parameters']
+    assert set(trajectory) <= known, set(trajectory) - known
+    helix_flight = FlightConfig.from_parameters({**values, **trajectory})
+    assert helix_flight.helix.radius_m == 0.5 and helix_flight.helix.duration_s == 30.0
+    assert helix_flight.gains.lambda_phi == 0.11
     config = FlightConfig.from_parameters(values)
     assert config.gains.k_phi == values['gains.k_phi']
     assert config.hover_position == tuple(values['mission.hover_position'])

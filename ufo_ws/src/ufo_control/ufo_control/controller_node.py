@@ -29,9 +29,11 @@ from ufo_msgs.msg import (
 )
 
 from ufo_control.core.controller import ControllerGains
-from ufo_control.core.flight import (GAIN_NAMES, ConfigMatrixRejected, FlightConfig,
-                                     FlightStack)
+from ufo_control.core.flight import (GAIN_NAMES, HELIX_PARAMETERS, ConfigMatrixRejected,
+                                     FlightConfig, FlightStack)
 from ufo_control.core.rotation import quaternion_to_matrix
+from ufo_control.core.trajectory import HelixPlan
+
 
 
 CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -78,6 +80,13 @@ class ControllerNode(Node):
             'landing segment duration, s', 0.5, 60.0))
         self.declare_parameter('mission.hover_position', [0.0, 0.0, 0.8], ParameterDescriptor(
             description='hover setpoint after take-off, world ENU, m'))
+        self.declare_parameter('mission.trajectory', 'hover', ParameterDescriptor(
+            description="hover: take off, hover, land on call; helix: the paper's trajectory "
+                        'flight (hover, then the helix below, then hover)'))
+        helix = HelixPlan()
+        for name, (field_name, description, low, high) in HELIX_PARAMETERS.items():
+            self.declare_parameter(name, float(getattr(helix, field_name)),
+                                   float_range(description, low, high))
         self.declare_parameter('failsafe.disarm_after', 1.0, float_range(
             'motors stop this long after the failsafe landing segment ends, s', 0.0, 30.0))
         self.declare_parameter('state_divider', 3, int_range(

@@ -100,3 +100,21 @@ def test_convergence_is_the_end_of_the_last_window_over_the_threshold():
     assert convergence_time_s(t, truth, sp_t, sp, start_s=5.0, end_s=55.0) is None
     with pytest.raises(ValueError, match='window_s'):
         convergence_time_s(t, sp, sp_t, sp, start_s=5.0, end_s=5.0)
+
+
+def test_stage_errors_are_signed_means_and_absolute_means_per_stage():
+    from ufo_sim.core.metrics import helix_stages_s, stage_errors_cm
+    stages = helix_stages_s(20.0, 30.0)
+    assert stages == {'S1': (0.0, 10.0), 'S2': (10.0, 20.0), 'S3': (20.0, 50.0),
+                      'S4': (50.0, 60.0)}
+    t = np.arange(0.0, 60.0, 0.02)
+    sp = np.tile([0.0, 0.0, 0.8], (t.size, 1))
+    truth = sp.copy()
+    truth[:, 0] += np.where((t >= 20.0) & (t <= 50.0), -0.02, 0.0)          # 2 cm behind in S3
+    truth[:, 1] += np.where(t < 10.0, 0.01 * np.sign(np.sin(t * 7.0)), 0.0)   # +-1 cm in S1
+    errors = stage_errors_cm(t, truth, t, sp, stages)
+    assert errors['S3']['mean']['x'] == pytest.approx(-2.0, abs=1e-6)
+    assert errors['S2']['mean_abs']['x'] < 0.01       # only the shared boundary sample is off
+    assert errors['S1']['mean_abs']['y'] == pytest.approx(1.0, abs=0.02)
+    assert abs(errors['S1']['mean']['y']) < 0.1
+    assert stage_errors_cm(t, truth, t, sp, {'late': (70.0, 80.0)})['late'] is None

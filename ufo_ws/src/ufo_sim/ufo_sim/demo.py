@@ -1,7 +1,7 @@
 """demo: calibrate a platform in the sim and fly it, every node a separate process.
 
     ./scripts/demo.sh [--platform A..F|FILE.yaml] [--calibration-seconds 60] [--flight-seconds 120]
-                      [--seed S] [--out DIR] [--real-time]
+                      [--trajectory hover|helix] [--seed S] [--out DIR] [--real-time]
 
 Starts recorder, imu_aggregator, calibration, controller and sim as processes talking over DDS,
 then drives the run in sim time. The sim pauses at the mission's event times, so the service calls
@@ -10,7 +10,8 @@ subscriptions are reliable, so a run repeats for a seed (README, "Determinism"):
 
     0 s                 calibration window opens; the sim turns the platform as a hand would
     T_cal               calibration finished -> A-hat; the platform is put on the ground
-    T_cal + settle      arm, take off to the hover point
+    T_cal + settle      arm, take off to the hover point (--trajectory helix: the paper's
+                        S1-S4, with its trajectory gains: config/controller_trajectory.yaml)
     ... + flight - 10   land
     ... + flight        end
 
@@ -38,11 +39,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix
 
+from ufo_control.core.flight import FlightConfig
 from ufo_estimation.bag import BagReadError, read_messages
 from ufo_estimation.core.modules import ModuleSpecError, load_modules
+from ufo_estimation.core.yaml_files import load_node_parameters
 from ufo_sim.core.closed_loop import LANDING_RESERVE_SECONDS, SETTLE_SECONDS
 from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, calibration_errors, crash_verdict,
-                                  hover_errors_cm, max_error_cm, missing_samples, tilt_angles)
+                                  helix_stages_s, hover_errors_cm, max_error_cm, missing_samples,
+                                  stage_errors_cm, tilt_angles)
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
 from ufo_sim.plots import plot_flight
 
@@ -165,17 +169,37 @@ class DemoNode(Node):
         return response.message
 
 
+def _controller_config(name: str) -> Path:
+    return Path(get_package_share_directory('ufo_control')) / 'config' / name
+
+
+def _helix_plan():
+    """The HelixPlan the controller flies with controller.yaml + controller_trajectory.yaml."""
+    values = {**load_node_parameters(_controller_config('controller.yaml'), 'controller'),
+              **load_node_parameters(_controller_config('controller_trajectory.yaml'),
+                                     'controller')}
+    return FlightConfig.from_parameters(values).helix
+
+
 def _parse_args(argv):
     parser = argparse.ArgumentParser(prog='demo.sh', description=__doc__.split('\n\n')[0])
     parser.add_argument('--platform', default='A', help='A..F or a platform file (default A)')
     parser.add_argument('--calibration-seconds', type=float, default=60.0)
-    parser.add_argument('--flight-seconds', type=float, default=120.0)
+    parser.add_argument('--flight-seconds', type=float, default=None,
+                        help='from take-off to the end, landing included (default 120; helix: '
+                             'the helix plan and 10 s of hover, plus the landing)')
+    parser.add_argument('--trajectory', choices=('hover', 'helix'), default='hover',
+                        help="hover, or the paper's helix flight (S1-S4)")
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--out', type=Path, default=None,
                         help='output directory (default runs/<platform>-seed<S>-<time>)')
     parser.add_argument('--real-time', action='store_true',
                         help='pace the sim at wall-clock speed instead of lockstep')
     args = parser.parse_args(argv)
+    if args.flight_seconds is None:
+        helix = _helix_plan() if args.trajectory == 'helix' else None
+        args.flight_seconds = (helix.start_after_s + helix.duration_s + 10.0
+                               + LANDING_RESERVE_SECONDS) if helix else 120.0
     if args.calibration_seconds < 10.0:
         parser.error('--calibration-seconds must be at least 10 (3 still + motion)')
     if args.flight_seconds <= LANDING_RESERVE_SECONDS + 5.0:
@@ -263,7 +287,8 @@ def run(args) -> int:
     spinner.start()
     summary = {'platform': platform.name, 'seed': args.seed, 'crashed': False,
                'mode': 'real time' if args.real_time else 'lockstep',
-               'num_rotors': n, 'mass_kg': round(model.mass, 4)}
+               'num_rotors': n, 'mass_kg': round(model.mass, 4), 'trajectory': args.trajectory}
+    helix = _helix_plan() if args.trajectory == 'helix' else None
     try:
         topics = '[' + ','.join(f"'{t} {m}'" for t, m in RECORDED_TOPICS.items()) + ']'
         procs.start('ufo_sim', 'recorder', [
@@ -286,9 +311,12 @@ def run(args) -> int:
             '--params-file', str(share['ufo_estimation'] / 'config' / 'calibration.yaml'),
             *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
             '-p', f'output_file:={(out / "calibration.yaml").resolve()}'])
+        trajectory_params = (['--params-file',
+                              str(_controller_config('controller_trajectory.yaml'))]
+                             if args.trajectory == 'helix' else [])
         procs.start('ufo_control', 'controller', [
             '--params-file', str(share['ufo_control'] / 'config' / 'controller.yaml'),
-            *sim_time, '-p', 'sensor_reliability:=reliable'])
+            *trajectory_params, *sim_time, '-p', 'sensor_reliability:=reliable'])
         node.call('/ufo/calibration/start')
         procs.start('ufo_sim', 'sim', [
             '--params-file', str(share['ufo_sim'] / 'config' / 'sim.yaml'),
@@ -346,7 +374,7 @@ def run(args) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
         if 'calibration' in summary or 'error' in summary:
-            _finish_summary(summary, out / 'flight.mcap', t_takeoff, t_land, out)
+            _finish_summary(summary, out / 'flight.mcap', t_takeoff, t_land, out, helix)
     return 0 if not summary['crashed'] else 1
 
 
@@ -372,7 +400,7 @@ def _flight_tracks(bag: Path):
 
 
 def _finish_summary(summary: dict, bag: Path, t_takeoff: float, t_land: float,
-                    out: Path) -> None:
+                    out: Path, helix) -> None:
     try:
         truth, setpoints, lyapunov, missing = _flight_tracks(bag)
     except BagReadError as err:
@@ -399,6 +427,10 @@ def _finish_summary(summary: dict, bag: Path, t_takeoff: float, t_land: float,
         summary['max_error_cm'] = max_error_cm(
             t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
             start_s=AIRBORNE_AFTER_TAKEOFF_S, end_s=t_land - t_takeoff)
+        if helix is not None:
+            summary['stage_error_cm'] = stage_errors_cm(
+                t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
+                helix_stages_s(helix.start_after_s, helix.duration_s))
         plot_flight(out, t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
                     lyapunov[:, 0] - t_takeoff, lyapunov[:, 1])
     (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
@@ -417,6 +449,11 @@ def print_result_table(summary: dict, out: Path) -> None:
         if errors:
             print(f'  hover error {window:<14}  x {errors["x"]:.2f}  y {errors["y"]:.2f}  '
                   f'z {errors["z"]:.2f} cm')
+    for stage, errors in (summary.get('stage_error_cm') or {}).items():
+        if errors:
+            mean = errors['mean']
+            print(f'  {stage} mean error            x {mean["x"]:+.2f}  y {mean["y"]:+.2f}  '
+                  f'z {mean["z"]:+.2f} cm')
     crashed = summary['crashed']
     print(f'  crashed                     {crashed}'
           + (f' ({summary.get("crash_reason")})' if crashed else ''))

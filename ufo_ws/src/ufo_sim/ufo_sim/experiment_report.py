@@ -36,7 +36,7 @@ def write_report(results: list, out: Path, wall_s: float, workers: int, quick: b
     figures.mkdir(parents=True, exist_ok=True)
     paper = paper_tables()['results']
     by_kind = {kind: [r for r in results if r['job']['kind'] == kind]
-               for kind in ('hover', 'ablation', 'random')}
+               for kind in ('hover', 'ablation', 'helix', 'random')}
     lines = [
         '# Experiments',
         '',
@@ -56,6 +56,8 @@ def write_report(results: list, out: Path, wall_s: float, workers: int, quick: b
         lines += _hover_section(by_kind['hover'], paper, figures, out)
     if by_kind['ablation']:
         lines += _ablation_section(by_kind['ablation'], paper)
+    if by_kind['helix']:
+        lines += _helix_section(by_kind['helix'], paper)
     if by_kind['random']:
         lines += _random_section(by_kind['random'], figures, out)
     path = out / 'experiments.md'
@@ -189,6 +191,41 @@ def _ablation_section(results, paper) -> list:
               'supplement, eqn.trim2); no flight here was trimmed: the tables above show what '
               'the calibrated A-hat does without it.', '']
     return lines
+
+
+def _helix_section(results, paper) -> list:
+    lines = ['## Helix (the paper\'s trajectory flight: S1 take-off, S2 hover, S3 helix of '
+             '0.5 m radius, S4 hover)', '',
+             'Mean error truth - setpoint per axis (signed, as the paper\'s figure) and, for '
+             'S3, the mean absolute error; mean ± std over the flights, cm.', '',
+             '| platform | flights | crashed | S2 x / y / z | S3 x / y / z | S4 x / y / z | '
+             'S3 mean absolute x / y / z |', '| --- | --- | --- | --- | --- | --- | --- |']
+    reference = paper['trajectory']['mean_error_cm']
+    verdicts = []
+    for name in sorted({r['job']['platform'] for r in results}):
+        rows = [r for r in results if r['job']['platform'] == name]
+        flown = [r for r in _flown(rows) if r.get('stage_error_cm')]
+
+        def cell(stage, kind='mean'):
+            return ' / '.join(_mean_std([r['stage_error_cm'][stage][kind][axis] for r in flown
+                                         if r['stage_error_cm'].get(stage)]) for axis in 'xyz')
+        lines.append(f'| {name} | {len(rows)} | {len(rows) - len(flown)} | {cell("S2")} | '
+                     f'{cell("S3")} | {cell("S4")} | {cell("S3", "mean_abs")} |')
+        if name in reference:
+            ref = reference[name]
+            lines.append(f'| {name}, paper | 5 | 0 | ' + ' | '.join(
+                ' / '.join(f'{ref[stage][axis]:+.1f}' for axis in 'xyz')
+                for stage in ('S2', 'S3', 'S4')) + ' | |')
+        worst = max((max(r['stage_error_cm']['S3']['mean_abs'].values()) for r in flown
+                     if r['stage_error_cm'].get('S3')), default=None)
+        verdicts.append((name, len(rows) - len(flown), worst))
+    lines += ['', 'Target (S3 mean absolute error <= 2 cm on every axis, every flight):', '']
+    for name, crashed, worst in verdicts:
+        ok = not crashed and worst is not None and worst <= 2.0
+        worst_text = f'{worst:.2f} cm' if worst is not None else '-'
+        lines.append(f'- {name}: {"met" if ok else "NOT met"} (worst flight and axis '
+                     f'{worst_text}, {crashed} crashed)')
+    return lines + ['']
 
 
 def _random_section(results, figures, out) -> list:

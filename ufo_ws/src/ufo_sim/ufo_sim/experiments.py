@@ -7,6 +7,8 @@ config files; a lockstep ROS run of the same seed gives the same commands):
   hover      five flights on each of A-F: calibration, take-off to (0, 0, 0.8) m, 120 s of
              flight with the last 10 s for landing (the paper's protocol), hover gains;
   ablation   Lambda = 0 (no adaptation) on A and D, three flights each;
+  helix      the paper's trajectory flight (S1-S4) on A and E, five flights each, with the
+             trajectory gains (config/controller_trajectory.yaml);
   random     100 random platforms (4-8 modules): 60 s of hover each.
 Writes DIR/experiments.md (tables beside the paper's figures) and DIR/figures/*.png, printing
 progress with an ETA. --quick: a few short flights, to try the pipeline.
@@ -30,8 +32,8 @@ from ufo_estimation.core.yaml_files import load_node_parameters
 from ufo_sim.core.closed_loop import Mission, fly_mission
 from ufo_sim.core.engine import sim_config_from_parameters
 from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, calibration_errors,
-                                  convergence_time_s, crash_verdict, hover_errors_cm,
-                                  tilt_angles)
+                                  convergence_time_s, crash_verdict, helix_stages_s,
+                                  hover_errors_cm, stage_errors_cm, tilt_angles)
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
 from ufo_sim.core.random_platform import random_platform
 from ufo_sim.experiment_report import TRACE_STEP_S, write_report
@@ -64,10 +66,11 @@ def plan(quick: bool) -> list:
     """The jobs of a full run, or of --quick."""
     if quick:
         return ([Job('hover', p, 1, 12.0, 25.0) for p in ('A', 'D')]
-                + [Job('ablation', 'A', 1, 12.0, 25.0)]
+                + [Job('ablation', 'A', 1, 12.0, 25.0), Job('helix', 'A', 1, 12.0, 70.0)]
                 + [Job('random', None, s, 12.0, 25.0, 4 + s % 5) for s in (1, 2)])
     return ([Job('hover', p, s, 60.0, 120.0) for p in 'ABCDEF' for s in range(1, 6)]
             + [Job('ablation', p, s, 60.0, 120.0) for p in 'AD' for s in range(1, 4)]
+            + [Job('helix', p, s, 60.0, 70.0) for p in 'AE' for s in range(1, 6)]
             + [Job('random', None, s, 30.0, 70.0, 4 + s % 5) for s in range(1, 101)])
 
 
@@ -76,6 +79,9 @@ def fly(job: Job) -> dict:
     modules = load_modules(config_file('ufo_estimation', 'modules_paper.yaml'))
     controller = load_node_parameters(config_file('ufo_control', 'controller.yaml'),
                                       'controller')
+    if job.kind == 'helix':
+        controller.update(load_node_parameters(
+            config_file('ufo_control', 'controller_trajectory.yaml'), 'controller'))
     flight_config = FlightConfig.from_parameters(controller)
     if job.kind == 'ablation':
         gains = replace(flight_config.gains, lambda_z=0.0, lambda_phi=0.0, lambda_theta=0.0,
@@ -120,6 +126,11 @@ def fly(job: Job) -> dict:
         trace=_error_trace(t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:], hover_until),
         lyapunov=_resampled(run.lyapunov[:, 0] - mission.takeoff_s, run.lyapunov[:, 1],
                             hover_until))
+    if flight_config.helix is not None:
+        helix = flight_config.helix
+        result['stage_error_cm'] = stage_errors_cm(
+            t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:],
+            helix_stages_s(helix.start_after_s, helix.duration_s))
     return result
 
 
@@ -165,6 +176,9 @@ def _indexed_fly(item):
 def _one_line(result: dict) -> str:
     if result['crashed']:
         return f'CRASHED ({(result["crash_reason"] or "")[:24]})'
+    helix = (result.get('stage_error_cm') or {}).get('S3')
+    if helix:
+        return 'flew, S3 {x:.2f}/{y:.2f}/{z:.2f} cm'.format(**helix['mean_abs'])
     late = result['hover_error_cm'].get('t50_110') or result['hover_error_cm'].get('t20_50')
     if not late:
         return 'flew'

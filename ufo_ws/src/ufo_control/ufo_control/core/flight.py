@@ -56,10 +56,13 @@ PARAMETER_FIELDS = {     # controller node parameter -> FlightConfig field
 FLYING_MODES = ('takeoff', 'hover', 'trajectory', 'landing', 'failsafe')
 POSITION_SOURCES = ('filter', 'mocap')
 TRAJECTORIES = ('hover', 'helix')
-HELIX_PARAMETERS = {     # controller node parameter -> HelixPlan field
-    'mission.helix.start_after': 'start_after_s', 'mission.helix.duration': 'duration_s',
-    'mission.helix.radius': 'radius_m', 'mission.helix.turns': 'turns',
-    'mission.helix.climb': 'climb_m',
+HELIX_PARAMETERS = {     # controller node parameter -> (HelixPlan field, description, range)
+    'mission.helix.start_after': ('start_after_s', 'helix start after the take-off command, s',
+                                  0.5, 600.0),
+    'mission.helix.duration': ('duration_s', 'helix duration, s', 1.0, 600.0),
+    'mission.helix.radius': ('radius_m', 'helix radius, m', 0.01, 1.5),
+    'mission.helix.turns': ('turns', 'helix turns', 0.05, 50.0),
+    'mission.helix.climb': ('climb_m', 'height gained over the helix, m', -1.5, 1.5),
 }
 # A take-off is refused when its setpoints ask for more than this share of the modules' full
 # collective thrust: the rest is the attitude loop's authority.
@@ -129,7 +132,7 @@ class FlightConfig:
             raise FlightConfigError(f'mission.trajectory: one of {TRAJECTORIES}, got '
                                     f'{trajectory!r}')
         if trajectory == 'helix':
-            settings['helix'] = HelixPlan(**{field_name: values[key] for key, field_name
+            settings['helix'] = HelixPlan(**{spec[0]: values[key] for key, spec
                                              in HELIX_PARAMETERS.items() if key in values})
         return cls(gains=gains, **settings)
 

@@ -181,3 +181,37 @@ def convergence_time_s(times: np.ndarray, positions: np.ndarray, setpoint_times:
     if last == ends[-1]:
         return None
     return float(t[last])
+
+
+def helix_stages_s(start_after_s: float, duration_s: float, hover_after_s: float = 10.0) -> dict:
+    """The paper's stages of the trajectory flight, s of flight: S1 take-off (0-10), S2 hover
+    (10 - helix start), S3 helix, S4 hover (``hover_after_s`` after it)."""
+    end = start_after_s + duration_s
+    return {'S1': (0.0, 10.0), 'S2': (10.0, start_after_s), 'S3': (start_after_s, end),
+            'S4': (end, end + hover_after_s)}
+
+
+def stage_errors_cm(times: np.ndarray, positions: np.ndarray, setpoint_times: np.ndarray,
+                    setpoints: np.ndarray, stages: Dict[str, tuple]) -> Dict[str, Optional[dict]]:
+    """Per stage (name -> (start, end) s of flight): the mean error truth - setpoint per axis
+    ('mean', signed, as the paper's trajectory figure) and the mean absolute error ('mean_abs'),
+    cm; None for an empty stage. Arrays as :func:`hover_errors_cm`."""
+    times, positions = np.asarray(times, float), np.asarray(positions, float)
+    setpoint_times, setpoints = np.asarray(setpoint_times, float), np.asarray(setpoints, float)
+    if setpoints.shape != (setpoint_times.size, 3) or positions.shape != (times.size, 3):
+        raise ValueError('positions (K, 3) with times (K,) and setpoints (L, 3) with '
+                         'setpoint_times (L,) expected')
+    result: Dict[str, Optional[dict]] = {}
+    for name, (start, end) in stages.items():
+        selected = (times >= start) & (times <= end)
+        if end <= start or not np.any(selected) or setpoint_times.size == 0:
+            result[name] = None
+            continue
+        index = np.clip(np.searchsorted(setpoint_times, times[selected], side='right') - 1,
+                        0, setpoint_times.size - 1)
+        error = (positions[selected] - setpoints[index]) * 100.0
+        result[name] = {
+            'mean': {axis: round(float(v), 3) for axis, v in zip('xyz', error.mean(axis=0))},
+            'mean_abs': {axis: round(float(v), 3)
+                         for axis, v in zip('xyz', np.abs(error).mean(axis=0))}}
+    return result
