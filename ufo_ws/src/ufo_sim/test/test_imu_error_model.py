@@ -11,13 +11,13 @@ from ufo_sim.core.platform import build_model, load_platform, paper_platform_pat
 from ufo_sim.core.sensors import ImuErrorConfig, ImuSensor, SensorConfigError
 
 IDEAL = vars(ImuErrorConfig.ideal())
+MODULES = load_modules(f'{get_package_share_directory("ufo_estimation")}/config/'
+                       f'modules_paper.yaml')
 
 
 @pytest.fixture(scope='module')
 def model():
-    modules = load_modules(f'{get_package_share_directory("ufo_estimation")}/config/'
-                           f'modules_paper.yaml')
-    return build_model(load_platform(paper_platform_path('A')), modules)
+    return build_model(load_platform(paper_platform_path('A')), MODULES)
 
 
 def test_sample_times_add_the_phase_to_both_and_the_noise_to_the_stamp_only():
@@ -88,3 +88,37 @@ def test_engine_streams_sample_each_module_at_its_own_phase(model):
     for module in range(model.num_rotors + 1):
         stream = [s.stamp_s for tick in ticks for s in tick.module_imu if s.module_id == module]
         assert np.all(np.diff(stream) > 0.0)
+
+
+def test_a_sim_recording_with_every_error_calibrates_to_millimetres(model):
+    """The sim's errors at hardware size, through the aggregator's core and the solver."""
+    from ufo_estimation.core.calibration import CalibrationOptions, solve_calibration
+    from ufo_estimation.core.recording import ModuleStream, align_streams
+    from ufo_sim.core.metrics import calibration_errors
+
+    errors = ImuErrorConfig(gyro_bias_sigma=float(np.radians(1.0)), accel_bias_sigma=0.25,
+                            scale_factor_sigma=0.015, read_delay_max_s=0.005,
+                            time_jitter_sigma_s=0.0003, sample_phase_max_s=0.005,
+                            stamp_jitter_sigma_s=0.0005)
+    config = SimConfig(calibration_seconds=30.0, imu_errors=errors)
+    samples = []
+    with SimulationEngine(model, config, np.random.default_rng(9)) as engine:
+        samples.extend(engine.start().module_imu)
+        while engine.phase == 'calibration':
+            samples.extend(engine.advance(np.zeros(model.num_rotors)).module_imu)
+    streams = [ModuleStream(str(i), *(np.array([getattr(s, key) for s in samples
+                                                if s.module_id == i])
+                                      for key in ('stamp_s', 'gyro', 'accel')))
+               for i in range(model.num_rotors + 1)]
+    recording = align_streams(streams)
+    assert recording.stamps.size >= 2995
+    figures = {}
+    for name, options in (('ours', CalibrationOptions()), ('paper', CalibrationOptions.paper())):
+        result = solve_calibration(recording.stamps, recording.gyro, recording.accel, MODULES,
+                                   model.spins, options, module_stamps=recording.module_stamps)
+        figures[name] = calibration_errors(result.positions, model.imu_positions_body,
+                                           result.rotations, model.imu_rotations)
+    print(figures)
+    assert figures['ours']['position_rmse_cm'] < 0.4
+    assert figures['ours']['rotation_rmse_deg'] < 0.05
+    assert figures['paper']['position_rmse_cm'] > 4.0 * figures['ours']['position_rmse_cm']
