@@ -105,13 +105,15 @@ def test_a_sim_recording_with_every_error_calibrates_to_millimetres(model):
     with SimulationEngine(model, config, np.random.default_rng(9)) as engine:
         samples.extend(engine.start().module_imu)
         while engine.phase == 'calibration':
-            samples.extend(engine.advance(np.zeros(model.num_rotors)).module_imu)
+            tick = engine.advance(np.zeros(model.num_rotors))
+            if tick.phase == 'calibration':
+                samples.extend(tick.module_imu)
     streams = [ModuleStream(str(i), *(np.array([getattr(s, key) for s in samples
                                                 if s.module_id == i])
                                       for key in ('stamp_s', 'gyro', 'accel')))
                for i in range(model.num_rotors + 1)]
     recording = align_streams(streams)
-    assert recording.stamps.size >= 2995
+    assert recording.stamps.size >= 2990
     figures = {}
     for name, options in (('ours', CalibrationOptions()), ('paper', CalibrationOptions.paper())):
         result = solve_calibration(recording.stamps, recording.gyro, recording.accel, MODULES,
