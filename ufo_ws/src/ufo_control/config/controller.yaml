@@ -27,6 +27,7 @@ controller:
     # (every 6th step, in sample time: deterministic in lockstep).
     control_rate: 150.0                      # Hz, the rate of /ufo/imu
     adaptation_rate: 25.0                    # Hz; 0 disables adaptation
+    adaptation_bound: 0.5                    # A-hat kept within 50 % of each row's scale of the calibration
     state_divider: 3                         # /ufo/controller/state and /ufo/setpoint at 50 Hz
 
     # Position feedback: the paper's mocap (75 Hz, 100-300 ms late, occasional drops).

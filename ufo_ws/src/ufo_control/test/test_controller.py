@@ -233,12 +233,14 @@ def test_yaw_error_is_wrapped():
     assert result.yaw_error == pytest.approx(-6.1 + 2 * math.pi)
 
 
-def test_saturation_is_flagged_and_clipped():
+def test_saturation_is_flagged_and_keeps_the_attitude():
     ctl = AdaptiveGeometricController(ControllerGains.hover(), A_CAD['A'], np.full(4, 2.0))
     state = VehicleState(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3))
     result = ctl.step(state, FlatOutput.hold(np.zeros(3), 0.0))   # hover needs ~2.4 N each
     assert result.saturated
-    np.testing.assert_array_equal(result.thrust, 2.0)
+    assert np.all(result.thrust >= 0.0) and np.all(result.thrust <= 2.0)
+    # thrust is what gives way: no roll or pitch torque (core.allocation, attitude first)
+    np.testing.assert_allclose(A_CAD['A'][1:3] @ result.thrust, 0.0, atol=0.05)
     result = controller().step(state, FlatOutput.hold(np.zeros(3), 0.0))
     assert not result.saturated
     np.testing.assert_allclose(result.thrust, controller().hover_thrust())
@@ -326,13 +328,13 @@ def test_adapt_integrates_the_mean_of_s_u_transpose():
         ctl.adapt(0.0)
 
 
-def test_adapt_uses_the_clipped_thrust():
+def test_adapt_uses_the_applied_thrust():
     ctl = AdaptiveGeometricController(ControllerGains.hover(), A_CAD['A'], np.full(4, 2.0))
     state = VehicleState(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3))
     result = ctl.step(state, FlatOutput.hold([0, 0, 0.2], 0.0))
-    assert result.saturated
+    assert result.saturated and np.all(result.thrust <= 2.0)
     step = ctl.adapt(0.04) - A_CAD['A']
-    np.testing.assert_allclose(step[0], 0.04 * 1.2e-2 * result.s[0] * 2.0)
+    np.testing.assert_allclose(step[0], 0.04 * 1.2e-2 * result.s[0] * result.thrust)
 
 
 # --- closed loop --------------------------------------------------------------------------------
@@ -430,3 +432,20 @@ def test_octocopter_adaptive_hover_converges():
                                   ControllerGains.trajectory(), 30.0)
     assert np.linalg.norm(errors[times >= 25.0], axis=1).max() < 0.02
     assert np.isfinite(a_hat).all()
+
+
+def test_the_adaptation_is_projected_onto_a_box_around_the_calibration():
+    gains = ControllerGains.from_mapping({**ControllerGains.hover().__dict__,
+                                          'lambda_phi': 50.0, 'lambda_z': 5.0})
+    ctl = AdaptiveGeometricController(gains, A_CAD['A'], np.full(4, 6.5), adaptation_bound=0.2)
+    state = VehicleState(np.zeros(3), np.zeros(3), np.eye(3), np.array([0.4, 0.0, 0.0]))
+    for _ in range(200):             # a persistent roll-rate error drives the roll row
+        ctl.step(state, FlatOutput.hold([0.0, 0.0, 0.3], 0.0))
+        ctl.adapt(0.04)
+    reach = 0.2 * np.abs(A_CAD['A']).max(axis=1, keepdims=True)
+    drift = np.abs(ctl.a_hat - A_CAD['A'])
+    assert np.all(drift <= reach + 1e-12)
+    assert np.isclose(drift[1].max(), reach[1, 0])        # it did reach the bound
+    assert np.all(ctl.a_hat[0] > 0.0)
+    with pytest.raises(ControllerInputError, match='adaptation_bound'):
+        AdaptiveGeometricController(gains, A_CAD['A'], np.full(4, 6.5), adaptation_bound=0.0)

@@ -28,7 +28,7 @@ from ufo_msgs.msg import (
     RotorThrusts,
 )
 
-from ufo_control.core.controller import ControllerGains
+from ufo_control.core.controller import ADAPTATION_BOUND, ControllerGains
 from ufo_control.core.flight import (GAIN_NAMES, HELIX_PARAMETERS, ConfigMatrixRejected,
                                      FlightConfig, FlightStack)
 from ufo_control.core.rotation import quaternion_to_matrix
@@ -61,6 +61,9 @@ class ControllerNode(Node):
             'rate of /ufo/imu that clocks the control step, Hz', 10.0, 1000.0))
         self.declare_parameter('adaptation_rate', 25.0, float_range(
             'rate of the A-hat update (eqn.adaptivelaw), Hz; 0 disables adaptation', 0.0, 1000.0))
+        self.declare_parameter('adaptation_bound', ADAPTATION_BOUND, float_range(
+            'A-hat stays within this fraction of each row\'s largest calibrated magnitude of '
+            'the calibrated value (projection of eqn.adaptivelaw)', 0.01, 10.0))
         self.declare_parameter('mocap_timeout', 0.5, float_range(
             'mocap older than this (s, since capture) triggers the failsafe landing', 0.05, 10.0))
         self.declare_parameter('mocap_velocity_window', 5, int_range(

@@ -18,10 +18,12 @@ Control law, per step (150 Hz):
 3. h_dot, the exact time derivative of h given R' = R omega_x (eqn.rotationmatrix), the setpoint
    up to snap and the two projections above (so it needs no omega'); then (eqn.controlinput)
        u = A_hat^T (A_hat A_hat^T)^-1 (g_v - h_dot - K s),  K = diag(k_z, k_phi, k_theta, k_psi),
-   g_v = [g, 0, 0, 0], clipped element-wise into [min_thrust, max_thrust].
+   g_v = [g, 0, 0, 0]. Where that u leaves [min_thrust, max_thrust] the paper clips it; we
+   allocate within the limits through A_hat's null space (core.allocation).
 4. Adaptation (eqn.adaptivelaw, 25 Hz): A_hat' = Lambda s u^T, Lambda = diag(lambda_z, lambda_phi,
    lambda_theta, lambda_psi), integrated over the adaptation period with the mean of s u^T over the
-   control steps since the previous update (u the applied, clipped thrust).
+   control steps since the previous update (u the applied thrust, within the limits), then
+   projected onto a box around the calibrated A_hat (ADAPTATION_BOUND; our extension).
 
 With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambda^-1 A~) / 2
 (eqn.lyapunov) has V' = -s^T K s (eqn.lyapunov_stability).
@@ -34,6 +36,7 @@ from typing import Mapping, Union
 import numpy as np
 from ufo_estimation.core.arrays import checked_array, read_only_copy
 
+from ufo_control.core.allocation import allocate
 from ufo_control.core.trajectory import FlatOutput
 
 GRAVITY = 9.81  # m/s^2
@@ -44,6 +47,9 @@ GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
 # cond(A_hat A_hat^T) above this: the pseudo-inverse of eqn.controlinput amplifies rounding and
 # model error into useless thrusts (a healthy platform of the paper is at ~1e3).
 MAX_CONDITION_NUMBER = 1e8
+# The adaptation keeps each A-hat entry within this fraction of its row's largest calibrated
+# magnitude of the calibrated value (projection; the paper's law has none).
+ADAPTATION_BOUND = 0.5
 
 # Max deviation of R's columns from orthonormal (a quaternion-built R is exact to ~1e-15).
 ROTATION_TOLERANCE = 1e-4
@@ -172,12 +178,12 @@ class VehicleState:
 class ControlStep:
     """The result of one control step (read-only arrays).
 
-    thrust (N,) N, the applied command, clipped into [min_thrust, max_thrust];
+    thrust (N,) N, the applied command, within [min_thrust, max_thrust];
     s (4,) [m/s, rad/s, rad/s, rad/s] (eqn.variables); h (4,) same units, h_dot (4,) their rates
     [m/s^2, rad/s^2, rad/s^2, rad/s^2] (eqn.s_simplified); e (3,) world ENU (eqn.variablee),
     x and y in m/s^3 (jerk-level, K3 = 1), z in m/s;
-    v_s = s^T s / 2; yaw_error = psi - psi_d wrapped to [-pi, pi), rad; saturated: whether any
-    thrust was clipped.
+    v_s = s^T s / 2; yaw_error = psi - psi_d wrapped to [-pi, pi), rad; saturated: whether the
+    pseudo-inverse's thrusts left the limits (and core.allocation redistributed them).
     """
     thrust: np.ndarray
     s: np.ndarray
@@ -201,7 +207,8 @@ class AdaptiveGeometricController:
     """
 
     def __init__(self, gains: ControllerGains, a_hat, max_thrust,
-                 min_thrust: Union[float, np.ndarray] = 0.0, gravity: float = GRAVITY):
+                 min_thrust: Union[float, np.ndarray] = 0.0, gravity: float = GRAVITY,
+                 adaptation_bound: float = ADAPTATION_BOUND):
         if not isinstance(gains, ControllerGains):
             raise ControllerInputError(
                 f'gains: expected ControllerGains, got {type(gains).__name__}')
@@ -229,6 +236,21 @@ class AdaptiveGeometricController:
                                  [gains.lambda_psi]])
         self._num_rotors = num_rotors
         self._install(a_hat)
+        try:
+            adaptation_bound = float(adaptation_bound)
+        except (TypeError, ValueError):
+            raise ControllerInputError(f'adaptation_bound: not a number: '
+                                       f'{adaptation_bound!r}') from None
+        if not math.isfinite(adaptation_bound) or adaptation_bound <= 0.0:
+            raise ControllerInputError(f'adaptation_bound: must be finite and > 0, got '
+                                       f'{adaptation_bound}')
+        # Projection box of the adaptation: each entry within adaptation_bound times its row's
+        # largest calibrated magnitude of the calibrated value (the A-hat it was built with).
+        reach = adaptation_bound * np.abs(self._a_hat).max(axis=1, keepdims=True)
+        self._a_hat_low = self._a_hat - reach
+        self._a_hat_high = self._a_hat + reach
+        # row 0 is 1 / m per rotor: it stays positive
+        self._a_hat_low[0] = np.maximum(self._a_hat_low[0], 0.25 * self._a_hat[0])
         self.reset_accumulator()
 
     # --- configuration matrix -----------------------------------------------------------------
@@ -298,7 +320,11 @@ class AdaptiveGeometricController:
         if self._su_count:
             mean_su = self._su_sum / self._su_count
             self.reset_accumulator()
-            self._install(self._a_hat + dt * self._lambda * mean_su)
+            # eqn.adaptivelaw, then our extension: the Euclidean projection onto the box around
+            # the calibrated A-hat (a clip), so noise and unmodelled effects cannot drift A-hat
+            # without bound; it does not increase eqn.lyapunov while the true A is in the box.
+            self._install(np.clip(self._a_hat + dt * self._lambda * mean_su, self._a_hat_low,
+                                  self._a_hat_high))
         return self.a_hat
 
     # --- control step -------------------------------------------------------------------------
@@ -380,14 +406,19 @@ class AdaptiveGeometricController:
         # eqn.controlinput: u = A_hat^T (A_hat A_hat^T)^-1 (g_v - h_dot - K s)
         rhs = (g - h1_dot - k_z * s1, -h2_dot - gains.k_phi * s2,
                -h3_dot - gains.k_theta * s3, -h4_dot - k_psi * s4)
-        unclipped = self._pseudo_inverse @ np.array(rhs)
-        if not np.isfinite(unclipped).all():
+        rhs = np.array(rhs)
+        unbounded = self._pseudo_inverse @ rhs
+        if not np.isfinite(unbounded).all():
             raise ControllerInputError('state, setpoint: magnitudes so large that the thrust '
                                        'overflows (non-finite)')
-        thrust = np.minimum(np.maximum(unclipped, self._min_thrust), self._max_thrust)
-        saturated = bool((thrust != unclipped).any())
+        saturated = bool((unbounded < self._min_thrust).any()
+                         or (unbounded > self._max_thrust).any())
+        # Our extension: within the limits through the null space (core.allocation) where the
+        # paper clips; identical to A_hat^+ rhs whenever that fits.
+        thrust = (allocate(self._a_hat, self._pseudo_inverse, rhs, self._min_thrust,
+                           self._max_thrust) if saturated else unbounded)
         s = read_only_copy((s1, s2, s3, s4))
-        # eqn.adaptivelaw consumes the applied (clipped) thrust.
+        # eqn.adaptivelaw consumes the applied (bounded) thrust.
         self._su_sum += s[:, None] * thrust
         self._su_count += 1
         thrust.setflags(write=False)

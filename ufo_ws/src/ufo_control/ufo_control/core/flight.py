@@ -32,6 +32,7 @@ import numpy as np
 from ufo_estimation.core.arrays import checked_array
 
 from .controller import (
+    ADAPTATION_BOUND,
     AdaptiveGeometricController,
     ControllerGains,
     ControllerInputError,
@@ -52,6 +53,7 @@ PARAMETER_FIELDS = {     # controller node parameter -> FlightConfig field
     'position_source': 'position_source', 'mission.takeoff_duration': 'takeoff_duration_s',
     'mission.landing_duration': 'landing_duration_s',
     'mission.hover_position': 'hover_position', 'failsafe.disarm_after': 'failsafe_disarm_after_s',
+    'adaptation_bound': 'adaptation_bound',
 }
 FLYING_MODES = ('takeoff', 'hover', 'trajectory', 'landing', 'failsafe')
 POSITION_SOURCES = ('filter', 'mocap')
@@ -87,7 +89,9 @@ class FlightConfig:
     extrapolate that fit to the IMU time; position_source: 'filter' or 'mocap';
     takeoff_duration_s, landing_duration_s: mission segments, s; hover_position: (3,) m world ENU;
     failsafe_disarm_after_s: motors stop this long after the failsafe landing ends, s;
-    helix: the paper's trajectory flight (a HelixPlan) after the take-off, or None: hover."""
+    helix: the paper's trajectory flight (a HelixPlan) after the take-off, or None: hover;
+    adaptation_bound: the adaptation's projection box, a fraction of each A-hat row's largest
+    calibrated magnitude (AdaptiveGeometricController)."""
     gains: ControllerGains = field(default_factory=ControllerGains.hover)
     control_rate_hz: float = 150.0
     adaptation_rate_hz: float = 25.0
@@ -100,6 +104,7 @@ class FlightConfig:
     hover_position: tuple = (0.0, 0.0, 0.8)
     failsafe_disarm_after_s: float = 1.0
     helix: Optional[HelixPlan] = None
+    adaptation_bound: float = ADAPTATION_BOUND
 
     def __post_init__(self):
         if self.position_source not in POSITION_SOURCES:
@@ -200,7 +205,9 @@ class FlightStack:
         if self.mode not in ('disarmed', 'armed'):
             raise ConfigMatrixRejected('a new A-hat is taken only on the ground')
         try:
-            self.controller = AdaptiveGeometricController(self.config.gains, a_hat, max_thrust)
+            self.controller = AdaptiveGeometricController(
+                self.config.gains, a_hat, max_thrust,
+                adaptation_bound=self.config.adaptation_bound)
         except SingularConfigurationError as err:
             raise ConfigMatrixRejected(str(err)) from None
 

@@ -1,0 +1,47 @@
+"""Allocation within the modules' limits: the pseudo-inverse when it fits, the null space when it
+does not, attitude first when nothing fits."""
+
+import numpy as np
+
+from ufo_control.core.allocation import allocate
+
+# A five-module platform whose minimum-norm hover asks module 2 for negative thrust (a random
+# platform that flipped over with clipping: random_platform --seed 1 --modules 5).
+A5 = np.array([[0.74, 0.74, 0.74, 0.74, 0.74],
+               [9.17, 1.82, -5.26, -5.03, 3.94],
+               [1.34, 5.91, 4.34, -5.9, -4.53],
+               [0.47, 0.04, -0.22, -0.45, 0.17]])
+LOW, HIGH = np.zeros(5), np.full(5, 6.5)
+
+
+def pinv(a):
+    return np.linalg.solve(a @ a.T, a).T
+
+
+def test_thrusts_in_range_are_the_pseudo_inverses_bit_for_bit():
+    v = np.array([9.81, 0.1, -0.2, 0.05])
+    a = A5.copy()
+    a[1:, :] = np.array([[10.0, 10.0, -10.0, -10.0, 0.0], [10.0, -10.0, -10.0, 10.0, 0.0],
+                         [1.0, -1.0, 1.0, -1.0, 0.5]])
+    u = allocate(a, pinv(a), v, LOW, HIGH)
+    assert np.array_equal(u, pinv(a) @ v)
+
+
+def test_the_null_space_keeps_the_wrench_when_the_pseudo_inverse_leaves_the_range():
+    hover = np.array([9.81, 0.0, 0.0, 0.0])
+    naive = pinv(A5) @ hover
+    assert naive.min() < 0.0                       # clipping this would tip the vehicle
+    u = allocate(A5, pinv(A5), hover, LOW, HIGH)
+    assert np.all(u >= 0.0) and np.all(u <= 6.5)
+    assert np.allclose(A5 @ u, hover, atol=1e-9)
+    clipped = np.clip(naive, LOW, HIGH)
+    assert np.linalg.norm(A5[1:] @ clipped) > 1.0  # what the paper's clipping would do
+
+
+def test_an_impossible_wrench_keeps_roll_and_pitch_before_yaw():
+    v = np.array([9.81, 0.0, 0.0, 40.0])           # far more yaw than the modules have
+    u = allocate(A5, pinv(A5), v, LOW, HIGH)
+    assert np.all(u >= 0.0) and np.all(u <= 6.5)
+    achieved = A5 @ u
+    assert abs(achieved[1]) < 1.0 and abs(achieved[2]) < 1.0
+    assert achieved[3] < 40.0
