@@ -8,8 +8,8 @@ For each of the paper's platforms A-F, ``--recordings`` seeded hand calibrations
 the ROS-free sim core (SimulationEngine's calibration phase: the hand motion, the module IMUs
 with the error model below), aligned into sets by the aggregator's core (ImuAligner, through
 ufo_estimation.core.recording) and solved by solve_calibration twice: with our extensions and
-with the paper's plain equations. The same is done for ``--random`` random platforms (4-8
-propelling modules on a ring at different heights). Progress goes to stderr; the Markdown report
+with the paper's plain equations. The same is done for ``--random`` random platforms of
+ufo_sim.core.random_platform (4-8 propelling modules at different heights). Progress goes to stderr; the Markdown report
 to ``--output``. About 10 s of CPU per recording (the engine's 90 s of hand motion dominate).
 """
 
@@ -28,6 +28,7 @@ from ufo_estimation.core.recording import ModuleStream, align_streams
 from ufo_sim.core.engine import PHASE_CALIBRATION, SimConfig, SimulationEngine
 from ufo_sim.core.metrics import calibration_errors
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
+from ufo_sim.core.random_platform import MAX_MODULES, MIN_MODULES, random_platform
 from ufo_sim.core.sensors import ImuErrorConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,28 +55,6 @@ MODELS = {
     '+ biases, scale factors': CalibrationOptions(estimate_time_offsets=False),
     'ours (+ time offsets)': CalibrationOptions(),
 }
-
-
-def random_platform_mapping(rng: np.random.Generator, name: str) -> dict:
-    """A platform file mapping: 4-8 propelling modules on a 0.15-0.30 m ring at heights within
-    +-4 cm, each pointing outboard (+-15 deg), alternating spins, a control module near the
-    centre and a cylinder payload of 50 g per module."""
-    num = int(rng.integers(4, 9))
-    angles = 2.0 * np.pi * np.arange(num) / num + rng.uniform(-0.3, 0.3, num) * np.pi / num
-    radii = rng.uniform(0.15, 0.30, num)
-    heights = rng.uniform(-0.04, 0.04, num)
-    modules = [{'position': [float(r * np.cos(a)), float(r * np.sin(a)), float(h)],
-                'yaw': float(a + rng.uniform(-0.26, 0.26)),
-                'spin': 'cw' if k % 2 == 0 else 'ccw'}
-               for k, (a, r, h) in enumerate(zip(angles, radii, heights))]
-    return {'name': name, 'description': 'random platform (calibration_report.py)',
-            'payload': {'mass': 0.05 * num, 'shape': 'cylinder',
-                        'size': [float(max(0.06, radii.min() - 0.09)), 0.02],
-                        'center': [0.0, 0.0, 0.0]},
-            'control_module': {'position': [*map(float, rng.uniform(-0.03, 0.03, 2)),
-                                            float(rng.uniform(0.0, 0.04))],
-                               'yaw': float(rng.uniform(-np.pi, np.pi))},
-            'propelling_modules': modules}
 
 
 def record(model, seed: int, seconds: float):
@@ -209,8 +188,10 @@ def render(rows: dict, random_rows: list, tables: dict, args, elapsed_s: float) 
     if random_rows:
         lines += [
             '',
-            f'## Random platforms ({len(random_rows)}: 4-8 propelling modules on a 0.15-0.30 m '
-            'ring, heights within +-4 cm, random yaws and control-module pose)',
+            f'## Random platforms ({len(random_rows)}, `ufo_sim.core.random_platform`: 4-8 '
+            'propelling modules on the rim of a box or cylinder payload, each at its own height '
+            '(+-4 cm) and angle, yaw within 35 deg of outwards, CM off the GC, payloads of '
+            '0.05-1.5 kg)',
             '',
             '| platform | N | ours: position (cm) | ours: rotation (deg) | paper\'s equations: '
             'position (cm) | paper\'s equations: rotation (deg) |',
@@ -271,12 +252,19 @@ def main() -> None:
     parser.add_argument('--jobs', type=int, default=2, help='worker processes')
     parser.add_argument('--output', type=Path, default=ROOT / 'docs' / 'calibration.md')
     args = parser.parse_args()
+    if args.recordings < 1 or args.random < 0 or args.jobs < 1 or args.seconds <= 10.0:
+        parser.error('--recordings and --jobs must be at least 1, --random at least 0 and '
+                     '--seconds more than 10')
     tables = yaml.safe_load(TABLES.read_text())
     jobs = [(name, str(paper_platform_path(name)), seed, args.seconds)
             for name in PLATFORMS for seed in range(1, args.recordings + 1)]
+    modules = load_modules(Path(get_package_share_directory('ufo_estimation')) / 'config'
+                           / 'modules_paper.yaml')
     rng = np.random.default_rng(2026)
-    jobs += [(f'R{k + 1}', random_platform_mapping(rng, f'R{k + 1}'), 100 + k, args.seconds)
-             for k in range(args.random)]
+    for k in range(args.random):
+        num_modules = int(rng.integers(MIN_MODULES, MAX_MODULES + 1))
+        jobs.append((f'R{k + 1}', random_platform(rng, num_modules, modules, name=f'R{k + 1}'),
+                     100 + k, args.seconds))
     rows = {name: [] for name in PLATFORMS}
     random_rows = []
     start = time.perf_counter()
