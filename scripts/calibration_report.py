@@ -9,8 +9,9 @@ the ROS-free sim core (SimulationEngine's calibration phase: the hand motion, th
 with the error model below), aligned into sets by the aggregator's core (ImuAligner, through
 ufo_estimation.core.recording) and solved by solve_calibration twice: with our extensions and
 with the paper's plain equations. The same is done for ``--random`` random platforms of
-ufo_sim.core.random_platform (4-8 propelling modules at different heights). Progress goes to stderr; the Markdown report
-to ``--output``. About 10 s of CPU per recording (the engine's 90 s of hand motion dominate).
+ufo_sim.core.random_platform (4-8 propelling modules at different heights). Progress goes to
+stderr; the Markdown report to ``--output``. About 10 s of CPU per recording (the engine's 90 s
+of hand motion dominate).
 """
 
 import argparse
