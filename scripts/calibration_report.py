@@ -80,16 +80,21 @@ def record(model, seed: int, seconds: float):
     return streams
 
 
-def angle_of_r_rmse_deg(estimated: np.ndarray, truth: np.ndarray) -> float:
-    """RMS angle between estimated and true IMU positions seen from the GC, deg (modules
-    1..N; the paper's 'angle' column)."""
+def paper_metrics(estimated: np.ndarray, truth: np.ndarray):
+    """The paper's two figures of r_i^gc over the propelling modules 1..N (the control module
+    sits at the GC, where a direction means nothing): RMS error of the magnitude |r_i| (cm) and
+    RMS error of its direction about the z axis (azimuth, deg)."""
     a, b = estimated[1:], truth[1:]
-    cosine = np.sum(a * b, axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
-    return float(np.sqrt(np.mean(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))) ** 2)))
+    magnitude = np.linalg.norm(a, axis=1) - np.linalg.norm(b, axis=1)
+    azimuth = np.angle(np.exp(1j * (np.arctan2(a[:, 1], a[:, 0])
+                                    - np.arctan2(b[:, 1], b[:, 0]))))
+    return (float(100.0 * np.sqrt(np.mean(magnitude ** 2))),
+            float(np.degrees(np.sqrt(np.mean(azimuth ** 2)))))
 
 
 def evaluate(job):
-    """One recording solved by every model: {model: (position cm, rotation deg, angle deg)}."""
+    """One recording solved by every model: {model: (position cm, rotation deg, |r| cm,
+    azimuth of r deg)}."""
     label, platform_source, seed, seconds = job
     modules = load_modules(Path(get_package_share_directory('ufo_estimation')) / 'config'
                            / 'modules_paper.yaml')
@@ -103,7 +108,7 @@ def evaluate(job):
         errors = calibration_errors(solved.positions, model.imu_positions_body,
                                     solved.rotations, model.imu_rotations)
         results[name] = (errors['position_rmse_cm'], errors['rotation_rmse_deg'],
-                         angle_of_r_rmse_deg(solved.positions, model.imu_positions_body))
+                         *paper_metrics(solved.positions, model.imu_positions_body))
     return label, model.num_rotors, seed, results, time.perf_counter() - start
 
 
@@ -114,7 +119,7 @@ def _mean_std(values, digits: int) -> str:
 
 def render(rows: dict, random_rows: list, tables: dict, args, elapsed_s: float) -> str:
     """The Markdown report. rows: platform -> [(N, results)]; random_rows: [(N, results,
-    label)]; results: model -> (position cm, rotation deg, angle of r deg)."""
+    label)]; results: model -> (position cm, rotation deg, |r| cm, azimuth of r deg)."""
     ours, paper = 'ours (+ time offsets)', 'paper'
     e = HARDWARE_ERRORS
     lines = [
@@ -151,17 +156,21 @@ def render(rows: dict, random_rows: list, tables: dict, args, elapsed_s: float) 
         '',
         '## Platforms A-F (mean +- std over the recordings)',
         '',
-        'Position: RMS over all N+1 IMUs of the position error (cm). Rotation: RMS over the '
-        'propelling modules of the rotation-matrix angle error (deg). Angle of r: RMS angle '
-        'between estimated and true IMU position vectors seen from the GC (deg), which is what '
-        "the paper's angle column measures. Paper: its hardware figures (tables.yaml "
-        '`imu_location_rmse`, 5 trials per platform).',
+        'Position: RMS over all N+1 IMUs of the length of the position error vector (cm). '
+        'Rotation: RMS over the propelling modules of the angle of the rotation error (deg). '
+        "|r| and azimuth: the paper's own figures (its Fig. of the IMU location estimates: "
+        'RMSE of the magnitude of r_i^gc, and of its orientation measured about the z axis), '
+        'here over the propelling modules (the control module sits at the GC, where a '
+        'direction means nothing). Paper hardware: its figures for the six prototypes '
+        '(tables.yaml `imu_location_rmse`, 5 trials each); the paper calls the first both the '
+        "RMSE of the magnitude of r and of the modules' locations, so compare it with either "
+        'of our two columns.',
         '',
-        '| platform | N | ours: position (cm) | ours: rotation (deg) | ours: angle of r (deg) '
-        "| paper's equations: position (cm) | paper's equations: rotation (deg) | paper's "
-        "equations: angle of r (deg) | paper hardware: distance (cm) | paper hardware: angle "
-        '(deg) |',
-        '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
+        '| platform | N | ours: position (cm) | ours: rotation (deg) | ours: \\|r\\| (cm) | '
+        "ours: azimuth (deg) | paper's equations: position (cm) | paper's equations: rotation "
+        "(deg) | paper's equations: \\|r\\| (cm) | paper's equations: azimuth (deg) | paper "
+        'hardware: location (cm) | paper hardware: azimuth (deg) |',
+        '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
     ]
     for name in PLATFORMS:
         results = rows[name]
@@ -170,7 +179,8 @@ def render(rows: dict, random_rows: list, tables: dict, args, elapsed_s: float) 
         for model in (ours, paper):
             cells += [_mean_std([r[1][model][0] for r in results], 3),
                       _mean_std([r[1][model][1] for r in results], 3),
-                      _mean_std([r[1][model][2] for r in results], 2)]
+                      _mean_std([r[1][model][2] for r in results], 3),
+                      _mean_std([r[1][model][3] for r in results], 2)]
         cells += [f"{paper_hw['distance_cm']}", f"{paper_hw['angle_deg']}"]
         lines.append('| ' + ' | '.join(cells) + ' |')
     every = [r for name in PLATFORMS for r in rows[name]] + random_rows
