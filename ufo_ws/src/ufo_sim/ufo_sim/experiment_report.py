@@ -126,6 +126,24 @@ def _hover_section(results, paper, figures, out) -> list:
         slowest_text = f'{slowest:.1f} s' if slowest is not None else '-'
         lines.append(f'- {name}: {"met" if ok else "NOT met"} (worst axis {worst_text}, slowest '
                      f'convergence {slowest_text}, {crashed} crashed, {never} never converged)')
+    lines += ['', 'Mass and centre of mass: the calibration guesses the payload (50 g per module, '
+              'as the paper) and puts the CM at the geometric centre (GC) of the IMUs; the '
+              'adaptation corrects A-hat in flight. Read back from the final A-hat (row 0 gives '
+              '1/m; rows 1-2 with the calibrated inertia give the rotor arms, hence the CM), '
+              'mean over the flights:', '',
+              '| platform | mass true, kg | calibrated | after the flight | CM from GC true, cm '
+              '| after the flight, cm |', '| --- | --- | --- | --- | --- | --- |']
+    for name in platforms:
+        flown = [r for r in _flown(results) if r['job']['platform'] == name and 'mass_kg' in r]
+        if not flown:
+            continue
+        mass = {key: np.mean([r['mass_kg'][key] for r in flown])
+                for key in ('true', 'calibrated', 'after_flight')}
+        cm_true = np.array(flown[0]['cm_from_gc_m']['true']) * 100.0
+        cm_after = np.mean([r['cm_from_gc_m']['after_flight'] for r in flown], axis=0) * 100.0
+        lines.append(f'| {name} | {mass["true"]:.3f} | {mass["calibrated"]:.3f} | '
+                     f'{mass["after_flight"]:.3f} | ({cm_true[0]:+.1f}, {cm_true[1]:+.1f}) | '
+                     f'({cm_after[0]:+.1f}, {cm_after[1]:+.1f}) |')
     _plot_hover(results, platforms, figures)
     rel = figures.relative_to(out)
     lines += ['', f'![mean absolute error per axis over time]({rel}/hover_errors.png)', '',

@@ -24,6 +24,7 @@ from typing import Optional
 
 import numpy as np
 from ament_index_python.packages import get_package_share_directory
+from ufo_control.core.config_matrix import cm_from_a_hat, mass_from_a_hat
 from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig
 from ufo_estimation.core.calibration import CalibrationInputError
 from ufo_estimation.core.modules import load_modules
@@ -126,6 +127,12 @@ def fly(job: Job) -> dict:
         trace=_error_trace(t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:], hover_until),
         lyapunov=_resampled(run.lyapunov[:, 0] - mission.takeoff_s, run.lyapunov[:, 1],
                             hover_until))
+    result['mass_kg'] = {'true': model.mass, 'calibrated': mass_from_a_hat(
+        run.calibration.config_matrix), 'after_flight': mass_from_a_hat(run.a_hat_final)}
+    result['cm_from_gc_m'] = {
+        'true': (-model.gc_from_cm[:2]).tolist(),
+        'after_flight': cm_from_a_hat(run.a_hat_final, run.calibration.inertia,
+                                      run.calibration.positions[1:]).tolist()}
     if flight_config.helix is not None:
         helix = flight_config.helix
         result['stage_error_cm'] = stage_errors_cm(
