@@ -33,5 +33,6 @@
   </node>
   <node pkg="ufo_control" exec="mavlink_bridge" name="mavlink_bridge" output="screen">
     <param from="$(find-pkg-share ufo_control)/config/mavlink_bridge.yaml"/>
+    <param name="num_rotors" value="$(var num_propelling_modules)"/>
   </node>
 </launch>
