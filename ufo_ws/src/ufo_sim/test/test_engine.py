@@ -9,8 +9,9 @@ import pytest
 from ufo_estimation.core.modules import load_modules
 from ufo_sim.core.engine import (PHASE_CALIBRATION, PHASE_FLIGHT, EngineStateError, SimConfig,
                                  SimConfigError, SimulationEngine, ThrustCommandError)
-from ufo_sim.core.hand_motion import (HandMotion, HandMotionError, quaternion_multiply,
-                                      quaternion_to_matrix)
+from ufo_control.core.rotation import quaternion_multiply
+
+from ufo_sim.core.hand_motion import HandMotion, HandMotionError, quaternion_to_matrix
 from ufo_sim.core.physics import RigidBodySim
 from ufo_sim.core.platform import GRAVITY, build_model, hover_thrust, load_platform, \
     paper_platform_path

@@ -15,6 +15,8 @@ import math
 import numpy as np
 from ufo_estimation.core.arrays import checked_array
 
+from .rotation import quaternion_multiply
+
 
 class FrameInputError(ValueError):
     """A vector or quaternion of the wrong shape, non-finite, or a zero quaternion."""
@@ -52,16 +54,6 @@ def frd_to_flu(vector) -> np.ndarray:
 def flu_to_frd(vector) -> np.ndarray:
     """Body vector(s) (..., 3) from FLU to FRD axes (the same flip as frd_to_flu)."""
     return frd_to_flu(vector)
-
-
-def quaternion_multiply(a, b) -> np.ndarray:
-    """Hamilton product a * b of quaternions [x, y, z, w] (4,) -> (4,)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
 
 
 def _unit_quaternion(value, name: str) -> np.ndarray:

@@ -40,3 +40,13 @@ def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
         q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
     q = np.array(q)
     return q if q[3] >= 0 else -q
+
+
+def quaternion_multiply(a, b) -> np.ndarray:
+    """Hamilton product a * b of quaternions [x, y, z, w] (4,) -> (4,): the rotation b, then a."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz])

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field, replace
 from typing import Mapping, Optional, Tuple
 
 import numpy as np
+from ufo_control.core.rotation import quaternion_multiply
 
-from ufo_sim.core.hand_motion import (HandMotion, quaternion_multiply, quaternion_to_matrix,
-                                      rotation_vector_quaternion)
+from ufo_sim.core.hand_motion import HandMotion, quaternion_to_matrix, rotation_vector_quaternion
 from ufo_sim.core.physics import RigidBodySim
 from ufo_sim.core.platform import GRAVITY, RigidBodyModel
 from ufo_sim.core.sensors import ImuErrorConfig, ImuSensor, MocapModel

@@ -56,16 +56,6 @@ def euler_zyx_quaternion(roll, pitch, yaw) -> np.ndarray:
                      cy * cp * cr + sy * sp * sr], axis=-1)
 
 
-def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b of xyzw quaternions (4,): the rotation b, then a."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
-
-
 def rotation_vector_quaternion(rotation_vector: np.ndarray) -> np.ndarray:
     """(4,) xyzw quaternion of a rotation vector (3,), rad."""
     angle = float(np.linalg.norm(rotation_vector))

@@ -9,9 +9,10 @@ from dataclasses import dataclass, fields
 from typing import List, Tuple
 
 import numpy as np
+from ufo_control.core.rotation import quaternion_multiply
 from ufo_estimation.core.arrays import checked_array
 
-from ufo_sim.core.hand_motion import quaternion_multiply, rotation_vector_quaternion
+from ufo_sim.core.hand_motion import rotation_vector_quaternion
 
 STANDARD_GRAVITY = 9.80665   # m/s^2 per g, for datasheet micro-g figures
 
