@@ -70,6 +70,24 @@ def crash_verdict(times: np.ndarray, positions: np.ndarray, tilt: np.ndarray,
     return CrashVerdict(True, first[0], first[1])
 
 
+def _tracks(times, positions, setpoint_times, setpoints):
+    """The four arrays as floats, shape-checked (truth (K,) and (K, 3), setpoints (L,), (L, 3))."""
+    times, positions = np.asarray(times, float), np.asarray(positions, float)
+    setpoint_times, setpoints = np.asarray(setpoint_times, float), np.asarray(setpoints, float)
+    if setpoints.shape != (setpoint_times.size, 3) or positions.shape != (times.size, 3):
+        raise ValueError('positions (K, 3) with times (K,) and setpoints (L, 3) with '
+                         'setpoint_times (L,) expected')
+    return times, positions, setpoint_times, setpoints
+
+
+def _errors(times, positions, setpoint_times, setpoints, selected) -> np.ndarray:
+    """truth - setpoint (S, 3) m at the selected truth samples, each against the latest earlier
+    setpoint."""
+    index = np.clip(np.searchsorted(setpoint_times, times[selected], side='right') - 1,
+                    0, setpoint_times.size - 1)
+    return positions[selected] - setpoints[index]
+
+
 def hover_errors_cm(times: np.ndarray, positions: np.ndarray, setpoint_times: np.ndarray,
                     setpoints: np.ndarray, hover_until_s: float) -> Dict[str, Optional[dict]]:
     """Mean absolute position error per axis, cm, over the paper's windows (20-50 s, 50-110 s of
@@ -78,11 +96,8 @@ def hover_errors_cm(times: np.ndarray, positions: np.ndarray, setpoint_times: np
     ``times`` (K,) and ``positions`` (K, 3): ground truth; ``setpoint_times`` (L,) and
     ``setpoints`` (L, 3): the controller's setpoint, matched to the truth by the latest earlier one.
     """
-    times, positions = np.asarray(times, float), np.asarray(positions, float)
-    setpoint_times, setpoints = np.asarray(setpoint_times, float), np.asarray(setpoints, float)
-    if setpoints.shape != (setpoint_times.size, 3) or positions.shape != (times.size, 3):
-        raise ValueError('positions (K, 3) with times (K,) and setpoints (L, 3) with '
-                         'setpoint_times (L,) expected')
+    times, positions, setpoint_times, setpoints = _tracks(times, positions, setpoint_times,
+                                                          setpoints)
     result: Dict[str, Optional[dict]] = {}
     for name, (start, end) in HOVER_WINDOWS_S.items():
         end = min(end, hover_until_s)
@@ -90,9 +105,8 @@ def hover_errors_cm(times: np.ndarray, positions: np.ndarray, setpoint_times: np
         if end <= start or not np.any(selected) or setpoint_times.size == 0:
             result[name] = None
             continue
-        index = np.clip(np.searchsorted(setpoint_times, times[selected], side='right') - 1,
-                        0, setpoint_times.size - 1)
-        error = np.abs(positions[selected] - setpoints[index]).mean(axis=0) * 100.0
+        error = np.abs(_errors(times, positions, setpoint_times, setpoints, selected)).mean(
+            axis=0) * 100.0
         result[name] = {axis: round(float(v), 3) for axis, v in zip('xyz', error)}
     return result
 
@@ -101,14 +115,13 @@ def max_error_cm(times: np.ndarray, positions: np.ndarray, setpoint_times: np.nd
                  setpoints: np.ndarray, start_s: float, end_s: float) -> Optional[float]:
     """Largest distance, cm, between the truth and the setpoint between ``start_s`` and
     ``end_s`` of flight (same array conventions as :func:`hover_errors_cm`); None if empty."""
-    times, positions = np.asarray(times, float), np.asarray(positions, float)
-    setpoint_times, setpoints = np.asarray(setpoint_times, float), np.asarray(setpoints, float)
+    times, positions, setpoint_times, setpoints = _tracks(times, positions, setpoint_times,
+                                                          setpoints)
     selected = (times >= start_s) & (times <= end_s)
     if not np.any(selected) or setpoint_times.size == 0:
         return None
-    index = np.clip(np.searchsorted(setpoint_times, times[selected], side='right') - 1,
-                    0, setpoint_times.size - 1)
-    distance = np.linalg.norm(positions[selected] - setpoints[index], axis=1)
+    distance = np.linalg.norm(_errors(times, positions, setpoint_times, setpoints, selected),
+                              axis=1)
     return round(float(distance.max()) * 100.0, 3)
 
 
@@ -151,11 +164,8 @@ def convergence_time_s(times: np.ndarray, positions: np.ndarray, setpoint_times:
     the mean absolute error on every axis, over every ``window_s`` window ending by ``end_s``,
     stays within ``threshold_cm``; None if the last window still exceeds it. Arrays as
     :func:`hover_errors_cm` (truth (K,) and (K, 3), setpoints (L,) and (L, 3), m)."""
-    times, positions = np.asarray(times, float), np.asarray(positions, float)
-    setpoint_times, setpoints = np.asarray(setpoint_times, float), np.asarray(setpoints, float)
-    if setpoints.shape != (setpoint_times.size, 3) or positions.shape != (times.size, 3):
-        raise ValueError('positions (K, 3) with times (K,) and setpoints (L, 3) with '
-                         'setpoint_times (L,) expected')
+    times, positions, setpoint_times, setpoints = _tracks(times, positions, setpoint_times,
+                                                          setpoints)
     if not window_s > 0 or not end_s > start_s:
         raise ValueError(f'window_s must be > 0 and end_s > start_s, got {window_s}, '
                          f'{start_s}, {end_s}')
@@ -163,9 +173,7 @@ def convergence_time_s(times: np.ndarray, positions: np.ndarray, setpoint_times:
     if not np.any(selected) or setpoint_times.size == 0:
         return None
     t = times[selected]
-    index = np.clip(np.searchsorted(setpoint_times, t, side='right') - 1, 0,
-                    setpoint_times.size - 1)
-    error_cm = np.abs(positions[selected] - setpoints[index]) * 100.0
+    error_cm = np.abs(_errors(times, positions, setpoint_times, setpoints, selected)) * 100.0
     # windows [t_j - window_s, t_j] for every sample t_j at least one window into the span
     cumulative = np.vstack([np.zeros(3), np.cumsum(error_cm, axis=0)])
     first = np.searchsorted(t, t - window_s, side='left')
@@ -196,20 +204,15 @@ def stage_errors_cm(times: np.ndarray, positions: np.ndarray, setpoint_times: np
     """Per stage (name -> (start, end) s of flight): the mean error truth - setpoint per axis
     ('mean', signed, as the paper's trajectory figure) and the mean absolute error ('mean_abs'),
     cm; None for an empty stage. Arrays as :func:`hover_errors_cm`."""
-    times, positions = np.asarray(times, float), np.asarray(positions, float)
-    setpoint_times, setpoints = np.asarray(setpoint_times, float), np.asarray(setpoints, float)
-    if setpoints.shape != (setpoint_times.size, 3) or positions.shape != (times.size, 3):
-        raise ValueError('positions (K, 3) with times (K,) and setpoints (L, 3) with '
-                         'setpoint_times (L,) expected')
+    times, positions, setpoint_times, setpoints = _tracks(times, positions, setpoint_times,
+                                                          setpoints)
     result: Dict[str, Optional[dict]] = {}
     for name, (start, end) in stages.items():
         selected = (times >= start) & (times <= end)
         if end <= start or not np.any(selected) or setpoint_times.size == 0:
             result[name] = None
             continue
-        index = np.clip(np.searchsorted(setpoint_times, times[selected], side='right') - 1,
-                        0, setpoint_times.size - 1)
-        error = (positions[selected] - setpoints[index]) * 100.0
+        error = _errors(times, positions, setpoint_times, setpoints, selected) * 100.0
         result[name] = {
             'mean': {axis: round(float(v), 3) for axis, v in zip('xyz', error.mean(axis=0))},
             'mean_abs': {axis: round(float(v), 3)
