@@ -334,3 +334,52 @@ def test_ninety_seconds_of_nine_imus_solve_well_under_a_second(modules):
         elapsed = time.perf_counter() - start
         print(f'solve_calibration, 90 s x 100 Hz x 9 IMUs, {label}: {1e3 * elapsed:.0f} ms')
         assert elapsed < 0.5
+
+
+def test_scale_factors_are_estimated_up_to_their_common_part(modules):
+    """2 % scale factors on every accelerometer axis, their mean over all IMUs and axes zero:
+    the part the relative measurements can see. (The common part scales the geometry, and so
+    does the gyros' mean scale error per body axis, which W inherits: docs/calibration.md.)"""
+    platform = synthetic.random_platform(np.random.default_rng(61), num_propelling=6)
+    recording = synthetic.simulate_recording(platform, np.random.default_rng(62),
+                                             duration_s=60.0)
+    draws = np.random.default_rng(63).normal(0.0, 0.02, recording.gyro.shape[1:])
+    draws -= draws.mean()
+    gyro, accel = recording.gyro, recording.accel * (1.0 + draws)
+    errors = {}
+    for name, estimate in (('with', True), ('without', False)):
+        result = solve_calibration(recording.stamps, gyro, accel, modules, alternating_spin(6),
+                                   CalibrationOptions(estimate_scale_factors=estimate))
+        errors[name] = position_rmse(result.positions, platform.positions)
+        if estimate:
+            np.testing.assert_allclose(result.accel_scale_errors, draws, atol=0.003)
+    print(f'2 % scale factors: {1e3 * errors["with"]:.2f} mm estimated, '
+          f'{1e3 * errors["without"]:.2f} mm not')
+    assert errors['with'] < 0.0005 and errors['without'] > 5.0 * errors['with']
+
+
+def test_time_offsets_of_tens_of_ms_are_found_and_the_rotations_keep_them_out(modules):
+    platform = synthetic.random_platform(np.random.default_rng(63), num_propelling=5)
+    recording = synthetic.simulate_recording(platform, np.random.default_rng(64),
+                                             duration_s=40.0,
+                                             errors=synthetic.ImuErrors(max_delay_s=0.03))
+    result = solve(recording, modules)
+    np.testing.assert_allclose(result.time_offsets_s, recording.delays - recording.delays[0],
+                               atol=2e-5)
+    plain = solve(recording, modules, estimate_time_offsets=False)
+    assert rotation_errors_deg(result.rotations, platform.rotations).max() < 0.01
+    assert rotation_errors_deg(plain.rotations, platform.rotations).max() > 0.1
+    assert position_rmse(result.positions, platform.positions) < 2e-4
+
+
+def test_paper_options_turn_every_extension_off(modules):
+    options = CalibrationOptions.paper(gyro_lowpass_hz=3.0)
+    assert not (options.estimate_biases or options.estimate_scale_factors
+                or options.estimate_time_offsets)
+    assert options.gyro_lowpass_hz == 3.0
+    platform = synthetic.random_platform(np.random.default_rng(65), num_propelling=4)
+    recording = synthetic.simulate_recording(platform, np.random.default_rng(66),
+                                             duration_s=20.0)
+    result = solve_calibration(recording.stamps, recording.gyro, recording.accel, modules,
+                               alternating_spin(4), options)
+    assert not result.time_offsets_s.any() and not result.accel_scale_errors.any()
