@@ -247,10 +247,13 @@ data. On top of that, `solve_calibration` models what real IMUs do:
   On one recording of platform C, cut-offs of 2 and 8 Hz gave the same errors to 0.01 mm:
   with these errors the noise is not the limit.
 
-What is left is mostly the scale errors' common part, which no relative measurement can see:
-the mean accelerometer scale error (about sigma / sqrt(3 (N+1))) and the mean gyro scale error
-(twice, since W is quadratic in the rates) scale the whole geometry. With 1.5 % scale factors
-that is about 1-2 mm; without scale-factor errors the positions come out to about 0.1 mm.
+What is left is mostly the scale errors' common part: the mean accelerometer scale error
+(about sigma / sqrt(3 (N+1))), which no relative measurement can see, and the gyros' mean scale
+error per body axis, which W inherits twice (it is quadratic in the rates); its isotropic part
+is unobservable too, its anisotropic part would need W's scale in a nonlinear joint fit, left
+out. Together they scale the geometry by a few tenths of a percent: about 1-3 mm with 1.5-2 %
+scale factors. Without scale-factor errors the positions come out to about 0.1 mm
+(noise 0.07 mm, biases 0.05 mm, timing 0.03 mm on one recording of platform C).
 '''
 
 

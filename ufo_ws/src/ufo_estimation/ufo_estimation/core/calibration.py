@@ -38,9 +38,10 @@ Filtering and differentiation: zero-phase Butterworth low-pass (the paper's 4 Hz
 the regressor W of eqn.imualgorithm is built from the unfiltered averaged rates and then passes
 the accelerometers' filter, so both sides see one linear filter; w_bar_dot by fourth-order
 central differences; one cutoff period trimmed at each segment end.
-Not observable from relative measurements, and so left: the common part of the scale errors
-(the mean accelerometer scale, the mean gyro scale twice since W is quadratic in w), which scales
-the whole geometry; about 1-2 mm for 1.5 % scale errors (docs/calibration.md).
+Left: the common part of the scale errors, which scales the whole geometry: the mean
+accelerometer scale (unobservable from relative measurements) and the gyros' mean scale per body
+axis, which W inherits twice (quadratic in w; its anisotropic part would need a nonlinear joint
+fit); about 1-3 mm for 1.5-2 % scale errors (docs/calibration.md).
 """
 
 from dataclasses import dataclass
