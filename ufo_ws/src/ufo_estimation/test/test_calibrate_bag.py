@@ -164,6 +164,10 @@ def _bad_inputs(tmp_path: Path, streams):
     cases.append(('missing module topic', gap, {}, ('/ufo/module_3/imu', 'missing')))
     silent = imu_bags.write_imu_bag(tmp_path / 'silent', streams[:5], silent_ids=[5])
     cases.append(('silent module topic', silent, {}, ('/ufo/module_5/imu', 'no messages')))
+    quiet = [tuple(part[:100] for part in stream) if k == 3 else stream
+             for k, stream in enumerate(streams)]
+    fell_silent = imu_bags.write_imu_bag(tmp_path / 'fell_silent', quiet)
+    cases.append(('module falls silent', fell_silent, {}, ('/ufo/module_3/imu', 'fell silent')))
     four = imu_bags.write_imu_bag(tmp_path / 'four', streams[:4])
     cases.append(('fewer than five IMUs', four, {}, ('4 module IMUs', 'at least 5')))
     nan = imu_bags.write_imu_bag(tmp_path / 'nan', _edited(streams, 2, 300, 1, np.nan))

@@ -156,6 +156,20 @@ def read_module_streams(path: Path) -> List[ModuleStream]:
     return streams
 
 
+def check_coverage(streams: Sequence[ModuleStream], min_fraction: float = 0.5) -> None:
+    """BagContentError naming a module whose stream spans less than ``min_fraction`` of the
+    longest one's time (it fell silent, or started late): the sets would cover only the overlap,
+    and the calibration would quietly use a fraction of the recording."""
+    spans = [stream.stamps[-1] - stream.stamps[0] for stream in streams]
+    longest = max(spans)
+    for stream, span in zip(streams, spans):
+        if span < min_fraction * longest:
+            raise BagContentError(
+                f'{stream.name}: samples over {span:.1f} s ({stream.stamps[0]:.2f} to '
+                f'{stream.stamps[-1]:.2f} s) of the {longest:.1f} s the other modules recorded '
+                f'(the module fell silent or started late)')
+
+
 def calibrate_recording(recording: AlignedRecording, modules, spin: Sequence[str],
                         options: Optional[CalibrationOptions] = None) -> CalibrationResult:
     """solve_calibration on aligned sets, with each module's own sample stamps."""
@@ -288,6 +302,7 @@ def run(args: argparse.Namespace) -> str:
         gyro_lowpass_hz=args.gyro_lowpass_hz, min_excitation_rad_s=args.min_excitation)
     streams = read_module_streams(args.bag)
     spin = _resolve_spin(modules, args.spin, len(streams) - 1, args.modules)
+    check_coverage(streams)
     recording = align_streams(streams)
     result = calibrate_recording(recording, modules, spin, options)
     report = format_report(args.bag, recording, result)
