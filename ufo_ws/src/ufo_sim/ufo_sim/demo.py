@@ -43,8 +43,8 @@ from ufo_control.core.flight import FlightConfig
 from ufo_estimation.bag import BagReadError, read_messages
 from ufo_estimation.core.modules import ModuleSpecError, load_modules
 from ufo_estimation.core.yaml_files import load_node_parameters
-from ufo_sim.core.closed_loop import LANDING_RESERVE_SECONDS, SETTLE_SECONDS
-from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, calibration_errors, crash_verdict,
+from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, LANDING_RESERVE_SECONDS,
+                                  SETTLE_SECONDS, calibration_errors, crash_verdict,
                                   helix_stages_s, hover_errors_cm, max_error_cm, missing_samples,
                                   stage_errors_cm, tilt_angles)
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path

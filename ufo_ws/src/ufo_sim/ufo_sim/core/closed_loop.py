@@ -27,10 +27,9 @@ from ufo_estimation.core.calibration import (CalibrationOptions, CalibrationResu
 from ufo_estimation.core.modules import ModuleSpec
 
 from .engine import SimConfig, SimulationEngine
+from .metrics import LANDING_RESERVE_SECONDS, SETTLE_SECONDS
 from .platform import RigidBodyModel
 
-SETTLE_SECONDS = 2.0            # on the ground after calibration, so mocap is fresh to arm
-LANDING_RESERVE_SECONDS = 10.0  # the paper's last 10 s of a flight are for landing
 TRUTH_DIVIDER = 3               # ground truth kept at 50 Hz, as the sim publishes it
 STATE_DIVIDER = 3               # setpoint and V_s kept every 3rd control step, as the controller
 
