@@ -21,6 +21,7 @@ import numpy as np
 from ament_index_python.packages import get_package_share_directory
 from calibration_report import record
 from rosbags.typesys import Stores, get_typestore
+from threadpoolctl import threadpool_limits
 from ufo_estimation import calibrate_bag
 from ufo_estimation.bag import BagRecorder
 from ufo_estimation.core.calibration import CalibrationOptions, solve_calibration
@@ -84,9 +85,12 @@ def main() -> None:
     rows = []
     for label, options in (('solve_calibration, ours', CalibrationOptions()),
                            ("solve_calibration, paper's equations", CalibrationOptions.paper())):
-        rows.append((label, timed(lambda options=options: solve_calibration(
-            recording.stamps, recording.gyro, recording.accel, modules, model.spins, options,
-            module_stamps=recording.module_stamps), args.runs), True))
+        for threads, limit in (('one BLAS thread, as calibrate_bag', 1), ('default BLAS', None)):
+            with threadpool_limits(limits=limit, user_api='blas'):
+                rows.append((f'{label} ({threads})', timed(
+                    lambda options=options: solve_calibration(
+                        recording.stamps, recording.gyro, recording.accel, modules, model.spins,
+                        options, module_stamps=recording.module_stamps), args.runs), True))
     rows.append(('align_streams (ImuAligner)', timed(lambda: align_streams(streams), args.runs),
                  False))
     with tempfile.TemporaryDirectory() as directory:
@@ -102,11 +106,11 @@ def main() -> None:
                      timed(whole_tool, max(1, args.runs // 2)), False))
     print(f'\n{sets} sets x 9 IMUs ({sum(s.stamps.size for s in streams)} samples), '
           f'{args.runs} runs each\n')
-    print(f'| {"step":50s} | median (s) | min-max (s) | target |')
-    print(f'| {"-" * 50} | ---------- | ----------- | ------ |')
+    print(f'| {"step":72s} | median (s) | min-max (s) | target |')
+    print(f'| {"-" * 72} | ---------- | ----------- | ------ |')
     for label, (median, low, high), targeted in rows:
         target = f'< {TARGET_S:.0f} s' if targeted else '-'
-        print(f'| {label:50s} | {median:10.3f} | {low:.3f}-{high:.3f} | {target:6s} |')
+        print(f'| {label:72s} | {median:10.3f} | {low:.3f}-{high:.3f} | {target:6s} |')
 
 
 if __name__ == '__main__':

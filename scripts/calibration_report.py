@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 from ament_index_python.packages import get_package_share_directory
+from threadpoolctl import threadpool_limits
 from ufo_estimation.core.calibration import CalibrationOptions, solve_calibration
 from ufo_estimation.core.modules import load_modules
 from ufo_estimation.core.recording import ModuleStream, align_streams
@@ -53,8 +54,10 @@ HARDWARE_ERRORS = ImuErrorConfig(
 MODELS = {
     'paper': CalibrationOptions.paper(),
     '+ biases': CalibrationOptions.paper(estimate_biases=True),
-    '+ biases, scale factors': CalibrationOptions(estimate_time_offsets=False),
-    'ours (+ time offsets)': CalibrationOptions(),
+    '+ biases, scale factors': CalibrationOptions(estimate_time_offsets=False,
+                                                  estimate_rate_scale=False),
+    '+ time offsets': CalibrationOptions(estimate_rate_scale=False),
+    'ours (+ rate scale)': CalibrationOptions(),
 }
 
 
@@ -103,8 +106,10 @@ def evaluate(job):
     recording = align_streams(record(model, seed, seconds))
     results = {}
     for name, options in MODELS.items():
-        solved = solve_calibration(recording.stamps, recording.gyro, recording.accel, modules,
-                                   model.spins, options, module_stamps=recording.module_stamps)
+        with threadpool_limits(limits=1, user_api='blas'):     # as calibrate_bag runs it
+            solved = solve_calibration(recording.stamps, recording.gyro, recording.accel,
+                                       modules, model.spins, options,
+                                       module_stamps=recording.module_stamps)
         errors = calibration_errors(solved.positions, model.imu_positions_body,
                                     solved.rotations, model.imu_rotations)
         results[name] = (errors['position_rmse_cm'], errors['rotation_rmse_deg'],
@@ -120,7 +125,7 @@ def _mean_std(values, digits: int) -> str:
 def render(rows: dict, random_rows: list, tables: dict, args, elapsed_s: float) -> str:
     """The Markdown report. rows: platform -> [(N, results)]; random_rows: [(N, results,
     label)]; results: model -> (position cm, rotation deg, |r| cm, azimuth of r deg)."""
-    ours, paper = 'ours (+ time offsets)', 'paper'
+    ours, paper = 'ours (+ rate scale)', 'paper'
     e = HARDWARE_ERRORS
     lines = [
         '# Calibration accuracy under real IMU errors',
@@ -234,6 +239,11 @@ data. On top of that, `solve_calibration` models what real IMUs do:
 - **Gyro biases** enter eqn.modulerationmatrix as a constant column; the least-squares matrix
   L_i takes up relative gyro scale errors, and its polar factor (the SO(3) projection) is the
   rotation to second order in the scale errors.
+- **The averaged rate's scale.** w_bar = mean_i R_i w_i carries the modules' mean gyro scale
+  error G (symmetric, body axes), which no gyro-to-gyro comparison sees; W's two terms scale
+  differently with it (w x w x twice, w_dot x once), so eqn.imualgorithm does. Its six
+  elements join the joint least squares below through the derivative of W r_i (one
+  Gauss-Newton step; the estimate matched the drawn G to 1e-4 in a synthetic check).
 - **Accelerometer biases and scale factors** enter eqn.imualgorithm per module: a reading is
   (I + diag(e_i)) a_true + b_i, so y_i = W r_i + d_i + R_i diag(a_i) e_i + f(t), with f(t) the
   specific force at the GC removed by subtracting the mean over modules. The e_i then couple all
@@ -247,13 +257,10 @@ data. On top of that, `solve_calibration` models what real IMUs do:
   On one recording of platform C, cut-offs of 2 and 8 Hz gave the same errors to 0.01 mm:
   with these errors the noise is not the limit.
 
-What is left is mostly the scale errors' common part: the mean accelerometer scale error
-(about sigma / sqrt(3 (N+1))), which no relative measurement can see, and the gyros' mean scale
-error per body axis, which W inherits twice (it is quadratic in the rates); its isotropic part
-is unobservable too, its anisotropic part would need W's scale in a nonlinear joint fit, left
-out. Together they scale the geometry by a few tenths of a percent: about 1-3 mm with 1.5-2 %
-scale factors. Without scale-factor errors the positions come out to about 0.1 mm
-(noise 0.07 mm, biases 0.05 mm, timing 0.03 mm on one recording of platform C).
+What is left is mostly the accelerometers' common isotropic scale error (about
+sigma / sqrt(3 (N+1))), which no relative measurement can see and which scales the geometry:
+up to about 1 mm with 2 % scale factors. Without scale-factor errors the positions come out to
+about 0.1 mm (noise 0.07 mm, biases 0.05 mm, timing 0.03 mm on one recording of platform C).
 '''
 
 
@@ -282,7 +289,7 @@ def main() -> None:
     rows = {name: [] for name in PLATFORMS}
     random_rows = []
     start = time.perf_counter()
-    ours = 'ours (+ time offsets)'
+    ours = 'ours (+ rate scale)'
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for done, (label, num_rotors, seed, results, seconds) in enumerate(
                 pool.map(evaluate, jobs), start=1):

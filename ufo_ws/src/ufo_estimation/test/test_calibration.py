@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from ufo_estimation.core.calibration import (CalibrationInputError, CalibrationOptions,
                                              InsufficientExcitationError, polygon_inertia,
@@ -330,7 +331,8 @@ def test_ninety_seconds_of_nine_imus_solve_well_under_a_second(modules):
     for label, data in (('contiguous', (recording.stamps, recording.gyro, recording.accel)),
                         ('3 gaps', gapped)):
         start = time.perf_counter()
-        solve_calibration(*data, modules, alternating_spin(8))
+        with threadpool_limits(limits=1, user_api='blas'):   # as calibrate_bag runs it
+            solve_calibration(*data, modules, alternating_spin(8))
         elapsed = time.perf_counter() - start
         print(f'solve_calibration, 90 s x 100 Hz x 9 IMUs, {label}: {1e3 * elapsed:.0f} ms')
         assert elapsed < 0.5

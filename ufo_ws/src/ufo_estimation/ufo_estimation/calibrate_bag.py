@@ -27,6 +27,7 @@ from typing import List, Optional, Sequence
 import numpy as np
 import yaml
 from rosbags.rosbag2 import Reader, ReaderError
+from threadpoolctl import threadpool_limits
 
 from ufo_estimation.bag import BagReadError, ufo_typestore
 from ufo_estimation.core.calibration import (AXES, MIN_IMUS, CalibrationOptions,
@@ -328,7 +329,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Console entry point: 0 on success, 2 with one line on stderr for any bad input."""
     args = _parser().parse_args(argv)
     try:
-        report = run(args)
+        # The least squares are small: BLAS threads only contend (90 s of 9 IMUs solved in
+        # 0.9 s with them on a loaded 2-core host, 0.25 s on one).
+        with threadpool_limits(limits=1, user_api='blas'):
+            report = run(args)
     except InsufficientExcitationError as err:
         print(f'calibrate_bag: {args.bag}: {err}', file=sys.stderr)
         return EXIT_BAD_INPUT

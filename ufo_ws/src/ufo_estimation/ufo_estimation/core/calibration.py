@@ -30,6 +30,12 @@ off and solves the paper's plain equations):
     r_i in eqn.imualgorithm (``estimate_biases``, ``estimate_scale_factors``); a common
     isotropic scale error of all accelerometers cannot be told from a scaled geometry and is
     fixed at zero, the e_i carry a prior of ``scale_factor_sigma``.
+(3b) The averaged rate's scale: w_bar = mean_i R_i w_i carries the modules' mean gyro scale
+    error G (symmetric, body axes), which no gyro-to-gyro comparison sees; W's two terms scale
+    differently with it (w x w x twice, w_dot x once), so eqn.imualgorithm sees it. Its six
+    elements join the joint least squares through the derivative of W r_i, one Gauss-Newton
+    step from G = 0 (``estimate_rate_scale``; on platform C with 1.5 % scale factors it took
+    the position error from 1.5 to 0.2 mm).
 (4) Gaps: aggregated IMU sets get lost in bursts (DDS on a busy host, a Raspberry Pi reading 9
     IMUs), so the recording is split at gaps longer than ``CalibrationOptions.max_gap_s`` and
     each contiguous segment is resampled, filtered and differentiated on its own; the regression
@@ -38,10 +44,9 @@ Filtering and differentiation: zero-phase Butterworth low-pass (the paper's 4 Hz
 the regressor W of eqn.imualgorithm is built from the unfiltered averaged rates and then passes
 the accelerometers' filter, so both sides see one linear filter; w_bar_dot by fourth-order
 central differences; one cutoff period trimmed at each segment end.
-Left: the common part of the scale errors, which scales the whole geometry: the mean
-accelerometer scale (unobservable from relative measurements) and the gyros' mean scale per body
-axis, which W inherits twice (quadratic in w; its anisotropic part would need a nonlinear joint
-fit); about 1-3 mm for 1.5-2 % scale errors (docs/calibration.md).
+Left: the accelerometers' common isotropic scale error (about sigma / sqrt(3 M)), which scales
+the whole geometry and no relative measurement sees: up to about 1 mm for 2 % scale errors
+(docs/calibration.md).
 """
 
 from dataclasses import dataclass
@@ -56,6 +61,11 @@ from .modules import ModuleSpec, ModuleSpecError, parse_spin
 AXES = ('x', 'y', 'z')
 MIN_IMUS = 5
 TIME_OFFSET_ROUNDS = 2
+SYMMETRIC_BASIS = np.array([np.diag([1.0, 0.0, 0.0]), np.diag([0.0, 1.0, 0.0]),
+                            np.diag([0.0, 0.0, 1.0]),
+                            [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
+                            [[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]],
+                            [[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]])
 
 
 class CalibrationInputError(ValueError):
@@ -92,8 +102,11 @@ class CalibrationOptions:
     scale_factor_sigma: prior 1-sigma of those scale-factor errors, fraction; it pins the one
         direction the data cannot see (a common isotropic scale, which looks like a scaled
         geometry) and steadies the weakly seen ones.
-    estimate_time_offsets: estimate each module's time offset to module 0 from the gyro
-        magnitudes and shift its stamps before resampling (our extension).
+    estimate_time_offsets: estimate each module's time offset to module 0 from the gyros and
+        shift its stamps before resampling (our extension).
+    estimate_rate_scale: estimate the scale error of the averaged gyro rate w_bar (a symmetric
+        3 x 3 in body axes: the modules' mean gyro scale errors) jointly with the positions, one
+        Gauss-Newton step (our extension; needs estimate_scale_factors).
     :meth:`paper` gives all extensions off: the paper's plain equations.
     min_samples: fewest samples accepted (the paper used more than 200 per IMU), both as
         recorded and as kept for the least squares (on the uniform grid, after splitting at
@@ -112,12 +125,13 @@ class CalibrationOptions:
     estimate_scale_factors: bool = True
     scale_factor_sigma: float = 0.02
     estimate_time_offsets: bool = True
+    estimate_rate_scale: bool = True
 
     @classmethod
     def paper(cls, **overrides) -> 'CalibrationOptions':
         """The paper's plain equations: no bias, scale-factor or time-offset terms."""
         return cls(**{'estimate_biases': False, 'estimate_scale_factors': False,
-                      'estimate_time_offsets': False, **overrides})
+                      'estimate_time_offsets': False, 'estimate_rate_scale': False, **overrides})
 
     def __post_init__(self):
         for name in ('gyro_lowpass_hz', 'accel_lowpass_hz', 'sample_rate_hz',
@@ -156,8 +170,9 @@ class CalibrationResult:
         segments. Both None for a result not solved from a recording (e.g. built by hand).
     time_offsets_s (M,) s: each module's estimated time offset to module 0 (a sample stamped t
         measured the motion at t - offset); accel_scale_errors (M, 3): each accelerometer's
-        estimated scale-factor error per module axis (reading = (1 + e) truth + bias). Zeros
-        when not estimated, None for a result not solved from a recording.
+        estimated scale-factor error per module axis (reading = (1 + e) truth + bias);
+        rate_scale_error (3, 3): the averaged gyro's estimated scale error G, w_bar = (I + G) w,
+        body axes. Zeros when not estimated, None for a result not solved from a recording.
     """
     positions: np.ndarray
     rotations: np.ndarray
@@ -176,6 +191,7 @@ class CalibrationResult:
     kept_duration_s: Optional[float] = None
     time_offsets_s: Optional[np.ndarray] = None
     accel_scale_errors: Optional[np.ndarray] = None
+    rate_scale_error: Optional[np.ndarray] = None
 
     def __post_init__(self):
         freeze_array_fields(self)
@@ -338,7 +354,8 @@ def _filter_padding(sos: np.ndarray) -> int:
 
 
 def _position_rows(gyro: np.ndarray, accel: np.ndarray, rotations: np.ndarray,
-                   accel_sos: np.ndarray, rate_hz: float, edge: int):
+                   accel_sos: np.ndarray, rate_hz: float, edge: int,
+                   rate_correction: Optional[np.ndarray] = None):
     """Rows of eqn.imualgorithm from one contiguous uniform segment, filter edges trimmed.
 
     gyro (K, M, 3) rad/s and accel (K, M, 3) m/s^2 unfiltered, module frames; rotations
@@ -355,12 +372,20 @@ def _position_rows(gyro: np.ndarray, accel: np.ndarray, rotations: np.ndarray,
     3 Hz).
     """
     body_rate = np.einsum('mij,kmj->ki', rotations, gyro) / gyro.shape[1]
-    body_angular_accel = central_derivative(body_rate, 1.0 / rate_hz)
-    rate_skew = skew(body_rate)
-    regressor = rate_skew @ rate_skew + skew(body_angular_accel)
-    regressor = sosfiltfilt(accel_sos, regressor.reshape(-1, 9), axis=0).reshape(-1, 3, 3)
+    regressor = _rate_regressor(body_rate if rate_correction is None
+                                else body_rate @ rate_correction.T, accel_sos, rate_hz, edge)
     body_accel = np.einsum('mij,kmj->kmi', rotations, sosfiltfilt(accel_sos, accel, axis=0))
-    return regressor[edge:-edge], body_accel[edge:-edge]
+    return regressor, body_accel[edge:-edge]
+
+
+def _rate_regressor(body_rate: np.ndarray, accel_sos: np.ndarray, rate_hz: float,
+                    edge: int) -> np.ndarray:
+    """W = w x w x + w_dot x (K - 2 edge, 3, 3) 1/s^2 of unfiltered body rates (K, 3) rad/s,
+    through the accelerometers' filter, edges trimmed (see _position_rows)."""
+    rate_skew = skew(body_rate)
+    regressor = rate_skew @ rate_skew + skew(central_derivative(body_rate, 1.0 / rate_hz))
+    regressor = sosfiltfilt(accel_sos, regressor.reshape(-1, 9), axis=0).reshape(-1, 3, 3)
+    return regressor[edge:-edge]
 
 
 def _estimate_rotations(gyro: np.ndarray, estimate_biases: bool):
@@ -471,7 +496,8 @@ def _estimate_time_offsets(gyro_segments, gyro_sos: np.ndarray, rate_hz: float,
 def _estimate_positions_with_scale(regressor: np.ndarray, body_accel: np.ndarray,
                                    module_accel: np.ndarray, rotations: np.ndarray,
                                    estimate_biases: bool, correlation: float,
-                                   scale_factor_sigma: float, initial_variance: float):
+                                   scale_factor_sigma: float, initial_variance: float,
+                                   extra: Optional[np.ndarray] = None):
     """eqn.imualgorithm with accelerometer scale-factor errors, all modules jointly.
 
     A reading is a = (I + E_i) a_true + b_i, E_i = diag(e_i) in the module frame, so to first
@@ -493,9 +519,11 @@ def _estimate_positions_with_scale(regressor: np.ndarray, body_accel: np.ndarray
     accelerometers (about sigma_e / sqrt(3 M)) stays in the positions as a scale error.
 
     regressor (K, 3, 3) 1/s^2 and body_accel (K, M, 3) m/s^2 as for _estimate_positions;
-    module_accel (K, M, 3) m/s^2 the filtered readings in module frames; rotations (M, 3, 3).
-    Returns positions (M, 3), bias offsets d (M, 3), scale errors e (M, 3), position
-    covariances (M, 3, 3) and the RMS residual.
+    module_accel (K, M, 3) m/s^2 the filtered readings in module frames; rotations (M, 3, 3);
+    extra (K, M, 3, C) or None: C further unknowns shared by all modules, column c the change
+    of each module's prediction per unit of unknown c (here the rate scale's six elements),
+    solved with the rest (no prior). Returns positions (M, 3), bias offsets d (M, 3), scale
+    errors e (M, 3), position covariances (M, 3, 3), the RMS residual and the C extra weights.
     """
     count, num_imus, _ = body_accel.shape
     # Sums over samples of the blocks of G_i^T G_j, G_i = [W, I, B_i], as matrix products.
@@ -541,24 +569,48 @@ def _estimate_positions_with_scale(regressor: np.ndarray, body_accel: np.ndarray
     prior = np.zeros(size)
     prior[-3:] = 1.0
     prior = np.tile(prior, num_imus)
+    num_extra = 0
+    if extra is not None:
+        # Further unknowns shared by all modules: prediction += extra @ weights, (K, M, 3, C).
+        num_extra = extra.shape[3]
+        projected = extra - extra.mean(axis=1, keepdims=True)
+        cross = np.zeros((num_imus, 9, num_extra))
+        # Sums over samples as matrix products (contracting sample and axis together).
+        by_sample_axis = projected.transpose(0, 2, 1, 3).reshape(3 * count, -1)   # (k q, m c)
+        cross[:, :3] = (regressor.reshape(3 * count, 3).T @ by_sample_axis).reshape(
+            3, num_imus, num_extra).transpose(1, 0, 2)
+        cross[:, 3:6] = projected.sum(axis=0)
+        accel_products = module_accel.transpose(1, 2, 0) @ projected.transpose(1, 0, 2, 3).reshape(
+            num_imus, count, 3 * num_extra)                                     # (m, a, q c)
+        cross[:, 6:] = np.einsum('mqa,maqc->mac', rotations,
+                                 accel_products.reshape(num_imus, 3, 3, num_extra))
+        cross = cross[:, used].reshape(num_imus * size, num_extra)
+        flat_extra = projected.reshape(-1, num_extra)
+        normal = np.block([[normal, cross], [cross.T, flat_extra.T @ flat_extra]])
+        rhs = np.r_[rhs, flat_extra.T @ target.reshape(-1)]
+        prior = np.r_[prior, np.zeros(num_extra)]
     variance = initial_variance
     for _ in range(2):
         weighted = normal + np.diag(prior * correlation * variance / scale_factor_sigma ** 2)
         normal_inverse = np.linalg.inv(weighted)
-        solution = (normal_inverse @ rhs).reshape(num_imus, size)
+        extra_weights = (normal_inverse @ rhs)[num_imus * size:]
+        solution = (normal_inverse @ rhs)[:num_imus * size].reshape(num_imus, size)
         positions, scale_errors = solution[:, :3], solution[:, -3:]
         offsets = solution[:, 3:6] if estimate_biases else np.zeros((num_imus, 3))
         predicted = (np.swapaxes(regressor @ positions.T, 1, 2) + offsets
                      + np.einsum('mqa,kma->kmq', rotations, module_accel * scale_errors))
+        if num_extra:
+            predicted = predicted + extra @ extra_weights
         residual = target - (predicted - predicted.mean(axis=1, keepdims=True))
         variance = float((residual ** 2).mean() * 3 * count * num_imus
                          / (3 * count * num_imus - normal.shape[0]))
     module_variance = (residual ** 2).sum(axis=(0, 2)) / (3 * count - size)
-    position_blocks = normal_inverse.reshape(num_imus, size, num_imus, size)
+    position_blocks = normal_inverse[:num_imus * size, :num_imus * size].reshape(
+        num_imus, size, num_imus, size)
     covariance = correlation * module_variance[:, None, None] * np.stack(
         [position_blocks[i, :3, i, :3] for i in range(num_imus)])
     return (positions, offsets, scale_errors, covariance,
-            float(np.sqrt((residual ** 2).mean())))
+            float(np.sqrt((residual ** 2).mean())), extra_weights)
 
 
 def _total_inertia(positions, rotations, modules: ModuleSpec, payload_mass: float):
@@ -707,20 +759,43 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
         gyro_filtered, options.estimate_biases)
 
     # eqn.imualgorithm, one regression over the rows of all segments.
+    correlation = _noise_correlation_factor(accel_sos, 20 * edge + 1)
+
     rows = [_position_rows(segment_gyro, segment_accel, rotations, accel_sos, rate_hz, edge)
             for segment_gyro, segment_accel in segments]
-    regressor = np.concatenate([regressor for regressor, _ in rows])
-    body_accel = np.concatenate([body_accel for _, body_accel in rows])
-    correlation = _noise_correlation_factor(accel_sos, 20 * edge + 1)
+    body_accel = np.concatenate([accel_rows for _, accel_rows in rows])
+    body_rates = [np.einsum('mij,kmj->ki', rotations, segment_gyro) / num_imus
+                  for segment_gyro, _ in segments]
+
+    def regression(correction):
+        """W of all segments for the body rates corrected by ``correction`` (3, 3)."""
+        return np.concatenate([_rate_regressor(rate @ correction.T, accel_sos, rate_hz, edge)
+                               for rate in body_rates])
+
+    regressor = regression(np.eye(3))
     positions, accel_offsets, covariance, accel_residual_rms = _estimate_positions(
         regressor, body_accel, options.estimate_biases, correlation)
     scale_errors = np.zeros((num_imus, 3))
+    rate_scale = np.zeros((3, 3))
     if options.estimate_scale_factors:
         module_accel = np.einsum('mji,kmj->kmi', rotations, body_accel)   # R_i^T R_i a_i
-        positions, accel_offsets, scale_errors, covariance, accel_residual_rms = \
+        extra = None
+        if options.estimate_rate_scale:
+            # One Gauss-Newton step from G = 0 about the positions just found: the change of
+            # W r_i per unit of each of G's six elements (numerical; W is cheap to rebuild). A
+            # second step changed the positions by under 0.02 mm.
+            step = 1e-4
+            extra = np.stack([np.swapaxes((regression(np.eye(3) - step * basis) - regressor)
+                                          @ positions.T, 1, 2) / step
+                              for basis in SYMMETRIC_BASIS], axis=3)
+        positions, accel_offsets, scale_errors, covariance, accel_residual_rms, weights = \
             _estimate_positions_with_scale(regressor, body_accel, module_accel, rotations,
                                            options.estimate_biases, correlation,
-                                           options.scale_factor_sigma, accel_residual_rms ** 2)
+                                           options.scale_factor_sigma, accel_residual_rms ** 2,
+                                           extra)
+        if extra is not None:
+            # The columns are W's change for the rates corrected by I - gamma_k basis_k.
+            rate_scale = np.einsum('k,kij->ij', weights, SYMMETRIC_BASIS)
     # The r_i sum to zero by construction (the targets do); re-centre against round-off.
     positions = positions - positions.mean(axis=0)
 
@@ -746,4 +821,4 @@ def solve_calibration(stamps, gyro, accel, modules: ModuleSpec,
         accel_biases=accel_offsets, gyro_biases=gyro_biases,
         accel_residual_rms=accel_residual_rms, gyro_residual_rms=gyro_residual_rms,
         segments=len(segments), kept_duration_s=kept_duration_s, time_offsets_s=time_offsets,
-        accel_scale_errors=scale_errors)
+        accel_scale_errors=scale_errors, rate_scale_error=rate_scale)
