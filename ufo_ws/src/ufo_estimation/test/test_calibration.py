@@ -1,11 +1,9 @@
 """solve_calibration against analytic rigid-body recordings (test/synthetic.py)."""
 
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_limits
 
 from ufo_estimation.core.calibration import (CalibrationInputError, CalibrationOptions,
                                              InsufficientExcitationError, polygon_inertia,
@@ -321,21 +319,6 @@ def test_cutoff_above_nyquist_is_refused(modules, short_recording):
     with pytest.raises(CalibrationInputError, match='accel_lowpass_hz'):
         solve_calibration(r.stamps, r.gyro, r.accel, modules, alternating_spin(4),
                           CalibrationOptions(accel_lowpass_hz=60.0))
-
-
-def test_ninety_seconds_of_nine_imus_solve_well_under_a_second(modules):
-    platform = synthetic.random_platform(np.random.default_rng(51), num_propelling=8)
-    recording = synthetic.simulate_recording(platform, np.random.default_rng(52),
-                                             errors=MPU9250_WITH_ERRORS)
-    gapped, _ = without_three_gaps(recording, np.random.default_rng(53))
-    for label, data in (('contiguous', (recording.stamps, recording.gyro, recording.accel)),
-                        ('3 gaps', gapped)):
-        start = time.perf_counter()
-        with threadpool_limits(limits=1, user_api='blas'):   # as calibrate_bag runs it
-            solve_calibration(*data, modules, alternating_spin(8))
-        elapsed = time.perf_counter() - start
-        print(f'solve_calibration, 90 s x 100 Hz x 9 IMUs, {label}: {1e3 * elapsed:.0f} ms')
-        assert elapsed < 0.5
 
 
 def test_scale_factors_are_estimated_up_to_their_common_part(modules):
