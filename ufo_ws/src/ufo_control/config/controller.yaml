@@ -1,9 +1,9 @@
 # Parameters of the controller node (ufo_control/controller_node.py), ROS 2 params file.
 controller:
   ros__parameters:
-    # Paper Table "Controller gains" (tab.parameters_tuning), hovering flights; the same values as
-    # ControllerGains.hover(). For the trajectory-tracking flights the paper used
-    # k_phi = k_theta = k_psi = 10.0, lambda_z = 3.5e-2, lambda_phi = 1.1e-1, lambda_theta = 1.3e-1,
+    # Paper Table "Controller gains" (tab.parameters_tuning), hovering flights, as
+    # ControllerGains.hover(), but for the adaptation gains (below). For the trajectory-tracking
+    # flights the paper used k_phi = k_theta = k_psi = 10.0, lambda_z = 3.5e-2, lambda_phi = 1.1e-1, lambda_theta = 1.3e-1,
     # lambda_psi = 1.0e-2 (ControllerGains.trajectory()). Routh-Hurwitz needs k > k_p / k_d.
     gains.k_d: 4.0
     gains.k_p: 8.0
@@ -12,10 +12,13 @@ controller:
     gains.k_phi: 9.0
     gains.k_theta: 9.0
     gains.k_psi: 9.0            # also the yaw-error gain of eqn.variables
-    gains.lambda_z: 1.2e-2      # 0 on every lambda: the paper's no-adaptation flights
-    gains.lambda_phi: 3.5e-2
-    gains.lambda_theta: 3.5e-2
-    gains.lambda_psi: 3.5e-3
+    # Adaptation gains: 3x the paper's hover values (1.2e-2, 3.5e-2, 3.5e-2, 3.5e-3): with them
+    # A-F converge within 15 s instead of 16-41 s at the same hover error (docs/experiments.md
+    # flies both). 0 on every lambda: the paper's no-adaptation flights.
+    gains.lambda_z: 3.6e-2
+    gains.lambda_phi: 1.05e-1
+    gains.lambda_theta: 1.05e-1
+    gains.lambda_psi: 1.05e-2
 
     # Hover mission (HoverMission): take-off from where the vehicle stands to the hover point,
     # landing straight down to the take-off height.

@@ -19,7 +19,7 @@ def test_a_short_hover_flight_reports_its_figures(tmp_path):
     assert '| A | 1 | 0 |' in text
     assert 'paper, all 30' in text and '9.8 / 7.0 / 2.5' in text
     assert 'random platforms' in text
-    for name in ('hover_errors.png', 'lyapunov.png'):
+    for name in ('hover_errors.png', 'hover_lyapunov.png'):
         assert (tmp_path / 'figures' / name).stat().st_size > 0
 
 
@@ -28,6 +28,7 @@ def test_the_full_plan_is_the_issue_s():
     hover = [j for j in jobs if j.kind == 'hover']
     assert sorted({j.platform for j in hover}) == list('ABCDEF') and len(hover) == 30
     assert all(j.flight_s == 120.0 for j in hover)
+    assert len([j for j in jobs if j.kind == 'paper']) == 30
     assert {j.platform for j in jobs if j.kind == 'ablation'} == {'A', 'D'}
     random = [j for j in jobs if j.kind == 'random']
     assert len(random) == 100 and set(np.unique([j.num_modules for j in random])) == set(

@@ -36,7 +36,7 @@ def write_report(results: list, out: Path, wall_s: float, workers: int, quick: b
     figures.mkdir(parents=True, exist_ok=True)
     paper = paper_tables()['results']
     by_kind = {kind: [r for r in results if r['job']['kind'] == kind]
-               for kind in ('hover', 'ablation', 'helix', 'random')}
+               for kind in ('hover', 'paper', 'ablation', 'helix', 'random')}
     lines = [
         '# Experiments',
         '',
@@ -53,7 +53,12 @@ def write_report(results: list, out: Path, wall_s: float, workers: int, quick: b
         '',
     ]
     if by_kind['hover']:
-        lines += _hover_section(by_kind['hover'], paper, figures, out)
+        lines += _hover_section(by_kind['hover'], paper, figures, out,
+                                'our gains: the paper\'s hover gains with 3x its adaptation '
+                                'gains, config/controller.yaml', 'hover')
+    if by_kind['paper']:
+        lines += _hover_section(by_kind['paper'], paper, figures, out,
+                                'the paper\'s hover gains', 'hover_paper_gains')
     if by_kind['ablation']:
         lines += _ablation_section(by_kind['ablation'], paper)
     if by_kind['helix']:
@@ -84,9 +89,9 @@ def _flown(results):
     return [r for r in results if not r['crashed']]
 
 
-def _hover_section(results, paper, figures, out) -> list:
+def _hover_section(results, paper, figures, out, gains: str, figure: str) -> list:
     platforms = sorted({r['job']['platform'] for r in results})
-    lines = ['## Hover (the paper\'s Fig. "hovering flights", 30 flights)', '',
+    lines = [f'## Hover, {gains} (the paper\'s Fig. "hovering flights")', '',
              '| platform | flights | crashed | 20-50 s x / y / z, cm | 50-110 s x / y / z, cm | '
              'converged, s (mean / max) | calibration, cm / deg |',
              '| --- | --- | --- | --- | --- | --- | --- |']
@@ -144,14 +149,14 @@ def _hover_section(results, paper, figures, out) -> list:
         lines.append(f'| {name} | {mass["true"]:.3f} | {mass["calibrated"]:.3f} | '
                      f'{mass["after_flight"]:.3f} | ({cm_true[0]:+.1f}, {cm_true[1]:+.1f}) | '
                      f'({cm_after[0]:+.1f}, {cm_after[1]:+.1f}) |')
-    _plot_hover(results, platforms, figures)
+    _plot_hover(results, platforms, figures, figure)
     rel = figures.relative_to(out)
-    lines += ['', f'![mean absolute error per axis over time]({rel}/hover_errors.png)', '',
-              f'![V_s over time]({rel}/lyapunov.png)', '']
+    lines += ['', f'![mean absolute error per axis over time]({rel}/{figure}_errors.png)', '',
+              f'![V_s over time]({rel}/{figure}_lyapunov.png)', '']
     return lines
 
 
-def _plot_hover(results, platforms, figures) -> None:
+def _plot_hover(results, platforms, figures, figure: str) -> None:
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(9, 7))
     for name in platforms:
         traces = [np.array(r['trace']) for r in _flown(results)
@@ -172,7 +177,7 @@ def _plot_hover(results, platforms, figures) -> None:
     axes[-1].set_xlabel('time since the take-off command (s)')
     fig.suptitle('Hover: mean absolute error of the flights of each platform')
     fig.tight_layout()
-    fig.savefig(figures / 'hover_errors.png', dpi=110)
+    fig.savefig(figures / f'{figure}_errors.png', dpi=110)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(9, 3.5))
@@ -188,7 +193,7 @@ def _plot_hover(results, platforms, figures) -> None:
     ax.set_ylabel('V_s')
     ax.legend(ncol=6, fontsize=8)
     fig.tight_layout()
-    fig.savefig(figures / 'lyapunov.png', dpi=110)
+    fig.savefig(figures / f'{figure}_lyapunov.png', dpi=110)
     plt.close(fig)
 
 

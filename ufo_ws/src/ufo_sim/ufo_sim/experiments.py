@@ -5,7 +5,9 @@
 Runs, in parallel across cores (ufo_sim.core.closed_loop: the nodes' cores without DDS, the same
 config files; a lockstep ROS run of the same seed gives the same commands):
   hover      five flights on each of A-F: calibration, take-off to (0, 0, 0.8) m, 120 s of
-             flight with the last 10 s for landing (the paper's protocol), hover gains;
+             flight with the last 10 s for landing (the paper's protocol), our gains
+             (config/controller.yaml: the paper's hover gains, 3x its adaptation gains);
+  paper      the same flights with the paper's hover gains (ControllerGains.hover());
   ablation   Lambda = 0 (no adaptation) on A and D, three flights each;
   helix      the paper's trajectory flight (S1-S4) on A and E, five flights each, with the
              trajectory gains (config/controller_trajectory.yaml);
@@ -25,6 +27,7 @@ from typing import Optional
 import numpy as np
 from ament_index_python.packages import get_package_share_directory
 from ufo_control.core.config_matrix import cm_from_a_hat, mass_from_a_hat
+from ufo_control.core.controller import ControllerGains
 from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig
 from ufo_estimation.core.calibration import CalibrationInputError
 from ufo_estimation.core.modules import load_modules
@@ -67,9 +70,11 @@ def plan(quick: bool) -> list:
     """The jobs of a full run, or of --quick."""
     if quick:
         return ([Job('hover', p, 1, 12.0, 25.0) for p in ('A', 'D')]
+                + [Job('paper', 'D', 1, 12.0, 25.0)]
                 + [Job('ablation', 'A', 1, 12.0, 25.0), Job('helix', 'A', 1, 12.0, 70.0)]
                 + [Job('random', None, s, 12.0, 25.0, 4 + s % 5) for s in (1, 2)])
     return ([Job('hover', p, s, 60.0, 120.0) for p in 'ABCDEF' for s in range(1, 6)]
+            + [Job('paper', p, s, 60.0, 120.0) for p in 'ABCDEF' for s in range(1, 6)]
             + [Job('ablation', p, s, 60.0, 120.0) for p in 'AD' for s in range(1, 4)]
             + [Job('helix', p, s, 60.0, 70.0) for p in 'AE' for s in range(1, 6)]
             + [Job('random', None, s, 30.0, 70.0, 4 + s % 5) for s in range(1, 101)])
@@ -84,6 +89,8 @@ def fly(job: Job) -> dict:
         controller.update(load_node_parameters(
             config_file('ufo_control', 'controller_trajectory.yaml'), 'controller'))
     flight_config = FlightConfig.from_parameters(controller)
+    if job.kind == 'paper':
+        flight_config = replace(flight_config, gains=ControllerGains.hover())
     if job.kind == 'ablation':
         gains = replace(flight_config.gains, lambda_z=0.0, lambda_phi=0.0, lambda_theta=0.0,
                         lambda_psi=0.0)
