@@ -3,5 +3,5 @@ imu_aggregator:
     num_propelling_modules: 4   # N; module IMUs /ufo/module_0/imu .. /ufo/module_N/imu
     period: 0.01                # s, one set per module IMU sample (100 Hz)
     tolerance: 0.005            # s
-    max_age: 1.0                # s: module streams arrive in bursts when the CPU is busy
+    max_age: 10.0               # s: module streams arrive in bursts, seconds apart, when the CPU is busy
     reliability: best_effort    # QoS of the module IMU subscriptions (the demo uses reliable)

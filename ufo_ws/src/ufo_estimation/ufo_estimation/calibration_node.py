@@ -37,8 +37,8 @@ from ufo_estimation.node_support import float_range, run_node
 
 CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# As the aggregator publishes it: a late match still delivers the last 5 s of sets.
-IMU_SET_QOS = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE,
+# As the aggregator publishes it: a late or slow reader still gets the last 60 s of sets.
+IMU_SET_QOS = QoSProfile(depth=6000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 PROGRESS_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 

@@ -16,10 +16,13 @@ from ufo_msgs.msg import ImuSet
 from ufo_estimation.core.aggregator import ImuAligner
 from ufo_estimation.node_support import float_range, int_range, run_node, sensor_qos
 
-# Reliable and transient local with 5 s of history: a calibration node whose subscription is
-# matched late (discovery takes a moment when a graph starts) still gets every set.
-IMU_SET_QOS = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE,
+# Reliable and transient local with 60 s of history: a calibration node matched late (discovery
+# takes a moment when a graph starts) still gets every set, and so does one that a loaded CPU
+# leaves seconds behind (a reliable writer drops what falls out of its history unacknowledged:
+# with 5 s, a demo beside a CPU-bound job lost a fifth of its sets).
+IMU_SET_QOS = QoSProfile(depth=6000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+MODULE_IMU_DEPTH = 1000   # 10 s of samples per module: the aggregator may fall behind as long
 
 
 def imu_topic(module_id: int) -> str:
@@ -36,14 +39,15 @@ class ImuAggregatorNode(Node):
             'aggregation tick, s (the module IMU sample period)', 0.001, 1.0))
         self.declare_parameter('tolerance', 0.005, float_range(
             'a sample belongs to a tick when within this of it, s', 0.0001, 1.0))
-        self.declare_parameter('max_age', 1.0, float_range(
+        self.declare_parameter('max_age', 10.0, float_range(
             'samples older than this behind the newest tick are stale, s', 0.001, 10.0))
         self.declare_parameter('reliability', 'best_effort', ParameterDescriptor(
             description='QoS reliability of the module IMU subscriptions: best_effort (matches '
                         'every driver) or reliable (no loss from a reliable publisher)'))
         # N+1 streams arrive in bursts when the CPU is busy, and a sample lost from one module
         # costs the whole set of its tick: a deep queue.
-        module_qos = sensor_qos(self.get_parameter('reliability').value, depth=100)
+        module_qos = sensor_qos(self.get_parameter('reliability').value,
+                                depth=MODULE_IMU_DEPTH)
         self._num_modules = self.get_parameter('num_propelling_modules').value + 1
         self._aligner = ImuAligner(
             self._num_modules, period_s=self.get_parameter('period').value,

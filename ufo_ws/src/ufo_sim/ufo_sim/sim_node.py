@@ -40,8 +40,9 @@ from ufo_sim.core.engine import (IMU_ERROR_PARAMETERS, SimConfig, SimulationEngi
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 from ufo_sim.core.sensors import ImuErrorConfig
 
-# Deep enough that a slow reliable reader (a recorder on a loaded machine) loses nothing.
-SENSOR_PUB_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+# Deep enough that a slow reliable reader (a recorder or the aggregator on a loaded machine, up
+# to seconds behind the lockstep, which waits for the controller only) loses nothing.
+SENSOR_PUB_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 def to_time(seconds: float) -> Time:
