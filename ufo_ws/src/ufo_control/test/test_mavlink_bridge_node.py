@@ -226,6 +226,18 @@ def commands_between(stand_in, start, end):
             if start <= m.time_usec * 1e-6 <= end]
 
 
+def follow_for_two_seconds(executor, stand_in, harness, publish):
+    """Publish thrusts at 150 Hz for 2 s; the commands the stand-in got in the middle 1.6 s come
+    at >= 140 Hz with the documented mapping. Returns the start, time.time() s."""
+    start = time.time()
+    spin_for(executor, 2.0, every=(1.0 / 150.0, publish))
+    spin_for(executor, 0.2)
+    commands = commands_between(stand_in, start + 0.2, start + 1.8)
+    assert len(commands) / 1.6 >= 140.0
+    check_mapping(harness, commands)
+    return start
+
+
 def check_mapping(harness, commands):
     """Every command is the documented map of one published thrust array: controls[k] =
     sqrt(T_{k+1} / 6.5 N), controls[4:8] = 0, group 0, to system 1."""
@@ -295,12 +307,7 @@ def test_bridge_with_fc_stand_in_bad_input_failsafe_and_tlog(ros, tmp_path):
                     0, 99.0, 99.0, 99.0, 9.0, 9.0, 9.0, 0, 0, 0, 0, 0, 0, 0, 0).pack(other))
                 stand_in.send_raw(b'\xfd\x09garbage bytes \x00\xff' * 3)
 
-        start = time.time()
-        spin_for(executor, 2.0, every=(1.0 / 150.0, tick))
-        spin_for(executor, 0.2)
-        commands = commands_between(stand_in, start + 0.2, start + 1.8)
-        assert len(commands) / 1.6 >= 140.0
-        check_mapping(harness, commands)
+        start = follow_for_two_seconds(executor, stand_in, harness, tick)
         sent_stamps = {m.time_usec for _, m in stand_in.of_type('SET_ACTUATOR_CONTROL_TARGET')}
         assert bad_stamps and not sent_stamps & set(bad_stamps)
         assert all(first == 0xFD for _, _, first in stand_in.received if first is not None)
@@ -417,12 +424,7 @@ def test_bridge_through_mavproxy(ros, tmp_path):
                      if m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL}
         assert requested == {105, 31}
         pattern = ThrustPattern(harness)
-        start = time.time()
-        spin_for(executor, 2.0, every=(1.0 / 150.0, pattern))
-        spin_for(executor, 0.2)
-        commands = commands_between(stand_in, start + 0.2, start + 1.8)
-        assert len(commands) / 1.6 >= 140.0
-        check_mapping(harness, commands)
+        follow_for_two_seconds(executor, stand_in, harness, pattern)
 
         stand_in.heartbeat_on = False
         spin_for(executor, 0.05)
