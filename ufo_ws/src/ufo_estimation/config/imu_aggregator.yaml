@@ -5,3 +5,4 @@ imu_aggregator:
     tolerance: 0.005            # s
     max_age: 10.0               # s: module streams arrive in bursts, seconds apart, when the CPU is busy
     reliability: best_effort    # QoS of the module IMU subscriptions (the demo uses reliable)
+    durability: volatile        # transient_local (the demo): also what the sim sent before the match

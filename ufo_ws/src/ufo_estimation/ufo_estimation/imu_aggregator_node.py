@@ -41,13 +41,18 @@ class ImuAggregatorNode(Node):
             'a sample belongs to a tick when within this of it, s', 0.0001, 1.0))
         self.declare_parameter('max_age', 10.0, float_range(
             'samples older than this behind the newest tick are stale, s', 0.001, 10.0))
+        self.declare_parameter('durability', 'volatile', ParameterDescriptor(
+            description='QoS durability of the module IMU subscriptions: volatile (matches '
+                        'every driver) or transient_local (also the samples a transient-local '
+                        'publisher, the sim, sent before the subscription matched: the demo)'))
         self.declare_parameter('reliability', 'best_effort', ParameterDescriptor(
             description='QoS reliability of the module IMU subscriptions: best_effort (matches '
                         'every driver) or reliable (no loss from a reliable publisher)'))
         # N+1 streams arrive in bursts when the CPU is busy, and a sample lost from one module
         # costs the whole set of its tick: a deep queue.
         module_qos = sensor_qos(self.get_parameter('reliability').value,
-                                depth=MODULE_IMU_DEPTH)
+                                depth=MODULE_IMU_DEPTH,
+                                durability=self.get_parameter('durability').value)
         self._num_modules = self.get_parameter('num_propelling_modules').value + 1
         self._aligner = ImuAligner(
             self._num_modules, period_s=self.get_parameter('period').value,

@@ -12,10 +12,11 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
-from rclpy.qos import (QoSHistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, QoSHistoryPolicy, QoSProfile, ReliabilityPolicy
 
 RELIABILITY = {'best_effort': ReliabilityPolicy.BEST_EFFORT, 'reliable': ReliabilityPolicy.RELIABLE}
+DURABILITY = {'volatile': DurabilityPolicy.VOLATILE,
+              'transient_local': DurabilityPolicy.TRANSIENT_LOCAL}
 
 
 def float_range(description: str, low: float, high: float) -> ParameterDescriptor:
@@ -24,15 +25,18 @@ def float_range(description: str, low: float, high: float) -> ParameterDescripto
         FloatingPointRange(from_value=low, to_value=high)])
 
 
-def sensor_qos(reliability: str, depth: int) -> QoSProfile:
-    """Sensor-data QoS (volatile, keep last ``depth``) with the named reliability: 'best_effort'
-    matches every driver; 'reliable' loses nothing from a reliable publisher (the sim), which a
-    lockstep run needs to be repeatable. ValueError naming the parameter otherwise."""
+def sensor_qos(reliability: str, depth: int, durability: str = 'volatile') -> QoSProfile:
+    """Sensor-data QoS (keep last ``depth``) with the named reliability and durability.
+    'best_effort' and 'volatile' match every driver; 'reliable' loses nothing from a reliable
+    publisher (the sim), and 'transient_local' also gets what such a publisher sent before this
+    subscription matched it (discovery lags a graph's start): a lockstep run needs both to be
+    repeatable. ValueError naming the parameter otherwise."""
     if reliability not in RELIABILITY:
         raise ValueError(f"reliability: 'best_effort' or 'reliable', got {reliability!r}")
+    if durability not in DURABILITY:
+        raise ValueError(f"durability: 'volatile' or 'transient_local', got {durability!r}")
     return QoSProfile(depth=depth, history=QoSHistoryPolicy.KEEP_LAST,
-                      reliability=RELIABILITY[reliability],
-                      durability=qos_profile_sensor_data.durability)
+                      reliability=RELIABILITY[reliability], durability=DURABILITY[durability])
 
 
 def int_range(description: str, low: int, high: int) -> ParameterDescriptor:

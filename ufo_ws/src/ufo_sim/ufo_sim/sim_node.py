@@ -26,7 +26,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
@@ -43,6 +43,11 @@ from ufo_sim.core.sensors import ImuErrorConfig
 # Deep enough that a slow reliable reader (a recorder or the aggregator on a loaded machine, up
 # to seconds behind the lockstep, which waits for the controller only) loses nothing.
 SENSOR_PUB_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+# The module IMUs keep their history for late-matched subscribers (transient local): a reader
+# matches the sim's writer only some time after the sim saw it, and the calibration window must
+# not lose its start to that (volatile readers match as well).
+MODULE_IMU_PUB_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 def to_time(seconds: float) -> Time:
@@ -132,7 +137,8 @@ class SimNode(Node):
 
         n = self.model.num_rotors
         self._clock_pub = self.create_publisher(Clock, '/clock', 10)
-        self._module_pubs = [self.create_publisher(Imu, f'/ufo/module_{i}/imu', SENSOR_PUB_QOS)
+        self._module_pubs = [self.create_publisher(Imu, f'/ufo/module_{i}/imu',
+                                                   MODULE_IMU_PUB_QOS)
                              for i in range(n + 1)]
         self._imu_pub = self.create_publisher(Imu, '/ufo/imu', SENSOR_PUB_QOS)
         self._mocap_pub = self.create_publisher(PoseStamped, '/ufo/mocap/pose', SENSOR_PUB_QOS)
