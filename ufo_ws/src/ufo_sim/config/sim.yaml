@@ -10,6 +10,7 @@ sim:
     pause_times: [-1.0]         # sim seconds to pause at until /ufo/sim/resume; negative: none
     resend_timeout: 0.25        # s of wall time before a tick is sent again
     wait_for_subscribers: ['/ufo/imu', '/ufo/mocap/pose']  # before the first tick (lockstep)
+    discovery_settle: 3.0       # s of wall time after that, for the subscribers to match back
     ground_truth_divider: 3     # /ufo/sim/ground_truth at 50 Hz
     clock_divider: 3            # /clock at 50 Hz (and at every pause)
     module_imus_in_flight: false  # module IMUs stream during calibration only

@@ -82,6 +82,11 @@ class SimNode(Node):
             description="lockstep: 'TOPIC' or 'TOPIC COUNT' entries that must have (COUNT, "
                         "default 1) subscribers before the first tick (the module IMU topics too "
                         "when there is a calibration phase), so no consumer misses the start"))
+        self.declare_parameter('discovery_settle', 3.0, float_range(
+            'lockstep: once every required subscriber is seen, wait this long (s, wall) before '
+            'the first tick: a subscriber matches the sim\'s writers seconds after the sim saw it '
+            '(2-5 s seen on a 2-core CI machine), and what is sent before that is lost to it',
+            0.0, 60.0))
         self.declare_parameter('resend_timeout', 0.25, float_range(
             'lockstep: re-send the tick after this long without its command, s (wall)', 0.01,
             10.0))
@@ -123,6 +128,7 @@ class SimNode(Node):
         self._lockstep = self.get_parameter('lockstep').value
         self._rtf = self.get_parameter('real_time_factor').value
         self._resend_timeout = self.get_parameter('resend_timeout').value
+        self._discovery_settle = self.get_parameter('discovery_settle').value
         self._gt_divider = max(1, self.get_parameter('ground_truth_divider').value)
         self._clock_divider = max(1, self.get_parameter('clock_divider').value)
         self._duration = self.get_parameter('duration').value
@@ -229,6 +235,9 @@ class SimNode(Node):
             if self.count_publishers('/ufo/rotor_thrusts') == 0:
                 waiting.append('a publisher of /ufo/rotor_thrusts')
             if not waiting:
+                settled = time.monotonic() + self._discovery_settle
+                while rclpy.ok() and time.monotonic() < settled:
+                    executor.spin_once(timeout_sec=0.05)
                 return
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() - last_log > 5.0:
