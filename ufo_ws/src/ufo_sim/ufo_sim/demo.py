@@ -306,8 +306,7 @@ def run(args) -> int:
             _wait_for_subscriber(node, procs, topic)
         procs.start('ufo_estimation', 'imu_aggregator', [
             '--params-file', str(share['ufo_estimation'] / 'config' / 'imu_aggregator.yaml'),
-            *sim_time, '-p', f'num_propelling_modules:={n}', '-p', 'reliability:=reliable',
-            '-p', 'durability:=transient_local'])
+            *sim_time, '-p', f'num_propelling_modules:={n}', '-p', 'reliability:=reliable'])
         procs.start('ufo_estimation', 'calibration', [
             '--params-file', str(share['ufo_estimation'] / 'config' / 'calibration.yaml'),
             *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',

@@ -43,9 +43,10 @@ from ufo_sim.core.sensors import ImuErrorConfig
 # Deep enough that a slow reliable reader (a recorder or the aggregator on a loaded machine, up
 # to seconds behind the lockstep, which waits for the controller only) loses nothing.
 SENSOR_PUB_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-# The module IMUs keep their history for late-matched subscribers (transient local): a reader
-# matches the sim's writer only some time after the sim saw it, and the calibration window must
-# not lose its start to that (volatile readers match as well).
+# The module IMUs keep their history for late-matched transient-local subscribers (volatile
+# ones match as well). The demo's aggregator stays volatile: a history burst arriving after the
+# first live samples reached it out of order, and the calibration lost a tenth of its accuracy;
+# the lockstep's discovery_settle is what keeps a late match from costing samples.
 MODULE_IMU_PUB_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
