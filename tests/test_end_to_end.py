@@ -80,9 +80,9 @@ def test_a_second_run_with_the_same_seed_repeats(short_demo, tmp_path):
     first, second = (json.loads((d / 'summary.json').read_text()) for d in (out, again))
     for timing in ('real_time_factor', 'wall_seconds'):
         first.pop(timing), second.pop(timing)
-    # The same calibration: byte for byte when every node matched the sim's writers in time;
-    # a subscriber matched late takes the module IMUs' history in one burst, which has moved
-    # the positions by hundredths of a millimetre (README, "Determinism").
+    # The same calibration: byte for byte when every node matched the sim's writers in time
+    # (the sim's discovery_settle); a later match costs the window a few samples (README,
+    # "Determinism").
     from ufo_estimation.core.calibration_io import read_calibration
     calibrations = [read_calibration(d / 'calibration.yaml') for d in (out, again)]
     assert np.max(np.abs(calibrations[0].positions - calibrations[1].positions)) < 5e-4
@@ -132,8 +132,7 @@ def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
     assert np.max(np.abs(run.thrust[loop_rows, 1:] - thrusts[bag_rows])) < 0.05
     from ufo_estimation.bag import read_messages
     published = read_messages(out / 'flight.mcap', ['/ufo/config_matrix'])['/ufo/config_matrix']
-    # The same calibration to within a per cent: the graph's aggregator gets a late-matched
-    # module's samples in one burst of history (transient local), the loop gets them in order,
-    # and the two have been seen to pick a few different samples (0.05 of the 26 of A's arms).
+    # The same calibration to within a per cent: a module subscription that matched the sim
+    # late costs the graph's aggregator a few samples the loop has.
     assert np.allclose(published[0][1].matrix, run.calibration.config_matrix.ravel(),
                        rtol=1e-2, atol=0.1)
