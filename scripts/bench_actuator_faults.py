@@ -38,11 +38,11 @@ from pathlib import Path
 import numpy as np
 import pybullet
 from ufo_control.core.flight import FlightConfig, FlightStack
-from ufo_control.core.rotation import quaternion_to_matrix
+from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_estimation.core.aggregator import ImuAligner
 from ufo_estimation.core.calibration import CalibrationOptions, solve_calibration
-from ufo_estimation.core.modules import load_modules
-from ufo_estimation.core.yaml_files import load_node_parameters
+from ufo_common.core.modules import load_modules
+from ufo_common.core.yaml_files import load_node_parameters
 from ufo_sim.core.closed_loop import message_time
 from ufo_sim.core.engine import SimulationEngine, sim_config_from_parameters
 from ufo_sim.core.metrics import tilt_angles
@@ -79,12 +79,12 @@ SETTLE_S = 2.0                                # s on the ground before the take-
 
 
 def configs():
-    controller = load_node_parameters(SRC / 'ufo_control/config/controller.yaml', 'controller')
+    controller = load_node_parameters(SRC / 'ufo_bringup/config/controller.yaml', 'controller')
     sim = sim_config_from_parameters(
-        load_node_parameters(SRC / 'ufo_sim/config/sim.yaml', 'sim'))
-    aggregator = load_node_parameters(SRC / 'ufo_estimation/config/imu_aggregator.yaml',
+        load_node_parameters(SRC / 'ufo_bringup/config/sim.yaml', 'sim'))
+    aggregator = load_node_parameters(SRC / 'ufo_bringup/config/imu_aggregator.yaml',
                                       'imu_aggregator')
-    modules = load_modules(SRC / 'ufo_estimation/config/modules_paper.yaml')
+    modules = load_modules(SRC / 'ufo_bringup/config/modules_paper.yaml')
     return controller, sim, aggregator, modules
 
 

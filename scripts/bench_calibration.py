@@ -23,9 +23,9 @@ from calibration_report import record
 from rosbags.typesys import Stores, get_typestore
 from threadpoolctl import threadpool_limits
 from ufo_estimation import calibrate_bag
-from ufo_estimation.bag import BagRecorder
+from ufo_common.bag import BagRecorder
 from ufo_estimation.core.calibration import CalibrationOptions, solve_calibration
-from ufo_estimation.core.modules import load_modules
+from ufo_common.core.modules import load_modules
 from ufo_estimation.core.recording import align_streams
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 
@@ -73,7 +73,7 @@ def main() -> None:
     parser.add_argument('--runs', type=int, default=7)
     parser.add_argument('--seconds', type=float, default=90.0)
     args = parser.parse_args()
-    modules_file = Path(get_package_share_directory('ufo_estimation')) / 'config' / \
+    modules_file = Path(get_package_share_directory('ufo_bringup')) / 'config' / \
         'modules_paper.yaml'
     modules = load_modules(modules_file)
     model = build_model(load_platform(paper_platform_path('C')), modules)

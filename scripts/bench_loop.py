@@ -32,7 +32,7 @@ from ufo_msgs.msg import ConfigurationMatrix, RotorThrusts
 
 from ufo_control.core.controller import AdaptiveGeometricController, ControllerGains, VehicleState
 from ufo_control.core.trajectory import HoverMission
-from ufo_estimation.core.modules import load_modules
+from ufo_common.core.modules import load_modules
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,7 +41,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 
 def paper_model(name: str):
-    modules = load_modules(Path(get_package_share_directory('ufo_estimation')) / 'config'
+    modules = load_modules(Path(get_package_share_directory('ufo_bringup')) / 'config'
                            / 'modules_paper.yaml')
     return build_model(load_platform(paper_platform_path(name)), modules)
 
@@ -101,7 +101,7 @@ def _call(executor, node, name):
 def bench_latency(samples: int = 1500) -> dict:
     """The controller node as a process; the probe plays the sim in real time at 150 Hz."""
     exe = Path(get_package_prefix('ufo_control')) / 'lib' / 'ufo_control' / 'controller'
-    config = Path(get_package_share_directory('ufo_control')) / 'config' / 'controller.yaml'
+    config = Path(get_package_share_directory('ufo_bringup')) / 'config' / 'controller.yaml'
     proc = subprocess.Popen([str(exe), '--ros-args', '--params-file', str(config)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)

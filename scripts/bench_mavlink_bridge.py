@@ -122,7 +122,7 @@ def main():
     port = free_udp_port()
     stand_in = StandIn(port)
     stand_in.start()
-    bridge = subprocess.Popen([str(ROOT / 'scripts' / 'run'), 'ufo_control', 'mavlink_bridge',
+    bridge = subprocess.Popen([str(ROOT / 'scripts' / 'run'), 'ufo_hardware', 'mavlink_bridge',
                                '--ros-args', '-p', f'fcu_url:=udpout:127.0.0.1:{port}',
                                # its stand-in has no parameters: latency only
                                '-p', 'require_safe_parameters:=false'],

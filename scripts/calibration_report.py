@@ -25,7 +25,7 @@ import yaml
 from ament_index_python.packages import get_package_share_directory
 from threadpoolctl import threadpool_limits
 from ufo_estimation.core.calibration import MAX_FIT_RATIO, CalibrationOptions, solve_calibration
-from ufo_estimation.core.modules import load_modules
+from ufo_common.core.modules import load_modules
 from ufo_estimation.core.recording import ModuleStream, align_streams
 from ufo_sim.core.engine import PHASE_CALIBRATION, SimConfig, SimulationEngine
 from ufo_sim.core.metrics import calibration_errors
@@ -99,7 +99,7 @@ def evaluate(job):
     """One recording solved by every model: {model: (position cm, rotation deg, |r| cm,
     azimuth of r deg, worst residual / noise floor)}."""
     label, platform_source, seed, seconds = job
-    modules = load_modules(Path(get_package_share_directory('ufo_estimation')) / 'config'
+    modules = load_modules(Path(get_package_share_directory('ufo_bringup')) / 'config'
                            / 'modules_paper.yaml')
     model = build_model(load_platform(platform_source), modules)
     start = time.perf_counter()
@@ -311,7 +311,7 @@ def main() -> None:
     tables = yaml.safe_load(TABLES.read_text())
     jobs = [(name, str(paper_platform_path(name)), seed, args.seconds)
             for name in PLATFORMS for seed in range(1, args.recordings + 1)]
-    modules = load_modules(Path(get_package_share_directory('ufo_estimation')) / 'config'
+    modules = load_modules(Path(get_package_share_directory('ufo_bringup')) / 'config'
                            / 'modules_paper.yaml')
     rng = np.random.default_rng(2026)
     for k in range(args.random):

@@ -34,10 +34,10 @@ from scipy.optimize import least_squares
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / 'ufo_ws/src/ufo_sim'), str(ROOT / 'ufo_ws/src/ufo_estimation')]
-from ufo_estimation.core.modules import load_modules  # noqa: E402
+from ufo_common.core.modules import load_modules  # noqa: E402
 from ufo_sim.core.platform import build_model, load_platform  # noqa: E402
 
-MODULES_FILE = ROOT / 'ufo_ws/src/ufo_estimation/config/modules_paper.yaml'
+MODULES_FILE = ROOT / 'ufo_ws/src/ufo_bringup/config/modules_paper.yaml'
 CONTROL_IMU_ABOVE_TOP = 0.03      # m, the control module's IMU above the payload's top face
 DISC_DIAMETER_RANGE = (0.13, 0.16)  # m, the paper's printed discs
 BLOCK_SIZE = (0.50, 0.20, 0.11)   # m, platform F's wood block

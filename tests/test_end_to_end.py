@@ -64,7 +64,7 @@ def test_demo_bag_is_complete(short_demo):
 def rotor_thrusts(bag):
     """Stamps (K,) in ns and thrusts (K, N) of /ufo/rotor_thrusts, one row per tick (a repeated
     answer to a resent tick is equal to the first)."""
-    from ufo_estimation.bag import read_messages
+    from ufo_common.bag import read_messages
     rows = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m.thrust
             for _, m in read_messages(bag, ['/ufo/rotor_thrusts'])['/ufo/rotor_thrusts']}
     stamps = sorted(rows)
@@ -106,23 +106,23 @@ def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
     """ufo_sim.core.closed_loop drives the nodes' cores without DDS (for sweeps): same config
     files, same seed, the same commands as the graph within 0.05 N."""
     from ufo_control.core.flight import FlightConfig
-    from ufo_estimation.core.modules import load_modules
-    from ufo_estimation.core.yaml_files import load_node_parameters
+    from ufo_common.core.modules import load_modules
+    from ufo_common.core.yaml_files import load_node_parameters
     from ufo_sim.core.closed_loop import Mission, fly_mission
     from ufo_sim.core.engine import sim_config_from_parameters
     from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
     out, _ = short_demo
     src = ROOT / 'ufo_ws' / 'src'
-    modules = load_modules(src / 'ufo_estimation' / 'config' / 'modules_paper.yaml')
-    aggregator = load_node_parameters(src / 'ufo_estimation' / 'config' / 'imu_aggregator.yaml',
+    modules = load_modules(src / 'ufo_bringup' / 'config' / 'modules_paper.yaml')
+    aggregator = load_node_parameters(src / 'ufo_bringup' / 'config' / 'imu_aggregator.yaml',
                                       'imu_aggregator')
     run = fly_mission(
         build_model(load_platform(paper_platform_path('A')), modules), modules,
         Mission(calibration_s=20.0, flight_s=30.0), np.random.default_rng(3),
-        sim_config_from_parameters(load_node_parameters(src / 'ufo_sim' / 'config' / 'sim.yaml',
+        sim_config_from_parameters(load_node_parameters(src / 'ufo_bringup' / 'config' / 'sim.yaml',
                                                         'sim')),
         FlightConfig.from_parameters(load_node_parameters(
-            src / 'ufo_control' / 'config' / 'controller.yaml', 'controller')),
+            src / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller')),
         aligner_period_s=aggregator['period'], aligner_tolerance_s=aggregator['tolerance'],
         aligner_max_age_s=aggregator['max_age'])
     stamps, thrusts = rotor_thrusts(out / 'flight.mcap')
@@ -130,7 +130,7 @@ def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
     common, loop_rows, bag_rows = np.intersect1d(loop_stamps, stamps, return_indices=True)
     assert common.size > 0.95 * loop_stamps.size      # the recorder may match a moment late
     assert np.max(np.abs(run.thrust[loop_rows, 1:] - thrusts[bag_rows])) < 0.05
-    from ufo_estimation.bag import read_messages
+    from ufo_common.bag import read_messages
     published = read_messages(out / 'flight.mcap', ['/ufo/config_matrix'])['/ufo/config_matrix']
     # The same calibration to within a per cent: a module subscription that matched the sim
     # late costs the graph's aggregator a few samples the loop has.

@@ -57,9 +57,9 @@ def test_the_checks_catch_a_wrong_name_and_a_missing_file(tmp_path):
     broken.write_text(
         '<launch>\n'
         '  <node pkg="ufo_control" exec="controler">\n'
-        '    <param from="$(find-pkg-share ufo_control)/config/no_such.yaml"/>\n'
+        '    <param from="$(find-pkg-share ufo_bringup)/config/no_such.yaml"/>\n'
         '  </node>\n'
         '  <node pkg="no_such_pkg" exec="x"/>\n'
         '</launch>\n')
     assert missing_executables(broken) == ['ufo_control controler', 'no_such_pkg x']
-    assert missing_files(broken) == ['ufo_control/config/no_such.yaml']
+    assert missing_files(broken) == ['ufo_bringup/config/no_such.yaml']

@@ -27,10 +27,10 @@ def run_node(package, executable, *ros_args):
      "with a decimal point)"),
     ('ufo_estimation', 'imu_aggregator', ['-p', 'num_propelling_modules:=99'],
      'imu_aggregator: parameter num_propelling_modules: 99 is outside the allowed range [4, 32]'),
-    ('ufo_control', 'mavlink_bridge', ['-p', "fcu_url:=''"],
+    ('ufo_hardware', 'mavlink_bridge', ['-p', "fcu_url:=''"],
      "mavlink_bridge: fcu_url: empty; give e.g. udpout:127.0.0.1:14540 or /dev/serial0, "
      "got ''"),
-    ('ufo_control', 'mavlink_bridge', ['-p', 'fcu_url:='],
+    ('ufo_hardware', 'mavlink_bridge', ['-p', 'fcu_url:='],
      "mavlink_bridge: bad command line: Couldn't parse parameter override rule: "
      "'-p fcu_url:=' (an empty string is written NAME:=\"''\")"),
 ], ids=['out of range', 'mistyped', 'integer for a float', 'integer out of range',

@@ -14,10 +14,9 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>ufo_msgs</exec_depend>
-  <exec_depend>ufo_estimation</exec_depend>
+  <exec_depend>ufo_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-pymavlink</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

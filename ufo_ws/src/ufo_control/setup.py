@@ -1,5 +1,3 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = 'ufo_control'
@@ -11,8 +9,6 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
-        ('share/' + package_name + '/launch', glob('launch/*.xml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -23,8 +19,6 @@ setup(
     entry_points={
         'console_scripts': [
             'controller = ufo_control.controller_node:main',
-            'mavlink_bridge = ufo_control.mavlink_bridge_node:main',
-            'px4_check = ufo_control.px4_check_node:main',
         ],
     },
 )

@@ -1,5 +1,3 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = 'ufo_estimation'
@@ -11,8 +9,6 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
-        ('share/' + package_name + '/launch', glob('launch/*.xml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -26,7 +22,6 @@ setup(
             'imu_aggregator = ufo_estimation.imu_aggregator_node:main',
             'calibration = ufo_estimation.calibration_node:main',
             'calibrate_bag = ufo_estimation.calibrate_bag:main',
-            'imu_driver = ufo_estimation.imu_driver_node:main',
         ],
     },
 )

@@ -14,6 +14,8 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>ufo_msgs</exec_depend>
+  <exec_depend>ufo_common</exec_depend>
+  <exec_depend>ufo_bringup</exec_depend>
   <exec_depend>ufo_estimation</exec_depend>
   <exec_depend>ufo_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -11,9 +11,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/config/sim_profiles', glob('config/sim_profiles/*.yaml')),
-        ('share/' + package_name + '/launch', glob('launch/*.xml')),
         ('share/' + package_name + '/platforms', glob('platforms/*.yaml')),
         ('share/' + package_name + '/paper', glob('paper/*.yaml')),
     ],

@@ -88,7 +88,7 @@ def test_the_controller_parameters_file_builds_the_stack():
     import yaml
     from ufo_control.core.flight import (GAIN_NAMES, HELIX_PARAMETERS, PARAMETER_FIELDS,
                                          SUPERVISOR_PARAMETERS)
-    config_dir = Path(__file__).resolve().parents[1] / 'config'
+    config_dir = Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config'
     values = yaml.safe_load((config_dir / 'controller.yaml').read_text())['controller'][
         'ros__parameters']
     node_settings = {'sensor_reliability', 'state_divider'}

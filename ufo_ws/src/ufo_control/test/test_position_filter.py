@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ufo_estimation.core.modules import load_modules
+from ufo_common.core.modules import load_modules
 from ufo_sim.core.engine import SimConfig, SimulationEngine
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 
@@ -15,7 +15,7 @@ from ufo_control.core.controller import (AdaptiveGeometricController, Controller
                                          SingularConfigurationError, VehicleState)
 from ufo_control.core.position_filter import (InertialMocapFilter, NoMocapError,
                                               PositionFilterInputError)
-from ufo_control.core.rotation import quaternion_to_matrix
+from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_control.core.state_estimation import MocapTracker
 from ufo_control.core.trajectory import HoverMission
 
@@ -262,7 +262,7 @@ def hover_flight(feedback: str, duration_s: float = 30.0) -> dict:
     off the truth. feedback: 'filter' (InertialMocapFilter) or 'tracker' (MocapTracker, the
     delayed position). Returns times (K,) s and position errors (K, 3) m after take-off, the
     flight time reached, and why it ended early (or None)."""
-    modules_path = (Path(__file__).resolve().parents[2] / 'ufo_estimation' / 'config'
+    modules_path = (Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config'
                     / 'modules_paper.yaml')
     model = build_model(load_platform(paper_platform_path('A')), load_modules(modules_path))
     controller = AdaptiveGeometricController(

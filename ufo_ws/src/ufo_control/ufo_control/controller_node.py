@@ -31,7 +31,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
-from ufo_estimation.node_support import float_range, int_range, log_at, run_node, sensor_qos
+from ufo_common.node_support import float_range, int_range, log_at, run_node, sensor_qos
 from ufo_msgs.msg import (
     ConfigurationMatrix,
     ControllerState,
@@ -45,7 +45,7 @@ from ufo_control.core.flight import (GAIN_NAMES, HELIX_PARAMETERS, SUPERVISOR_PA
                                      ConfigMatrixRejected, FlightConfig, FlightEvent as Event,
                                      FlightStack)
 from ufo_control.core.supervisor import SupervisorConfig
-from ufo_control.core.rotation import quaternion_to_matrix
+from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_control.core.trajectory import HelixPlan
 
 

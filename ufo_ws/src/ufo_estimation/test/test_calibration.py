@@ -8,11 +8,11 @@ import pytest
 from ufo_estimation.core.calibration import (CalibrationInputError, CalibrationOptions,
                                              InsufficientExcitationError, polygon_inertia,
                                              solve_calibration)
-from ufo_estimation.core.modules import load_modules
+from ufo_common.core.modules import load_modules
 
 from . import synthetic
 
-MODULES_FILE = Path(__file__).resolve().parents[1] / 'config' / 'modules_paper.yaml'
+MODULES_FILE = Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config' / 'modules_paper.yaml'
 MPU9250_WITH_ERRORS = synthetic.ImuErrors(
     gyro_noise_std=synthetic.MPU9250_GYRO_NOISE_STD,
     accel_noise_std=synthetic.MPU9250_ACCEL_NOISE_STD,

@@ -9,11 +9,11 @@ import pytest
 from ufo_estimation.core.calibration import (MAX_FIT_RATIO, CalibrationInputError,
                                              InsufficientExcitationError, ModuleFaultError,
                                              PoorFitError, check_fit, solve_calibration)
-from ufo_estimation.core.modules import load_modules
+from ufo_common.core.modules import load_modules
 
 from . import synthetic
 
-MODULES_FILE = Path(__file__).resolve().parents[1] / 'config' / 'modules_paper.yaml'
+MODULES_FILE = Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config' / 'modules_paper.yaml'
 SPIN = ['cw', 'ccw', 'cw', 'ccw']
 # The hardware: MPU9250 white noise, 1 deg/s and 0.4 m/s^2 biases, 1.5 % scale
 # factors, read delays up to 5 ms.

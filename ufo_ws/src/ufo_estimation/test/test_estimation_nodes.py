@@ -268,7 +268,7 @@ def test_calibration_node_checks_modules_file_and_spin_when_it_starts(tmp_path, 
 def test_calibration_node_with_a_broken_modules_file_exits_with_one_line(tmp_path):
     import subprocess
     from ament_index_python.packages import get_package_share_directory
-    paper = Path(get_package_share_directory('ufo_estimation')) / 'config' / 'modules_paper.yaml'
+    paper = Path(get_package_share_directory('ufo_bringup')) / 'config' / 'modules_paper.yaml'
     bad_modules = tmp_path / 'MODULES.yaml'
     bad_modules.write_text(paper.read_text().replace('mass:', 'mas:', 1))   # a typo
     completed = subprocess.run(

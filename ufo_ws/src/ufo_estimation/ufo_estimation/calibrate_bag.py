@@ -36,14 +36,14 @@ from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.serde import SerdeError
 from threadpoolctl import threadpool_limits
 
-from ufo_estimation.bag import BagReadError, ufo_typestore
+from ufo_common.bag import BagReadError, ufo_typestore
 from ufo_estimation.core.calibration import (AXES, MAX_FIT_RATIO, MIN_IMUS, CalibrationOptions,
                                              CalibrationResult, InsufficientExcitationError,
                                              ModuleFaultError, PoorFitError, check_fit,
                                              solve_calibration)
 from ufo_estimation.core.calibration_io import (CalibrationFileError, CalibrationFileExistsError,
                                                 write_calibration)
-from ufo_estimation.core.modules import ModuleSpecError, load_modules, parse_spin
+from ufo_common.core.modules import ModuleSpecError, load_modules, parse_spin
 from ufo_estimation.core.recording import AlignedRecording, ModuleStream, align_streams
 
 IMU_TYPE = 'sensor_msgs/msg/Imu'

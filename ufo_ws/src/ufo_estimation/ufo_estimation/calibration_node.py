@@ -45,8 +45,8 @@ from ufo_estimation.core.calibration_io import (
     read_calibration,
     write_calibration,
 )
-from ufo_estimation.core.modules import ModuleSpecError, load_modules, parse_spin
-from ufo_estimation.node_support import float_range, log_at, run_node
+from ufo_common.core.modules import ModuleSpecError, load_modules, parse_spin
+from ufo_common.node_support import float_range, log_at, run_node
 
 CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -79,7 +79,7 @@ class CalibrationNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('calibration', **kwargs)
-        default_modules = str(Path(get_package_share_directory('ufo_estimation'))
+        default_modules = str(Path(get_package_share_directory('ufo_bringup'))
                               / 'config' / 'modules_paper.yaml')
         self.declare_parameter('modules_file', '', ParameterDescriptor(
             description='MODULES.yaml: module masses, inertias, offsets, payload mass rule '

@@ -18,7 +18,8 @@ from ufo_msgs.msg import ImuSet
 
 from ufo_estimation.core.aggregator import (AGGREGATOR_STATUS_NAME, ImuAligner,
                                            module_counts_to_pairs)
-from ufo_estimation.node_support import float_range, int_range, run_node, sensor_qos
+from ufo_common.node_support import float_range, int_range, run_node, sensor_qos
+from ufo_common.topics import module_imu_topic
 
 # Reliable and transient local with 60 s of history: a calibration node matched late (discovery
 # takes a moment when a graph starts) still gets every set, and so does one that a loaded CPU
@@ -27,10 +28,6 @@ from ufo_estimation.node_support import float_range, int_range, run_node, sensor
 IMU_SET_QOS = QoSProfile(depth=6000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 MODULE_IMU_DEPTH = 1000   # 10 s of samples per module: the aggregator may fall behind as long
-
-
-def imu_topic(module_id: int) -> str:
-    return f'/ufo/module_{module_id}/imu'
 
 
 class ImuAggregatorNode(Node):
@@ -65,7 +62,7 @@ class ImuAggregatorNode(Node):
         self._set_pub = self.create_publisher(ImuSet, '/ufo/imu_set', IMU_SET_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for module_id in range(self._num_modules):
-            self.create_subscription(Imu, imu_topic(module_id),
+            self.create_subscription(Imu, module_imu_topic(module_id),
                                      self._on_sample(module_id), module_qos)
         self.create_timer(1.0, self._publish_diagnostics)
 
@@ -76,8 +73,9 @@ class ImuAggregatorNode(Node):
             verdict = self._aligner.add(module_id, stamp, np.array([w.x, w.y, w.z]),
                                         np.array([a.x, a.y, a.z]))
             if verdict != 'accepted':
-                self.get_logger().warning(f'{imu_topic(module_id)}: sample dropped ({verdict})',
-                                          throttle_duration_sec=2.0)
+                self.get_logger().warning(
+                    f'{module_imu_topic(module_id)}: sample dropped ({verdict})',
+                    throttle_duration_sec=2.0)
                 return
             for imu_set in self._aligner.pop_sets():
                 self._set_pub.publish(self._to_msg(imu_set))

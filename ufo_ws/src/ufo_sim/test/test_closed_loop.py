@@ -5,19 +5,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ufo_control.core.flight import FlightConfig
-from ufo_estimation.core.modules import load_modules
-from ufo_estimation.core.yaml_files import load_node_parameters
+from ufo_common.core.modules import load_modules
+from ufo_common.core.yaml_files import load_node_parameters
 
 from ufo_sim.core.closed_loop import ClosedLoopError, Mission, fly_mission, message_time
 from ufo_sim.core.engine import sim_config_from_parameters
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 
 SRC = Path(__file__).resolve().parents[2]
-MODULES = load_modules(SRC / 'ufo_estimation' / 'config' / 'modules_paper.yaml')
-SIM = sim_config_from_parameters(load_node_parameters(SRC / 'ufo_sim' / 'config' / 'sim.yaml',
+MODULES = load_modules(SRC / 'ufo_bringup' / 'config' / 'modules_paper.yaml')
+SIM = sim_config_from_parameters(load_node_parameters(SRC / 'ufo_bringup' / 'config' / 'sim.yaml',
                                                       'sim'))
 FLIGHT = FlightConfig.from_parameters(load_node_parameters(
-    SRC / 'ufo_control' / 'config' / 'controller.yaml', 'controller'))
+    SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller'))
 MISSION = Mission(calibration_s=12.0, flight_s=22.0)
 
 

@@ -6,7 +6,7 @@ import inspect
 import numpy as np
 from ament_index_python.packages import get_package_share_directory
 from ufo_estimation.core.aggregator import ImuAligner
-from ufo_estimation.core.modules import load_modules
+from ufo_common.core.modules import load_modules
 from ufo_estimation.core.recording import ModuleStream, align_streams
 
 from ufo_sim.core.closed_loop import fly_mission, message_time
@@ -14,7 +14,7 @@ from ufo_sim.core.engine import SimConfig, SimulationEngine
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 from ufo_sim.core.sensors import ImuErrorConfig
 
-MODULES = load_modules(f'{get_package_share_directory("ufo_estimation")}/config/'
+MODULES = load_modules(f'{get_package_share_directory("ufo_bringup")}/config/'
                        f'modules_paper.yaml')
 
 

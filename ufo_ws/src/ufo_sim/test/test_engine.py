@@ -6,10 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ufo_estimation.core.modules import load_modules
+from ufo_common.core.modules import load_modules
 from ufo_sim.core.engine import (PHASE_CALIBRATION, PHASE_FLIGHT, EngineStateError, SimConfig,
                                  SimConfigError, SimulationEngine, ThrustCommandError)
-from ufo_control.core.rotation import quaternion_multiply
+from ufo_common.core.rotation import quaternion_multiply
 
 from ufo_sim.core.hand_motion import HandMotion, HandMotionError, quaternion_to_matrix
 from ufo_sim.core.physics import RigidBodySim
@@ -18,7 +18,7 @@ from ufo_sim.core.platform import GRAVITY, build_model, hover_thrust, load_platf
 from ufo_sim.core.sensors import ImuErrorConfig, ImuSensor, MocapModel, SensorConfigError
 
 MODULES = load_modules(Path(__file__).resolve().parents[2]
-                       / 'ufo_estimation/config/modules_paper.yaml')
+                       / 'ufo_bringup/config/modules_paper.yaml')
 MODELS = {name: build_model(load_platform(paper_platform_path(name)), MODULES)
           for name in 'ACDEF'}
 IDEAL = SimConfig(imu_errors=ImuErrorConfig.ideal(), attitude_imu_errors=ImuErrorConfig.ideal(),

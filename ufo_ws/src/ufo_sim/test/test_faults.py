@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from ufo_control.core.flight import FlightConfig
 from ufo_estimation.core.calibration import ModuleFaultError
-from ufo_estimation.core.modules import load_modules
-from ufo_estimation.core.yaml_files import load_node_parameters
+from ufo_common.core.modules import load_modules
+from ufo_common.core.yaml_files import load_node_parameters
 
 from ufo_sim import demo
 from ufo_sim.core.closed_loop import Mission, fly_mission
@@ -22,7 +22,7 @@ from ufo_sim.core.platform import GRAVITY, build_model, hover_thrust, load_platf
 from ufo_sim.core.sensors import ImuErrorConfig, MocapSample
 
 SRC = Path(__file__).resolve().parents[2]
-MODULES = load_modules(SRC / 'ufo_estimation' / 'config' / 'modules_paper.yaml')
+MODULES = load_modules(SRC / 'ufo_bringup' / 'config' / 'modules_paper.yaml')
 MODEL = build_model(load_platform(paper_platform_path('A')), MODULES)
 IDEAL = SimConfig(imu_errors=ImuErrorConfig.ideal(), attitude_imu_errors=ImuErrorConfig.ideal(),
                   attitude_noise_rad=0.0, mocap_position_noise_m=0.0,
@@ -282,9 +282,9 @@ def test_a_dead_module_imu_refuses_the_calibration_naming_the_module(mode, probl
 def shipped_configs():
     """The sim's and the controller's settings from their shipped config files."""
     return (sim_config_from_parameters(load_node_parameters(
-                SRC / 'ufo_sim' / 'config' / 'sim.yaml', 'sim')),
+                SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim')),
             FlightConfig.from_parameters(load_node_parameters(
-                SRC / 'ufo_control' / 'config' / 'controller.yaml', 'controller')))
+                SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller')))
 
 
 def test_the_watchdog_holds_the_hover_trim_while_imu_is_briefly_stale_and_the_fields():

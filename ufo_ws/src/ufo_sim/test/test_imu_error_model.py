@@ -4,14 +4,14 @@ and the engine's use of them (ufo_sim.core.sensors, ufo_sim.core.engine)."""
 import numpy as np
 import pytest
 from ament_index_python.packages import get_package_share_directory
-from ufo_estimation.core.modules import load_modules
+from ufo_common.core.modules import load_modules
 
 from ufo_sim.core.engine import SimConfig, SimulationEngine
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 from ufo_sim.core.sensors import ImuErrorConfig, ImuSensor, SensorConfigError
 
 IDEAL = vars(ImuErrorConfig.ideal())
-MODULES = load_modules(f'{get_package_share_directory("ufo_estimation")}/config/'
+MODULES = load_modules(f'{get_package_share_directory("ufo_bringup")}/config/'
                        f'modules_paper.yaml')
 
 

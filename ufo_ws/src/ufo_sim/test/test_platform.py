@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import yaml
 
-from ufo_estimation.core.modules import load_modules
+from ufo_common.core.modules import load_modules
 from ufo_sim.core.platform import (GRAVITY, MIN_ROTOR_SPACING_M, PayloadGeometry, PlatformError,
                                    build_model, hover_thrust, load_platform, paper_platform_path,
                                    payload_inertia)
 
 MODULES = load_modules(Path(__file__).resolve().parents[2]
-                       / 'ufo_estimation/config/modules_paper.yaml')
+                       / 'ufo_bringup/config/modules_paper.yaml')
 
 # The paper's tables (tables.yaml): total mass (kg), CAD inertia diagonal (kg m^2), CAD A.
 PAPER = {

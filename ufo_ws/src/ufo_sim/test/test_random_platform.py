@@ -5,13 +5,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from ufo_estimation.core.modules import load_modules
+from ufo_common.core.modules import load_modules
 
 from ufo_sim.core.platform import build_model, load_platform
 from ufo_sim.core.random_platform import ROTOR_CLEARANCE_M, RandomPlatformError, random_platform
 from ufo_sim.random_platform import main
 
-MODULES = load_modules(Path(__file__).resolve().parents[2] / 'ufo_estimation' / 'config'
+MODULES = load_modules(Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config'
                        / 'modules_paper.yaml')
 
 

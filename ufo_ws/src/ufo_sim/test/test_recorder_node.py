@@ -12,7 +12,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ufo_msgs.msg import FlightEvent, RotorThrusts
 
-from ufo_estimation.bag import BagReadError, read_messages
+from ufo_common.bag import BagReadError, read_messages
 from ufo_sim.recorder_node import RecorderError, RecorderNode
 
 TOPICS = ['/ufo/mocap/pose geometry_msgs/msg/PoseStamped',

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import yaml
 from ufo_control.core.flight import FlightConfig
-from ufo_estimation.core.modules import load_modules
-from ufo_estimation.core.yaml_files import load_node_parameters
+from ufo_common.core.modules import load_modules
+from ufo_common.core.yaml_files import load_node_parameters
 
 from ufo_sim.core.aero import (AIR_DENSITY, hover_induced_velocity, inflow_thrust_factor,
                                parasitic_drag_force, rotor_drag_force)
@@ -23,7 +23,7 @@ from ufo_sim.core.profiles import (SimProfileError, load_sim_profile, profile_fr
 from ufo_sim.core.wind import DrydenWind
 
 SRC = Path(__file__).resolve().parents[2]
-MODULES = load_modules(SRC / 'ufo_estimation' / 'config' / 'modules_paper.yaml')
+MODULES = load_modules(SRC / 'ufo_bringup' / 'config' / 'modules_paper.yaml')
 HARDWARE = load_sim_profile('hardware')
 DT = 1.0 / 1200.0
 
@@ -261,10 +261,10 @@ def test_the_hardware_engine_repeats_for_a_seed_and_its_draws_come_from_it(model
 
 def test_the_ideal_profile_flies_bit_for_bit_as_the_sim_without_profiles(model):
     sim = sim_config_from_parameters(load_node_parameters(
-        SRC / 'ufo_sim' / 'config' / 'sim.yaml', 'sim'))
+        SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim'))
     assert sim.profile is not None and sim.profile.name == 'ideal' and not sim.hardware
     flight = FlightConfig.from_parameters(load_node_parameters(
-        SRC / 'ufo_control' / 'config' / 'controller.yaml', 'controller'))
+        SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller'))
     mission = Mission(calibration_s=12.0, flight_s=12.0)
     runs = [fly_mission(model, MODULES, mission, np.random.default_rng(2), config, flight)
             for config in (sim, replace(sim, profile=None))]

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ufo_control.core.flight import FlightConfig
-from ufo_estimation.core.modules import load_modules
-from ufo_estimation.core.yaml_files import load_node_parameters
+from ufo_common.core.modules import load_modules
+from ufo_common.core.yaml_files import load_node_parameters
 
 from ufo_sim.core.closed_loop import Mission, fly_mission
 from ufo_sim.core.engine import sim_config_from_parameters
@@ -19,7 +19,7 @@ from ufo_sim.core.metrics import tilt_angles
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 
 SRC = Path(__file__).resolve().parents[2]
-MODULES = load_modules(SRC / 'ufo_estimation' / 'config' / 'modules_paper.yaml')
+MODULES = load_modules(SRC / 'ufo_bringup' / 'config' / 'modules_paper.yaml')
 MODEL = build_model(load_platform(paper_platform_path('A')), MODULES)
 # the take-off takes 5 s; hovering from 7 s, the land call at 9 s
 MISSION = Mission(calibration_s=12.0, flight_s=10.0, landing_reserve_s=1.0)
@@ -29,10 +29,10 @@ GROUND_M = 0.05         # truth within this of its take-off height: on the groun
 
 
 def fly(*entries):
-    sim = sim_config_from_parameters(load_node_parameters(SRC / 'ufo_sim' / 'config' / 'sim.yaml',
-                                                          'sim'))
+    sim = sim_config_from_parameters(load_node_parameters(
+        SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim'))
     flight = FlightConfig.from_parameters(load_node_parameters(
-        SRC / 'ufo_control' / 'config' / 'controller.yaml', 'controller'))
+        SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller'))
     return fly_mission(MODEL, MODULES, MISSION, np.random.default_rng(2), sim, flight,
                        faults=load_faults({'faults': list(entries)}, MODEL.num_rotors))
 

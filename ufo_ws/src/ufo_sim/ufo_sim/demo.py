@@ -46,9 +46,9 @@ from std_srvs.srv import Trigger
 from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix
 
 from ufo_control.core.flight import FlightConfig
-from ufo_estimation.bag import BagReadError, read_messages
-from ufo_estimation.core.modules import ModuleSpecError, load_modules
-from ufo_estimation.core.yaml_files import load_node_parameters
+from ufo_common.bag import BagReadError, read_messages
+from ufo_common.core.modules import ModuleSpecError, load_modules
+from ufo_common.core.yaml_files import load_node_parameters
 from ufo_sim.core.faults import FaultFileError, load_faults
 from ufo_sim.core.profiles import (DEFAULT_PROFILE, PROFILE_NAMES, SimProfileError,
                                    load_sim_profile)
@@ -210,7 +210,7 @@ class DemoNode(Node):
 
 
 def _controller_config(name: str) -> Path:
-    return Path(get_package_share_directory('ufo_control')) / 'config' / name
+    return Path(get_package_share_directory('ufo_bringup')) / 'config' / name
 
 
 def _helix_plan():
@@ -347,7 +347,7 @@ def _wait_for_sim_time(node: DemoNode, procs: NodeProcesses, target: float, tota
 
 def run(args) -> int:
     platform_path = resolve_platform(args.platform)
-    modules_path = Path(get_package_share_directory('ufo_estimation')) / 'config' / \
+    modules_path = Path(get_package_share_directory('ufo_bringup')) / 'config' / \
         'modules_paper.yaml'
     try:
         platform = load_platform(platform_path)
@@ -373,8 +373,7 @@ def run(args) -> int:
     t_takeoff = t_cal + SETTLE_SECONDS
     t_land = t_takeoff + args.flight_seconds - LANDING_RESERVE_SECONDS
     t_end = t_takeoff + args.flight_seconds
-    share = {pkg: Path(get_package_share_directory(pkg)) for pkg in
-             ('ufo_estimation', 'ufo_control', 'ufo_sim')}
+    configs = Path(get_package_share_directory('ufo_bringup')) / 'config'
     sim_time = ['-p', 'use_sim_time:=true']
     spin = '[' + ','.join(f"'{s}'" for s in platform.spins) + ']'
     n = len(platform.spins)
@@ -415,21 +414,21 @@ def run(args) -> int:
         for topic in imu_topics:
             _wait_for_subscriber(node, procs, topic)
         procs.start('ufo_estimation', 'imu_aggregator', [
-            '--params-file', str(share['ufo_estimation'] / 'config' / 'imu_aggregator.yaml'),
+            '--params-file', str(configs / 'imu_aggregator.yaml'),
             *sim_time, '-p', f'num_propelling_modules:={n}', '-p', 'reliability:=reliable'])
         procs.start('ufo_estimation', 'calibration', [
-            '--params-file', str(share['ufo_estimation'] / 'config' / 'calibration.yaml'),
+            '--params-file', str(configs / 'calibration.yaml'),
             *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
             '-p', f'output_file:={(out / "calibration.yaml").resolve()}'])
         trajectory_params = (['--params-file',
                               str(_controller_config('controller_trajectory.yaml'))]
                              if args.trajectory == 'helix' else [])
         procs.start('ufo_control', 'controller', [
-            '--params-file', str(share['ufo_control'] / 'config' / 'controller.yaml'),
+            '--params-file', str(configs / 'controller.yaml'),
             *trajectory_params, *sim_time, '-p', 'sensor_reliability:=reliable'])
         node.call('/ufo/calibration/start')
         procs.start('ufo_sim', 'sim', [
-            '--params-file', str(share['ufo_sim'] / 'config' / 'sim.yaml'),
+            '--params-file', str(configs / 'sim.yaml'),
             '-p', f'platform:={platform_path.resolve()}', '-p', f'seed:={args.seed}',
             '-p', f'calibration_seconds:={t_cal}', '-p', f'lockstep:={not args.real_time}',
             '-p', f'pause_times:=[{t_cal}, {t_takeoff}, {t_land}, {t_end}]',

@@ -35,8 +35,8 @@ from ufo_control.core.config_matrix import cm_from_a_hat, mass_from_a_hat
 from ufo_control.core.controller import ControllerGains
 from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig
 from ufo_estimation.core.calibration import CalibrationInputError
-from ufo_estimation.core.modules import load_modules
-from ufo_estimation.core.yaml_files import load_node_parameters
+from ufo_common.core.modules import load_modules
+from ufo_common.core.yaml_files import load_node_parameters
 
 from ufo_sim.core.closed_loop import Mission, fly_mission
 from ufo_sim.core.engine import sim_config_from_parameters
@@ -52,8 +52,9 @@ from ufo_sim.experiment_report import TRACE_STEP_S, write_report
 
 
 
-def config_file(package: str, name: str) -> Path:
-    return Path(get_package_share_directory(package)) / 'config' / name
+def config_file(name: str) -> Path:
+    """A shipped parameters file (ufo_bringup/config/NAME)."""
+    return Path(get_package_share_directory('ufo_bringup')) / 'config' / name
 
 
 @dataclass(frozen=True)
@@ -93,12 +94,12 @@ def plan(quick: bool) -> list:
 
 def fly(job: Job) -> dict:
     """Fly ``job``; its figures (a failure to calibrate or to take the A-hat is a result too)."""
-    modules = load_modules(config_file('ufo_estimation', 'modules_paper.yaml'))
-    controller = load_node_parameters(config_file('ufo_control', 'controller.yaml'),
+    modules = load_modules(config_file('modules_paper.yaml'))
+    controller = load_node_parameters(config_file('controller.yaml'),
                                       'controller')
     if job.kind == 'helix':
         controller.update(load_node_parameters(
-            config_file('ufo_control', 'controller_trajectory.yaml'), 'controller'))
+            config_file('controller_trajectory.yaml'), 'controller'))
     flight_config = FlightConfig.from_parameters(controller)
     if job.kind == 'paper':
         flight_config = replace(flight_config, gains=ControllerGains.hover())
@@ -106,10 +107,10 @@ def fly(job: Job) -> dict:
         gains = replace(flight_config.gains, lambda_z=0.0, lambda_phi=0.0, lambda_theta=0.0,
                         lambda_psi=0.0)
         flight_config = replace(flight_config, gains=gains)
-    aggregator = load_node_parameters(config_file('ufo_estimation', 'imu_aggregator.yaml'),
+    aggregator = load_node_parameters(config_file('imu_aggregator.yaml'),
                                       'imu_aggregator')
     sim_config = sim_config_from_parameters(
-        {**load_node_parameters(config_file('ufo_sim', 'sim.yaml'), 'sim'),
+        {**load_node_parameters(config_file('sim.yaml'), 'sim'),
          'profile': job.profile})
     result = {'job': job.__dict__, 'label': job.label}
     try:

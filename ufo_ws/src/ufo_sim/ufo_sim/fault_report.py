@@ -36,8 +36,8 @@ import numpy as np  # noqa: E402
 from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig  # noqa: E402
 from ufo_estimation.core.calibration import (CalibrationInputError,  # noqa: E402
                                              InsufficientExcitationError)
-from ufo_estimation.core.modules import load_modules  # noqa: E402
-from ufo_estimation.core.yaml_files import load_node_parameters  # noqa: E402
+from ufo_common.core.modules import load_modules  # noqa: E402
+from ufo_common.core.yaml_files import load_node_parameters  # noqa: E402
 
 from ufo_sim.core.closed_loop import Mission, fly_mission  # noqa: E402
 from ufo_sim.core.engine import sim_config_from_parameters  # noqa: E402
@@ -121,13 +121,13 @@ class FaultJob:
 
 def fly(job: FaultJob) -> dict:
     """One flight of the campaign: its figures, or the refusal that stopped it."""
-    modules = load_modules(config_file('ufo_estimation', 'modules_paper.yaml'))
+    modules = load_modules(config_file('modules_paper.yaml'))
     flight_config = FlightConfig.from_parameters(load_node_parameters(
-        config_file('ufo_control', 'controller.yaml'), 'controller'))
-    aggregator = load_node_parameters(config_file('ufo_estimation', 'imu_aggregator.yaml'),
+        config_file('controller.yaml'), 'controller'))
+    aggregator = load_node_parameters(config_file('imu_aggregator.yaml'),
                                       'imu_aggregator')
     sim_config = sim_config_from_parameters(
-        load_node_parameters(config_file('ufo_sim', 'sim.yaml'), 'sim'))
+        load_node_parameters(config_file('sim.yaml'), 'sim'))
     model = build_model(load_platform(paper_platform_path(job.platform)), modules)
     entries = CASES[job.case][1]
     faults = load_faults({'faults': entries}, model.num_rotors)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 from ament_index_python.packages import get_package_share_directory
-from ufo_estimation.core.modules import ModuleSpecError, load_modules
+from ufo_common.core.modules import ModuleSpecError, load_modules
 
 from ufo_sim.core.random_platform import MAX_MODULES, MIN_MODULES, RandomPlatformError, \
     random_platform
@@ -52,7 +52,7 @@ def _parse_args(argv):
 
 def main(argv=None) -> int:
     args = _parse_args(sys.argv[1:] if argv is None else argv)
-    modules_file = args.modules_file or (Path(get_package_share_directory('ufo_estimation'))
+    modules_file = args.modules_file or (Path(get_package_share_directory('ufo_bringup'))
                                          / 'config' / 'modules_paper.yaml')
     try:
         modules = load_modules(modules_file)

@@ -14,8 +14,8 @@ from pathlib import Path
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from ufo_estimation.bag import BagRecorder
-from ufo_estimation.node_support import run_node
+from ufo_common.bag import BagRecorder
+from ufo_common.node_support import run_node
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

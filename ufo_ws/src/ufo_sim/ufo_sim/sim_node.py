@@ -36,9 +36,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
-from ufo_control.core.rotation import quaternion_to_matrix
-from ufo_estimation.core.modules import load_modules
-from ufo_estimation.node_support import float_range, int_range, run_node
+from ufo_common.core.rotation import quaternion_to_matrix
+from ufo_common.core.modules import load_modules
+from ufo_common.node_support import float_range, int_range, run_node
 from ufo_msgs.msg import RotorThrusts
 
 from ufo_sim.core.engine import (IMU_ERROR_PARAMETERS, SimConfig, SimulationEngine,
@@ -358,7 +358,7 @@ def _resync(wall_start: float, sim_time: float, rtf: float) -> float:
 
 
 def _default_modules_file() -> str:
-    return f'{get_package_share_directory("ufo_estimation")}/config/modules_paper.yaml'
+    return f'{get_package_share_directory("ufo_bringup")}/config/modules_paper.yaml'
 
 
 def _fill_vector(target, values) -> None:

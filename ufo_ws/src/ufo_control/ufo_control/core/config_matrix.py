@@ -11,7 +11,7 @@ Units: kg, m, kg m^2; body axes (FLU, the control module's IMU frame).
 """
 
 import numpy as np
-from ufo_estimation.core.arrays import checked_array
+from ufo_common.core.arrays import checked_array
 
 
 class ConfigMatrixError(ValueError):

@@ -62,7 +62,7 @@ from dataclasses import dataclass, field
 from typing import Mapping, Union
 
 import numpy as np
-from ufo_estimation.core.arrays import checked_array, read_only_copy
+from ufo_common.core.arrays import checked_array, read_only_copy
 
 from ufo_control.core.allocation import allocate
 from ufo_control.core.trajectory import FlatOutput

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import Mapping, Optional
 
 import numpy as np
-from ufo_estimation.core.arrays import checked_array
+from ufo_common.core.arrays import checked_array
 
 from .controller import (
     ADAPTATION_BOUND,

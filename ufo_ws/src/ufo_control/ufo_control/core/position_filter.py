@@ -42,7 +42,7 @@ samples (older than the lagged state) are dropped rather than replayed.
 import math
 
 import numpy as np
-from ufo_estimation.core.arrays import checked_array
+from ufo_common.core.arrays import checked_array
 
 GRAVITY = 9.81  # m/s^2
 

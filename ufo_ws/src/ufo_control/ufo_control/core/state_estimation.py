@@ -9,7 +9,7 @@ import math
 from collections import deque
 
 import numpy as np
-from ufo_estimation.core.arrays import checked_array
+from ufo_common.core.arrays import checked_array
 
 
 class MocapInputError(ValueError):

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from ufo_estimation.core.arrays import checked_array
+from ufo_common.core.arrays import checked_array
 
 
 class TrajectoryInputError(ValueError):

@@ -28,7 +28,7 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from .arrays import checked_array
+from ufo_common.core.arrays import checked_array
 from .calibration import CalibrationInputError, ModuleFaultError, module_name
 
 ACCEPTED = 'accepted'

@@ -58,8 +58,8 @@ from typing import Optional, Sequence
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
-from .arrays import freeze_array_fields
-from .modules import ModuleSpec, ModuleSpecError, parse_spin
+from ufo_common.core.arrays import freeze_array_fields
+from ufo_common.core.modules import ModuleSpec, ModuleSpecError, parse_spin
 
 AXES = ('x', 'y', 'z')
 MIN_IMUS = 5

@@ -24,9 +24,10 @@ from typing import Mapping, Optional, Union
 import numpy as np
 import yaml
 
-from .arrays import checked_array, freeze_array_fields
+from ufo_common.core.arrays import checked_array, freeze_array_fields
+from ufo_common.core.yaml_files import load_yaml
+
 from .calibration import MIN_IMUS
-from .yaml_files import load_yaml
 
 REQUIRED_KEYS = ('modules', 'mass', 'inertia', 'config_matrix', 'drag_torque_ratio', 'max_thrust')
 OPTIONAL_KEYS = ('position_sigma', 'excitation', 'biases', 'metadata')

@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from .aggregator import ImuAligner
-from .arrays import freeze_array_fields
+from ufo_common.core.arrays import freeze_array_fields
 
 
 class RecordingError(ValueError):

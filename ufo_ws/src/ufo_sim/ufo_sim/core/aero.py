@@ -13,7 +13,7 @@ Models (docs/sim_profiles.md gives the sizes and sources):
 """
 
 import numpy as np
-from ufo_estimation.core.arrays import checked_array
+from ufo_common.core.arrays import checked_array
 
 AIR_DENSITY = 1.225               # kg/m^3, ISA sea level
 INFLOW_FACTOR_LIMITS = (0.5, 1.5)  # the linear inflow model is not trusted beyond

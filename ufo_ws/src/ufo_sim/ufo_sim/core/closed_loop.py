@@ -20,11 +20,11 @@ from typing import Optional
 
 import numpy as np
 from ufo_control.core.flight import FlightConfig, FlightStack
-from ufo_control.core.rotation import quaternion_to_matrix
+from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_estimation.core.aggregator import ImuAligner, missing_sets_error
 from ufo_estimation.core.calibration import (CalibrationInputError, CalibrationOptions,
                                              CalibrationResult, check_fit, solve_calibration)
-from ufo_estimation.core.modules import ModuleSpec
+from ufo_common.core.modules import ModuleSpec
 
 from .engine import SimConfig, SimulationEngine
 from .faults import FaultSchedule

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, replace
 from typing import Mapping, Optional, Tuple
 
 import numpy as np
-from ufo_control.core.rotation import quaternion_multiply
+from ufo_common.core.rotation import quaternion_multiply
 
 from ufo_sim.core.faults import FaultSchedule, MocapFaults
 from ufo_sim.core.hand_motion import HandMotion, quaternion_to_matrix, rotation_vector_quaternion

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Iterable, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
-from ufo_estimation.core.yaml_files import load_yaml
+from ufo_common.core.yaml_files import load_yaml
 
 from ufo_sim.core.sensors import MocapSample
 

@@ -3,7 +3,7 @@
 A platform file places the control module and N >= 4 propelling modules on a payload, in the
 platform frame (z up, metres, radians). The module hardware (masses, inertias, CM offsets, drag
 torque ratio, max thrust) comes only from MODULES.yaml via
-:func:`ufo_estimation.core.modules.load_modules`, so the sim and the calibration share one source.
+:func:`ufo_common.core.modules.load_modules`, so the sim and the calibration share one source.
 
 :func:`build_model` turns both into the simulator's TRUTH (:class:`RigidBodyModel`): mass, CM,
 inertia, IMU poses, rotor arms and the configuration matrix A of eqn.dynamicmodel2.
@@ -15,9 +15,9 @@ from typing import Mapping, Optional, Union
 
 import numpy as np
 from scipy.optimize import linprog
-from ufo_estimation.core.arrays import checked_array, freeze_array_fields
-from ufo_estimation.core.modules import SPIN_SIGNS, ModuleSpec
-from ufo_estimation.core.yaml_files import load_yaml
+from ufo_common.core.arrays import checked_array, freeze_array_fields
+from ufo_common.core.modules import SPIN_SIGNS, ModuleSpec
+from ufo_common.core.yaml_files import load_yaml
 
 GRAVITY = 9.81                  # m/s^2
 HOVER_THRUST_MARGIN = 1.3       # total max thrust must reach this multiple of m g

@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Mapping, Union
 
-from ufo_estimation.core.yaml_files import load_yaml
+from ufo_common.core.yaml_files import load_yaml
 
 from ufo_sim.core.platform import shipped_file
 

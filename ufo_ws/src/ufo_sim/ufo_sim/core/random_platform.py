@@ -15,7 +15,7 @@ Frames and units as the platform file: platform frame z up, metres, radians, kil
 from typing import Optional
 
 import numpy as np
-from ufo_estimation.core.modules import ModuleSpec
+from ufo_common.core.modules import ModuleSpec
 
 from .platform import PlatformError, build_model, load_platform
 

@@ -9,8 +9,8 @@ from dataclasses import dataclass, fields
 from typing import List, Tuple
 
 import numpy as np
-from ufo_control.core.rotation import quaternion_multiply
-from ufo_estimation.core.arrays import checked_array
+from ufo_common.core.rotation import quaternion_multiply
+from ufo_common.core.arrays import checked_array
 
 from ufo_sim.core.hand_motion import rotation_vector_quaternion
 

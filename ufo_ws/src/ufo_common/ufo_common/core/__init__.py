@@ -1,0 +1,1 @@
+"""ROS-free shared utilities: arrays in, arrays out."""
