@@ -19,7 +19,7 @@ from ufo_msgs.msg import ImuSet
 from ufo_estimation.core.aggregator import (AGGREGATOR_STATUS_NAME, ImuAligner,
                                            module_counts_to_pairs)
 from ufo_common.node_support import float_range, int_range, run_node, sensor_qos
-from ufo_common.topics import module_imu_topic
+from ufo_common.topics import absolute, module_imu_topic
 
 # Reliable and transient local with 60 s of history: a calibration node matched late (discovery
 # takes a moment when a graph starts) still gets every set, and so does one that a loaded CPU
@@ -62,7 +62,7 @@ class ImuAggregatorNode(Node):
         self._set_pub = self.create_publisher(ImuSet, '/ufo/imu_set', IMU_SET_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for module_id in range(self._num_modules):
-            self.create_subscription(Imu, module_imu_topic(module_id),
+            self.create_subscription(Imu, absolute(module_imu_topic(module_id)),
                                      self._on_sample(module_id), module_qos)
         self.create_timer(1.0, self._publish_diagnostics)
 
@@ -74,7 +74,7 @@ class ImuAggregatorNode(Node):
                                         np.array([a.x, a.y, a.z]))
             if verdict != 'accepted':
                 self.get_logger().warning(
-                    f'{module_imu_topic(module_id)}: sample dropped ({verdict})',
+                    f'{absolute(module_imu_topic(module_id))}: sample dropped ({verdict})',
                     throttle_duration_sec=2.0)
                 return
             for imu_set in self._aligner.pop_sets():

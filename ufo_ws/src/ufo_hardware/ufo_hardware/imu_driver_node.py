@@ -29,7 +29,7 @@ from sensor_msgs.msg import Imu
 from ufo_hardware.core.mpu9250 import (I2cMuxBus, Mpu9250, Mpu9250Config, Mpu9250Error,
                                          SpiBus, Tca9548a, open_smbus, open_spidev,
                                          parse_axis_map, parse_spi_device, per_module)
-from ufo_common.topics import module_imu_topic
+from ufo_common.topics import absolute, module_imu_topic
 from ufo_common.node_support import float_range, int_range, run_node, sensor_qos
 
 COUNTERS = ('read_errors', 'repeated', 'skipped', 'saturated')
@@ -100,7 +100,7 @@ class ImuDriverNode(Node):
         self._template.angular_velocity_covariance[0::4] = [gyro_variance] * 3
         self._template.linear_acceleration_covariance[0::4] = [accel_variance] * 3
         qos = sensor_qos(value('reliability'), depth=10)
-        self._pubs = [self.create_publisher(Imu, module_imu_topic(i), qos)
+        self._pubs = [self.create_publisher(Imu, absolute(module_imu_topic(i)), qos)
                       for i in range(num_modules)]
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.counts = [dict.fromkeys(COUNTERS, 0) for _ in range(num_modules)]
