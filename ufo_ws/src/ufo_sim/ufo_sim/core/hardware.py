@@ -11,6 +11,7 @@ from typing import Optional
 import numpy as np
 import pybullet
 
+from ufo_common.core.rigid_body import configuration_matrix, parallel_axis
 from ufo_sim.core.aero import (box_drag_areas, inflow_thrust_factor, parasitic_drag_force,
                                rotor_drag_force)
 from ufo_sim.core.physics import MODULE_BOX_HALF_EXTENTS, PhysicsError, RigidBodySim
@@ -54,10 +55,6 @@ def draw_hardware(profile: SimProfile, num_rotors: int, motor_time_constant_s: f
                         float(mass_factor))
 
 
-def _parallel_axis(inertia: np.ndarray, mass: float, offset: np.ndarray) -> np.ndarray:
-    return inertia + mass * (offset @ offset * np.eye(3) - np.outer(offset, offset))
-
-
 def perturb_payload(model: RigidBodyModel, cm_offset: np.ndarray, inertia_factor: float,
                     mass_factor: float) -> RigidBodyModel:
     """``model`` with its payload's mass scaled by ``mass_factor``, its CM moved by ``cm_offset``
@@ -71,15 +68,13 @@ def perturb_payload(model: RigidBodyModel, cm_offset: np.ndarray, inertia_factor
     centre = model.payload_center_cm                         # geometric centre from the old CM
     mass = model.mass - old_mass + new_mass
     shift = (new_mass * (centre + cm_offset) - old_mass * centre) / mass   # new CM, old CM frame
-    inertia = (model.inertia - _parallel_axis(own, old_mass, centre)
-               + _parallel_axis(own * mass_factor * inertia_factor, new_mass,
+    inertia = (model.inertia - parallel_axis(own, old_mass, centre)
+               + parallel_axis(own * mass_factor * inertia_factor, new_mass,
                                 centre + cm_offset))
-    inertia = _parallel_axis(inertia, -mass, shift)          # about the new CM
+    inertia = parallel_axis(inertia, -mass, shift)          # about the new CM
     inertia = (inertia + inertia.T) / 2.0
     rotors = model.rotor_positions_cm - shift
-    wrench = np.vstack([np.ones(model.num_rotors), rotors[:, 1], -rotors[:, 0],
-                        model.drag_torque_ratios])
-    config_matrix = np.vstack([wrench[0] / mass, np.linalg.solve(inertia, wrench[1:])])
+    config_matrix = configuration_matrix(rotors, model.drag_torque_ratios, mass, inertia)
     return replace(
         model, mass=mass, cm_platform=model.cm_platform + model.body_from_platform.T @ shift,
         inertia=inertia, rotor_positions_cm=rotors, gc_from_cm=model.gc_from_cm - shift,

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.optimize import linprog
 from ufo_common.core.arrays import checked_array, freeze_array_fields
 from ufo_common.core.modules import SPIN_SIGNS, ModuleSpec
+from ufo_common.core.rigid_body import configuration_matrix, parallel_axis, thrust_torque_matrix
 from ufo_common.core.yaml_files import load_yaml
 
 GRAVITY = 9.81                  # m/s^2
@@ -226,10 +227,6 @@ def payload_inertia(payload: PayloadGeometry) -> np.ndarray:
     return m / 12.0 * np.diag([y ** 2 + z ** 2, x ** 2 + z ** 2, x ** 2 + y ** 2])
 
 
-def _parallel_axis(inertia: np.ndarray, mass: float, offset: np.ndarray) -> np.ndarray:
-    return inertia + mass * (offset @ offset * np.eye(3) - np.outer(offset, offset))
-
-
 def build_model(platform: Platform, modules: ModuleSpec) -> RigidBodyModel:
     """The rigid-body truth of ``platform`` built from ``modules`` (MODULES.yaml hardware).
 
@@ -250,18 +247,17 @@ def build_model(platform: Platform, modules: ModuleSpec) -> RigidBodyModel:
     points = np.vstack([module_cms, payload_center])
     mass = float(masses.sum())
     cm = masses @ points / mass
-    inertia = _parallel_axis(body_from_platform @ payload_inertia(platform.payload)
+    inertia = parallel_axis(body_from_platform @ payload_inertia(platform.payload)
                              @ body_from_platform.T, platform.payload.mass, payload_center - cm)
     for cm_i, rot, spec in zip(module_cms, imu_rotations, specs):
-        inertia = inertia + _parallel_axis(rot @ spec.inertia @ rot.T, spec.mass, cm_i - cm)
+        inertia = inertia + parallel_axis(rot @ spec.inertia @ rot.T, spec.mass, cm_i - cm)
     inertia = (inertia + inertia.T) / 2.0
     gc = imu_body.mean(axis=0)
     rotors = imu_body[1:] - cm
     drag = modules.drag_torque_ratios(platform.spins)
-    # eqn.stateAprime: rows [1; r_y; -r_x; c]; eqn.dynamicmodel2: A = diag(m, I)^-1 A_u.
-    wrench_matrix = np.vstack([np.ones(platform.num_rotors), rotors[:, 1], -rotors[:, 0], drag])
-    config_matrix = np.vstack([wrench_matrix[0] / mass,
-                               np.linalg.solve(inertia, wrench_matrix[1:])])
+    # eqn.stateAprime: A_u; eqn.dynamicmodel2: A = diag(m, I)^-1 A_u.
+    wrench_matrix = thrust_torque_matrix(rotors, drag)
+    config_matrix = configuration_matrix(rotors, drag, mass, inertia)
     max_thrust = np.full(platform.num_rotors, modules.propelling.max_thrust)
     _check_controllable(platform.name, config_matrix)
     _check_hover(platform.name, wrench_matrix, mass, max_thrust)
