@@ -40,7 +40,7 @@ import pybullet
 from ufo_control.core.flight import FlightConfig, FlightStack
 from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_estimation.core.aggregator import ImuAligner
-from ufo_estimation.core.calibration import CalibrationOptions, solve_calibration
+from ufo_estimation.core.calibration import CalibrationOptions, Recording, solve_calibration
 from ufo_common.core.modules import load_modules
 from ufo_common.core.yaml_files import load_node_parameters
 from ufo_sim.core.closed_loop import message_time
@@ -107,11 +107,8 @@ def calibrate(platform: str, seed: int, calibration_s: float):
             break
         out = engine.advance(np.zeros(model.num_rotors))
     engine.close()
-    result = solve_calibration(np.array([message_time(s.stamp_s) for s in sets]),
-                               np.array([s.gyro for s in sets]),
-                               np.array([s.accel for s in sets]), modules, model.spins,
-                               CalibrationOptions(),
-                               module_stamps=np.array([s.stamps for s in sets]))
+    recording = Recording.from_sets([replace(s, stamp_s=message_time(s.stamp_s)) for s in sets])
+    result = solve_calibration(recording, modules, model.spins, CalibrationOptions())
     return result.config_matrix, result.max_thrust
 
 

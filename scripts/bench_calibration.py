@@ -89,8 +89,7 @@ def main() -> None:
             with threadpool_limits(limits=limit, user_api='blas'):
                 rows.append((f'{label} ({threads})', timed(
                     lambda options=options: solve_calibration(
-                        recording.stamps, recording.gyro, recording.accel, modules, model.spins,
-                        options, module_stamps=recording.module_stamps), args.runs), True))
+                        recording, modules, model.spins, options), args.runs), True))
     rows.append(('align_streams (ImuAligner)', timed(lambda: align_streams(streams), args.runs),
                  False))
     with tempfile.TemporaryDirectory() as directory:

@@ -107,9 +107,7 @@ def evaluate(job):
     results = {}
     for name, options in MODELS.items():
         with threadpool_limits(limits=1, user_api='blas'):     # as calibrate_bag runs it
-            solved = solve_calibration(recording.stamps, recording.gyro, recording.accel,
-                                       modules, model.spins, options,
-                                       module_stamps=recording.module_stamps)
+            solved = solve_calibration(recording, modules, model.spins, options)
         errors = calibration_errors(solved.positions, model.imu_positions_body,
                                     solved.rotations, model.imu_rotations)
         results[name] = (errors['position_rmse_cm'], errors['rotation_rmse_deg'],

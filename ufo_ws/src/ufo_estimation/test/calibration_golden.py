@@ -19,7 +19,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ufo_common.core.modules import load_modules
-from ufo_estimation.core.calibration import CalibrationOptions, solve_calibration
+from ufo_estimation.core.calibration import CalibrationOptions, Recording, solve_calibration
 
 try:
     from . import synthetic
@@ -72,8 +72,8 @@ def solve_case(case: str, modules):
     stamps, gyro, accel, module_stamps = case_recording(case)
     options = CalibrationOptions.paper() if case.endswith('paper') else CalibrationOptions()
     with threadpool_limits(limits=1, user_api='blas'):
-        return solve_calibration(stamps, gyro, accel, modules, alternating_spin(gyro.shape[1] - 1),
-                                 options, module_stamps=module_stamps)
+        return solve_calibration(Recording(stamps, gyro, accel, module_stamps), modules,
+                                 alternating_spin(gyro.shape[1] - 1), options)
 
 
 def main():

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from ufo_estimation.core.calibration import (CalibrationInputError, CalibrationOptions,
-                                             InsufficientExcitationError, polygon_inertia,
-                                             solve_calibration)
+                                             InsufficientExcitationError, Recording,
+                                             polygon_inertia, solve_calibration)
 from ufo_common.core.modules import load_modules
 
 from . import synthetic
@@ -37,10 +37,15 @@ def rotation_errors_deg(estimate, truth):
     return np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))
 
 
+def as_recording(synthetic_recording) -> Recording:
+    return Recording(synthetic_recording.stamps, synthetic_recording.gyro,
+                     synthetic_recording.accel)
+
+
 def solve(recording, modules, **options):
     num_rotors = recording.gyro.shape[1] - 1
-    return solve_calibration(recording.stamps, recording.gyro, recording.accel, modules,
-                             alternating_spin(num_rotors), CalibrationOptions(**options))
+    return solve_calibration(as_recording(recording), modules, alternating_spin(num_rotors),
+                             CalibrationOptions(**options))
 
 
 @pytest.mark.parametrize('seed', [0, 1])
@@ -112,8 +117,7 @@ def test_plus_platform_configuration_matrix_matches_the_closed_form():
         'payload': {'mass_per_module': 0.05}})
     platform = synthetic.plus_platform(arm)
     recording = synthetic.simulate_recording(platform, np.random.default_rng(5), duration_s=30.0)
-    result = solve_calibration(recording.stamps, recording.gyro, recording.accel, modules,
-                               ['cw', 'ccw', 'cw', 'ccw'])
+    result = solve_calibration(as_recording(recording), modules, ['cw', 'ccw', 'cw', 'ccw'])
     # Arms along +-x keep the module axes, arms along +-y swap x and y; the payload is a square
     # with its corners on the axes at (arm + mount): I = m s^2/12 (x, y), m s^2/6 (z), s^2 = 2 q^2.
     cm_radius, corner = arm + cm, arm + mount
@@ -180,8 +184,8 @@ def test_short_gaps_left_by_dropped_sets_are_interpolated_over(modules):
     recording = synthetic.simulate_recording(platform, np.random.default_rng(22), duration_s=40.0)
     keep = np.random.default_rng(23).random(recording.stamps.size) > 0.1
     keep[[0, -1]] = True
-    result = solve_calibration(recording.stamps[keep], recording.gyro[keep],
-                               recording.accel[keep], modules, alternating_spin(5),
+    gapped = Recording(recording.stamps[keep], recording.gyro[keep], recording.accel[keep])
+    result = solve_calibration(gapped, modules, alternating_spin(5),
                                CalibrationOptions(sample_rate_hz=100.0))
     assert np.linalg.norm(result.positions - platform.positions, axis=1).max() < 1e-3
     assert result.segments == 1
@@ -206,7 +210,7 @@ def test_long_gaps_split_the_recording_and_keep_the_mpu9250_accuracy(modules):
                                              errors=MPU9250_WITH_ERRORS)
     gapped, durations = without_three_gaps(recording, np.random.default_rng(9))
     assert np.diff(gapped[0]).max() > 0.3
-    result = solve_calibration(*gapped, modules, alternating_spin(6))
+    result = solve_calibration(Recording(*gapped), modules, alternating_spin(6))
     without_gaps = position_rmse(solve(recording, modules).positions, platform.positions)
     with_gaps = position_rmse(result.positions, platform.positions)
     print(f'position RMSE: without gaps {1e3 * without_gaps:.2f} mm, with gaps of '
@@ -223,8 +227,8 @@ def test_ideal_imus_stay_exact_across_gaps_that_interpolation_would_bridge(modul
     platform = synthetic.random_platform(np.random.default_rng(61), num_propelling=5)
     recording = synthetic.simulate_recording(platform, np.random.default_rng(62))
     gapped, _ = without_three_gaps(recording, np.random.default_rng(63))
-    split = solve_calibration(*gapped, modules, alternating_spin(5))
-    bridged = solve_calibration(*gapped, modules, alternating_spin(5),
+    split = solve_calibration(Recording(*gapped), modules, alternating_spin(5))
+    bridged = solve_calibration(Recording(*gapped), modules, alternating_spin(5),
                                 CalibrationOptions(max_gap_s=1.5))
     assert (split.segments, bridged.segments) == (4, 1)
     assert np.linalg.norm(split.positions - platform.positions, axis=1).max() < 1e-5
@@ -288,7 +292,7 @@ def test_unusable_input_is_refused_naming_the_argument(modules, short_recording,
                                                        message):
     stamps, gyro, accel, spin = change(short_recording)
     with pytest.raises(CalibrationInputError, match=message):
-        solve_calibration(stamps, gyro, accel, modules, spin)
+        solve_calibration(Recording(stamps, gyro, accel), modules, spin)
 
 
 def test_a_recording_that_is_mostly_gaps_is_refused_naming_the_kept_duration(
@@ -298,13 +302,13 @@ def test_a_recording_that_is_mostly_gaps_is_refused_naming_the_kept_duration(
     # Each whole chunk keeps 0.1 s after trimming 0.25 s (one 4 Hz period) at both ends.
     keep = np.arange(r.stamps.size) % 110 < 60
     assert keep.sum() > 1000
+    gapped = Recording(r.stamps[keep], r.gyro[keep], r.accel[keep])
     with pytest.raises(CalibrationInputError,
                        match=r'stamps: 1\.80 s \(180 samples .* 18 of 19 segments split at 18 '
                              r'gaps .* options\.min_samples = 200'):
-        solve_calibration(r.stamps[keep], r.gyro[keep], r.accel[keep], modules,
-                          alternating_spin(4))
-    accepted = solve_calibration(r.stamps[keep], r.gyro[keep], r.accel[keep], modules,
-                                 alternating_spin(4), CalibrationOptions(min_samples=180))
+        solve_calibration(gapped, modules, alternating_spin(4))
+    accepted = solve_calibration(gapped, modules, alternating_spin(4),
+                                 CalibrationOptions(min_samples=180))
     assert accepted.segments == 18
     assert accepted.kept_duration_s == pytest.approx(1.8)
 
@@ -319,7 +323,7 @@ def test_options_are_validated():
 def test_cutoff_above_nyquist_is_refused(modules, short_recording):
     r = short_recording
     with pytest.raises(CalibrationInputError, match='accel_lowpass_hz'):
-        solve_calibration(r.stamps, r.gyro, r.accel, modules, alternating_spin(4),
+        solve_calibration(as_recording(r), modules, alternating_spin(4),
                           CalibrationOptions(accel_lowpass_hz=60.0))
 
 
@@ -335,7 +339,8 @@ def test_scale_factors_are_estimated_up_to_their_common_part(modules):
     gyro, accel = recording.gyro, recording.accel * (1.0 + draws)
     errors = {}
     for name, estimate in (('with', True), ('without', False)):
-        result = solve_calibration(recording.stamps, gyro, accel, modules, alternating_spin(6),
+        result = solve_calibration(Recording(recording.stamps, gyro, accel), modules,
+                                   alternating_spin(6),
                                    CalibrationOptions(estimate_scale_factors=estimate))
         errors[name] = position_rmse(result.positions, platform.positions)
         if estimate:
@@ -367,6 +372,5 @@ def test_paper_options_turn_every_extension_off(modules):
     platform = synthetic.random_platform(np.random.default_rng(65), num_propelling=4)
     recording = synthetic.simulate_recording(platform, np.random.default_rng(66),
                                              duration_s=20.0)
-    result = solve_calibration(recording.stamps, recording.gyro, recording.accel, modules,
-                               alternating_spin(4), options)
+    result = solve_calibration(as_recording(recording), modules, alternating_spin(4), options)
     assert not result.time_offsets_s.any() and not result.accel_scale_errors.any()

@@ -8,7 +8,8 @@ import pytest
 
 from ufo_estimation.core.calibration import (MAX_FIT_RATIO, CalibrationInputError,
                                              InsufficientExcitationError, ModuleFaultError,
-                                             PoorFitError, check_fit, solve_calibration)
+                                             PoorFitError, Recording, check_fit,
+                                             solve_calibration)
 from ufo_common.core.modules import load_modules
 
 from . import synthetic
@@ -40,8 +41,9 @@ def recording(platform):
 
 
 def solve(recording, modules, gyro=None, accel=None):
-    return solve_calibration(recording.stamps, recording.gyro if gyro is None else gyro,
-                             recording.accel if accel is None else accel, modules, SPIN)
+    recording = Recording(recording.stamps, recording.gyro if gyro is None else gyro,
+                          recording.accel if accel is None else accel)
+    return solve_calibration(recording, modules, SPIN)
 
 
 def set_module(values, module, value, axes=slice(None)):

@@ -39,12 +39,12 @@ from threadpoolctl import threadpool_limits
 from ufo_common.bag import BagReadError, ufo_typestore
 from ufo_estimation.core.calibration import (AXES, MAX_FIT_RATIO, MIN_IMUS, CalibrationOptions,
                                              CalibrationResult, InsufficientExcitationError,
-                                             ModuleFaultError, PoorFitError, check_fit,
-                                             solve_calibration)
+                                             ModuleFaultError, PoorFitError, Recording,
+                                             check_fit, solve_calibration)
 from ufo_estimation.core.calibration_io import (CalibrationFileError, CalibrationFileExistsError,
                                                 write_calibration)
 from ufo_common.core.modules import ModuleSpecError, load_modules, parse_spin
-from ufo_estimation.core.recording import AlignedRecording, ModuleStream, align_streams
+from ufo_estimation.core.recording import ModuleStream, align_streams
 
 IMU_TYPE = 'sensor_msgs/msg/Imu'
 IMU_FLOATS = 37   # float64 after the header: orientation, rates, accelerations, covariances
@@ -210,13 +210,6 @@ def check_coverage(streams: Sequence[ModuleStream], min_fraction: float = 0.5) -
                 f'(the module fell silent or started late)')
 
 
-def calibrate_recording(recording: AlignedRecording, modules, spin: Sequence[str],
-                        options: Optional[CalibrationOptions] = None) -> CalibrationResult:
-    """solve_calibration on aligned sets, with each module's own sample stamps."""
-    return solve_calibration(recording.stamps, recording.gyro, recording.accel, modules, spin,
-                             options, module_stamps=recording.module_stamps)
-
-
 def _resolve_spin(modules, spin_argument: Optional[str], num_rotors: int,
                   modules_path: Path) -> tuple:
     if spin_argument:
@@ -235,7 +228,7 @@ def _resolve_spin(modules, spin_argument: Optional[str], num_rotors: int,
     return spin
 
 
-def format_report(bag: Path, recording: AlignedRecording, result: CalibrationResult) -> str:
+def format_report(bag: Path, recording: Recording, result: CalibrationResult) -> str:
     """The short text report: input, excitation, positions with 1-sigma, mass, A-hat."""
     num_imus = result.positions.shape[0]
     duration = recording.stamps[-1] - recording.stamps[0]
@@ -264,7 +257,7 @@ def format_report(bag: Path, recording: AlignedRecording, result: CalibrationRes
     return '\n'.join(lines)
 
 
-def render_plot(path: Path, recording: AlignedRecording, result: CalibrationResult) -> Path:
+def render_plot(path: Path, recording: Recording, result: CalibrationResult) -> Path:
     """PNG of module positions (top and side view, 3-sigma circles) and module 0's gyro, written
     to a temporary file beside ``path``, whose path is returned: the caller moves it into place
     (os.replace) once everything else succeeded, or deletes it."""
@@ -354,7 +347,7 @@ def run(args: argparse.Namespace) -> str:
     spin = _resolve_spin(modules, args.spin, len(streams) - 1, args.modules)
     check_coverage(streams)
     recording = align_streams(streams)
-    result = calibrate_recording(recording, modules, spin, options)
+    result = solve_calibration(recording, modules, spin, options)
     poor_fit = False
     try:
         check_fit(result)

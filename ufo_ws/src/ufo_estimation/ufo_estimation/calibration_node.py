@@ -37,6 +37,7 @@ from ufo_estimation.core.calibration import (
     CalibrationOptions,
     InsufficientExcitationError,
     PoorFitError,
+    Recording,
     check_fit,
     solve_calibration,
 )
@@ -242,9 +243,10 @@ class CalibrationNode(Node):
                     f'malformed sets ignored); the aggregator makes a set only when every module '
                     f'0..N sent a finite sample, so one silent or NaN module IMU stops them all '
                     f'(its drop counts are on /diagnostics)')
-            result = solve_calibration(np.array(self._stamps), np.array(self._gyro),
-                                       np.array(self._accel), self._modules, self._spin,
-                                       self._options, module_stamps=np.array(self._module_stamps))
+            recording = Recording(stamps=np.array(self._stamps), gyro=np.array(self._gyro),
+                                  accel=np.array(self._accel),
+                                  module_stamps=np.array(self._module_stamps))
+            result = solve_calibration(recording, self._modules, self._spin, self._options)
             try:
                 check_fit(result)
             except PoorFitError as err:

@@ -116,8 +116,7 @@ def test_a_sim_recording_with_every_error_calibrates_to_millimetres(model):
     assert recording.stamps.size >= 2990
     figures = {}
     for name, options in (('ours', CalibrationOptions()), ('paper', CalibrationOptions.paper())):
-        result = solve_calibration(recording.stamps, recording.gyro, recording.accel, MODULES,
-                                   model.spins, options, module_stamps=recording.module_stamps)
+        result = solve_calibration(recording, MODULES, model.spins, options)
         figures[name] = calibration_errors(result.positions, model.imu_positions_body,
                                            result.rotations, model.imu_rotations)
     print(figures)

@@ -1,4 +1,5 @@
-"""A recording of the module IMU streams, checked and aligned into sets for the calibration.
+"""The module IMU streams of a bag, checked and aligned into the calibration's
+:class:`~ufo_estimation.core.calibration.Recording`.
 
 The offline calibration (``calibrate_bag``) reads each module's stream from a bag and aligns
 them here with the aggregator's own :class:`ImuAligner`, so an offline result sees the same sets
@@ -12,8 +13,10 @@ from typing import Sequence
 
 import numpy as np
 
-from .aggregator import ImuAligner
 from ufo_common.core.arrays import freeze_array_fields
+
+from .aggregator import ImuAligner
+from .calibration import Recording
 
 
 class RecordingError(ValueError):
@@ -29,24 +32,6 @@ class ModuleStream:
     stamps: np.ndarray
     gyro: np.ndarray
     accel: np.ndarray
-
-    def __post_init__(self):
-        freeze_array_fields(self)
-
-
-@dataclass(frozen=True, eq=False)
-class AlignedRecording:
-    """Sets of one sample per module: stamps (K,) s the aggregation ticks (on the aligner's grid,
-    which follows the modules' sampling phases); module_stamps (K, M) s each chosen sample's
-    own stamp (strictly increasing per module); gyro (K, M, 3) rad/s, accel (K, M, 3) m/s^2 in
-    the module frames; period_s the tick, s; dropped the samples the aligner refused (per
-    reason)."""
-    stamps: np.ndarray
-    module_stamps: np.ndarray
-    gyro: np.ndarray
-    accel: np.ndarray
-    period_s: float
-    dropped: dict
 
     def __post_init__(self):
         freeze_array_fields(self)
@@ -76,8 +61,10 @@ def check_stream(stream: ModuleStream) -> None:
                              f'({stamps[index - 1]:.6f} s then {stamps[index]:.6f} s)')
 
 
-def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> AlignedRecording:
-    """Check each stream and align them into sets with :class:`ImuAligner`.
+def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> Recording:
+    """Check each stream and align them into the sets of a :class:`Recording` with
+    :class:`ImuAligner`: its stamps the ticks (on the aligner's grid, which follows the modules'
+    sampling phases), its module_stamps each chosen sample's own stamp.
 
     streams: module 0 (control module) first, then 1..N. period_s: the tick, s; None = module
     0's sample period (the slope of its stamps against their sample numbers). The samples are
@@ -115,9 +102,4 @@ def align_streams(streams: Sequence[ModuleStream], period_s: float = None) -> Al
     if not sets:
         raise RecordingError('streams: no tick had a sample of every module within '
                              f'{0.5 * period_s:.4g} s; the streams do not overlap in time')
-    return AlignedRecording(
-        stamps=np.array([imu_set.stamp_s for imu_set in sets]),
-        module_stamps=np.stack([imu_set.stamps for imu_set in sets]),
-        gyro=np.stack([imu_set.gyro for imu_set in sets]),
-        accel=np.stack([imu_set.accel for imu_set in sets]), period_s=period_s,
-        dropped={reason: count for reason, count in aligner.drop_counts.items() if count})
+    return Recording.from_sets(sets)

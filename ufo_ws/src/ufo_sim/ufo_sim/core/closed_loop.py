@@ -23,7 +23,8 @@ from ufo_control.core.flight import FlightConfig, FlightStack
 from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_estimation.core.aggregator import ImuAligner, missing_sets_error
 from ufo_estimation.core.calibration import (CalibrationInputError, CalibrationOptions,
-                                             CalibrationResult, check_fit, solve_calibration)
+                                             CalibrationResult, Recording, check_fit,
+                                             solve_calibration)
 from ufo_common.core.modules import ModuleSpec
 
 from .engine import SimConfig, SimulationEngine
@@ -199,11 +200,10 @@ def _solve(sets, t_end, modules, model, options, module_counts) -> CalibrationRe
             raise error
         if not window:
             raise CalibrationInputError(f'no IMU set in the {t_end:.1f} s calibration window')
-    return solve_calibration(np.array([message_time(s.stamp_s) for s in window]),
-                             np.array([s.gyro for s in window]),
-                             np.array([s.accel for s in window]), modules, model.spins,
-                             options,
-                             module_stamps=np.array([s.stamps for s in window]))
+    # The ticks as the calibration node reads them back from the sets' header stamps.
+    recording = Recording.from_sets([replace(s, stamp_s=message_time(s.stamp_s))
+                                     for s in window])
+    return solve_calibration(recording, modules, model.spins, options)
 
 
 def message_time(seconds: float) -> float:
