@@ -231,11 +231,16 @@ def render(rows: dict, random_rows: list, tables: dict, args, elapsed_s: float) 
     return '\n'.join(lines) + '\n'
 
 
-MODEL_NOTES = '''## The model (ufo_estimation/core/calibration.py)
+MODEL_NOTES = '''## The model (ufo_estimation/core/calibration/)
 
 The paper's Section IV solves eqn.modulerationmatrix (R_i w_i = w_0) and eqn.imualgorithm
 (W(t) r_i = R_i a_i - mean_j R_j a_j, W = w_bar x w_bar x + w_bar_dot x) on 4 Hz low-passed
-data. On top of that, `solve_calibration` models what real IMUs do:
+data. On top of that, `solve_calibration` models what real IMUs do (the code is one module per
+step: `preprocessing.py` for gaps, resampling and filters, `estimators.py` for the paper's two
+equations with their bias columns, `extensions.py` for time offsets, scale factors and the
+rate scale, `geometry.py` for mass, inertia and A, `checks.py` and `fit.py` for the checks
+below, `solve.py` for their order; the input is one `Recording`, `recording.py`; A and the
+parallel-axis theorem are `ufo_common.core.rigid_body`'s, shared with the sim):
 
 - **Time.** Each module is resampled onto the set grid by its own sample stamps (an aggregated
   set holds samples up to half a tick apart), shifted by its time offset to module 0, estimated
