@@ -17,4 +17,9 @@ setup(
     description='What every ufo package shares: arrays and shape checks, YAML, rotations, time '
                 'stamps, gravity, the module hardware schema and the topic contract.',
     license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'play = ufo_common.bag_player:main',
+        ],
+    },
 )

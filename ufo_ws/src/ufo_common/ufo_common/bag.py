@@ -56,6 +56,21 @@ class BagReadError(ValueError):
     """A bag directory that cannot be read: the message says why (missing, truncated, ...)."""
 
 
+def check_bag_dir(path: Path) -> None:
+    """BagReadError (one line naming ``path``) unless it is a directory with a metadata.yaml:
+    missing, a file, empty, or a recording cut off before it was closed."""
+    if not path.exists():
+        raise BagReadError(f'{path}: no such bag directory')
+    if not path.is_dir():
+        raise BagReadError(f'{path}: not a directory (a rosbag2 recording is a directory with '
+                           f'metadata.yaml)')
+    if not any(path.iterdir()):
+        raise BagReadError(f'{path}: empty directory, not a rosbag2 recording')
+    if not (path / 'metadata.yaml').is_file():
+        raise BagReadError(f'{path}: no metadata.yaml: not a rosbag2 directory, or the recording '
+                           f'was cut off before it was closed (truncated)')
+
+
 def read_messages(path: Path, topics: Sequence[str]) -> Dict[str, list]:
     """All messages of ``topics`` in a rosbag2 directory (MCAP or sqlite3), deserialised.
 

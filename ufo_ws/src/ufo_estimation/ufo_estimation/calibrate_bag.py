@@ -36,7 +36,7 @@ from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.serde import SerdeError
 from threadpoolctl import threadpool_limits
 
-from ufo_common.bag import BagReadError, ufo_typestore
+from ufo_common.bag import BagReadError, check_bag_dir, ufo_typestore
 from ufo_estimation.core.calibration import (AXES, MAX_FIT_RATIO, MIN_IMUS, CalibrationOptions,
                                              CalibrationResult, InsufficientExcitationError,
                                              ModuleFaultError, PoorFitError, check_fit,
@@ -76,19 +76,6 @@ def bag_storage(path: Path) -> str:
         return 'unknown'
 
 
-def _check_bag_dir(path: Path) -> None:
-    if not path.exists():
-        raise BagReadError(f'{path}: no such bag directory')
-    if not path.is_dir():
-        raise BagReadError(f'{path}: not a directory (a rosbag2 recording is a directory with '
-                           f'metadata.yaml)')
-    if not any(path.iterdir()):
-        raise BagReadError(f'{path}: empty directory, not a rosbag2 recording')
-    if not (path / 'metadata.yaml').is_file():
-        raise BagReadError(f'{path}: no metadata.yaml: not a rosbag2 directory, or the recording '
-                           f'was cut off before it was closed (truncated)')
-
-
 def module_topics(path: Path) -> List[str]:
     """The module IMU topics of a bag, module 0 first: ``/ufo/module_<i>/imu`` for i = 0..N,
     each of type sensor_msgs/msg/Imu with at least one message.
@@ -97,7 +84,7 @@ def module_topics(path: Path) -> List[str]:
     topic of the wrong type, a gap in the ids, a silent topic or fewer than five IMUs.
     """
     path = Path(path)
-    _check_bag_dir(path)
+    check_bag_dir(path)
     try:
         with Reader(path) as reader:
             found = {c.topic: (c.msgtype, reader.topics[c.topic].msgcount)
