@@ -22,6 +22,7 @@ setup(
             'imu_aggregator = ufo_estimation.imu_aggregator_node:main',
             'calibration = ufo_estimation.calibration_node:main',
             'calibrate_bag = ufo_estimation.calibrate_bag:main',
+            'calibration_replay = ufo_estimation.calibration_replay:main',
         ],
     },
 )
