@@ -79,13 +79,14 @@ def read_contents(path: Path) -> BagContents:
                 offered[connection.topic] += offered_qos_from_names(
                     (qos.reliability.name.lower(), qos.durability.name.lower(), qos.depth)
                     for qos in getattr(connection.ext, 'offered_qos_profiles', []))
-            first_ns, duration_ns = reader.start_time, reader.duration
+            # rosbags' end_time is 1 ns after the last message.
+            first_ns, last_ns = reader.start_time, reader.end_time - 1
             total = reader.message_count
     except STORAGE_ERRORS as err:
         raise BagReadError(f'{path}: unreadable, truncated or corrupted bag: {err}') from None
     if total == 0:
         raise BagReadError(f'{path}: the bag has no messages')
-    return BagContents(path, types, counts, offered, first_ns, first_ns + duration_ns)
+    return BagContents(path, types, counts, offered, first_ns, last_ns)
 
 
 def message_class(type_name: str, topic: str):
