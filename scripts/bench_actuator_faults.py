@@ -43,7 +43,7 @@ from ufo_estimation.core.aggregator import ImuAligner
 from ufo_estimation.core.calibration import CalibrationOptions, solve_calibration
 from ufo_common.core.modules import load_modules
 from ufo_common.core.yaml_files import load_node_parameters
-from ufo_sim.core.closed_loop import message_time
+from ufo_common.core.stamps import message_time
 from ufo_sim.core.engine import SimulationEngine, sim_config_from_parameters
 from ufo_sim.core.metrics import tilt_angles
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path

@@ -26,6 +26,7 @@ from ufo_estimation import calibrate_bag
 from ufo_common.bag import BagRecorder
 from ufo_estimation.core.calibration import CalibrationOptions, solve_calibration
 from ufo_common.core.modules import load_modules
+from ufo_common.core.stamps import nanoseconds_to_fields
 from ufo_estimation.core.recording import align_streams
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 
@@ -41,11 +42,11 @@ def write_bag(path: Path, streams) -> None:
                     for k, t in enumerate(stream.stamps))
     for stamp, i, k in events:
         nanoseconds = int(round(stamp * 1e9))
+        sec, nanosec = nanoseconds_to_fields(nanoseconds)
         w, a = streams[i].gyro[k], streams[i].accel[k]
         msg = types['sensor_msgs/msg/Imu'](
             header=types['std_msgs/msg/Header'](
-                stamp=types['builtin_interfaces/msg/Time'](sec=nanoseconds // 10 ** 9,
-                                                           nanosec=nanoseconds % 10 ** 9),
+                stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec),
                 frame_id=f'module_{i}'),
             orientation=types['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0),
             orientation_covariance=np.r_[-1.0, np.zeros(8)],

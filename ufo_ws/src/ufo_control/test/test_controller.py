@@ -30,6 +30,11 @@ INERTIA_CAD = {
                    [1.77e-5, -1.82e-5, 4.09e-2]]),
 }
 MAX_THRUST = 6.5  # N, paper Table "modules"
+# Paper Table "Controller gains", trajectory-tracking flights: 3-4x the hover adaptation rates
+# (the deployed values are ufo_bringup's controller_trajectory.yaml).
+TRAJECTORY_GAINS = ControllerGains(
+    k_d=4.0, k_p=8.0, k=4.0, k_z=2.0, k_phi=10.0, k_theta=10.0, k_psi=10.0,
+    lambda_z=3.5e-2, lambda_phi=1.1e-1, lambda_theta=1.3e-1, lambda_psi=1.0e-2)
 
 
 def rot_z(angle):
@@ -82,17 +87,16 @@ def random_setpoint(rng):
 
 # --- gains --------------------------------------------------------------------------------------
 def test_paper_gains():
-    hover, trajectory = ControllerGains.hover(), ControllerGains.trajectory()
+    hover = ControllerGains.hover()
     assert (hover.k_d, hover.k_p, hover.k, hover.k_z) == (4.0, 8.0, 4.0, 2.0)
     assert (hover.k_phi, hover.k_theta, hover.k_psi) == (9.0, 9.0, 9.0)
     assert (hover.lambda_z, hover.lambda_phi, hover.lambda_theta, hover.lambda_psi) == \
         (1.2e-2, 3.5e-2, 3.5e-2, 3.5e-3)
-    assert (trajectory.k_phi, trajectory.lambda_theta, trajectory.lambda_psi) == (10.0, 0.13, 0.01)
 
 
 def test_gains_from_mapping_round_trip_and_errors():
-    values = dataclasses.asdict(ControllerGains.trajectory())
-    assert ControllerGains.from_mapping(values) == ControllerGains.trajectory()
+    values = dataclasses.asdict(TRAJECTORY_GAINS)
+    assert ControllerGains.from_mapping(values) == TRAJECTORY_GAINS
     with pytest.raises(ControllerInputError, match='k_phi'):
         ControllerGains.from_mapping({**values, 'k_phi': -1.0})
     with pytest.raises(ControllerInputError, match='k_theta'):
@@ -163,15 +167,6 @@ def test_constructor_validation():
     collinear[1:3, 0] = collinear[1:3, 2] = collinear[1:3, 1]
     with pytest.raises(SingularConfigurationError, match='cond'):
         controller(a_hat=collinear)
-
-
-def test_set_a_hat_keeps_the_old_matrix_when_singular():
-    ctl = controller()
-    with pytest.raises(SingularConfigurationError):
-        ctl.set_a_hat(np.outer([1.0, 2.0, 3.0, 4.0], np.ones(4)))
-    np.testing.assert_array_equal(ctl.a_hat, A_CAD['A'])
-    with pytest.raises(ControllerInputError, match='a_hat'):
-        ctl.set_a_hat(np.ones((4, 5)))
 
 
 # --- the control law ----------------------------------------------------------------------------
@@ -308,7 +303,7 @@ def test_h_dot_matches_finite_difference_of_h():
 # --- adaptation ---------------------------------------------------------------------------------
 def test_adapt_integrates_the_mean_of_s_u_transpose():
     rng = np.random.default_rng(7)
-    gains = ControllerGains.trajectory()
+    gains = TRAJECTORY_GAINS
     ctl = controller(gains=gains)
     before = ctl.a_hat
     products = []
@@ -432,7 +427,7 @@ def test_lyapunov_partial_v_s_decreases_on_average(platform_a_flights):
 def test_octocopter_adaptive_hover_converges():
     rng = np.random.default_rng(12)
     times, errors, _, a_hat = fly('C', perturbed_a_hat(A_CAD['C'], rng),
-                                  ControllerGains.trajectory(), 30.0)
+                                  TRAJECTORY_GAINS, 30.0)
     assert np.linalg.norm(errors[times >= 25.0], axis=1).max() < 0.02
     assert np.isfinite(a_hat).all()
 

@@ -46,6 +46,7 @@ from ufo_control.core.flight import (GAIN_NAMES, HELIX_PARAMETERS, SUPERVISOR_PA
                                      FlightStack)
 from ufo_control.core.supervisor import SupervisorConfig
 from ufo_common.core.rotation import quaternion_to_matrix
+from ufo_common.core.stamps import stamp_seconds
 from ufo_control.core.trajectory import HelixPlan
 
 
@@ -63,10 +64,6 @@ WATCHDOG_PERIOD_S = 0.02        # node clock; well below supervisor.imu_stale (0
 LATE_PERIODS = 3                # IMU periods without a sample before the node sends the trim
 DIAGNOSTICS_PERIOD_S = 1.0
 
-
-
-def stamp_seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 class ControllerNode(Node):

@@ -22,8 +22,8 @@ from dataclasses import dataclass, replace
 from typing import Optional, Sequence
 
 import numpy as np
+from ufo_common.core.constants import GRAVITY
 
-GRAVITY = 9.81
 GRAVITY_WORLD = np.array([0.0, 0.0, -GRAVITY])
 # MPU9250 datasheet noise densities (0.01 deg/s/sqrt(Hz), 300 ug/sqrt(Hz)) over a 50 Hz band.
 MPU9250_GYRO_NOISE_STD = np.deg2rad(0.01) * np.sqrt(50.0)   # rad/s per sample

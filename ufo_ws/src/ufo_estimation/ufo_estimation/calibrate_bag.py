@@ -44,6 +44,7 @@ from ufo_estimation.core.calibration import (AXES, MAX_FIT_RATIO, MIN_IMUS, Cali
 from ufo_estimation.core.calibration_io import (CalibrationFileError, CalibrationFileExistsError,
                                                 write_calibration)
 from ufo_common.core.modules import ModuleSpecError, load_modules, parse_spin
+from ufo_common.core.stamps import stamp_seconds, to_seconds
 from ufo_estimation.core.recording import AlignedRecording, ModuleStream, align_streams
 
 IMU_TYPE = 'sensor_msgs/msg/Imu'
@@ -150,15 +151,14 @@ def imu_sample(raw: bytes, typestore=None):
             raise ImuDecodeError(f'{len(raw)} bytes where a {IMU_TYPE} with its {length}-byte '
                                  f'frame_id has {floats + 8 * IMU_FLOATS}')
         values = struct.unpack_from(f'<{IMU_FLOATS}d', raw, floats)
-        return sec + 1e-9 * nanosec, values[13:16], values[25:28]
+        return to_seconds(sec, nanosec), values[13:16], values[25:28]
     try:
         msg = (typestore or ufo_typestore()).deserialize_cdr(raw, IMU_TYPE)
     except (SerdeError, ValueError, IndexError, struct.error, OverflowError) as err:
         raise ImuDecodeError(f'{len(raw)} bytes that do not decode as {IMU_TYPE} '
                              f'({err})') from None
     w, a = msg.angular_velocity, msg.linear_acceleration
-    return (msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, (w.x, w.y, w.z),
-            (a.x, a.y, a.z))
+    return stamp_seconds(msg.header.stamp), (w.x, w.y, w.z), (a.x, a.y, a.z)
 
 
 def read_module_streams(path: Path) -> List[ModuleStream]:

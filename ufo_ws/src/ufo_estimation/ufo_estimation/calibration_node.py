@@ -46,6 +46,7 @@ from ufo_estimation.core.calibration_io import (
     write_calibration,
 )
 from ufo_common.core.modules import ModuleSpecError, load_modules, parse_spin
+from ufo_common.core.stamps import stamp_seconds
 from ufo_common.node_support import float_range, log_at, run_node
 
 CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -160,7 +161,7 @@ class CalibrationNode(Node):
     def _on_set(self, msg: ImuSet) -> None:
         if not self._collecting:
             return
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = stamp_seconds(msg.header.stamp)
         if self._stamps and stamp - self._stamps[0] > self._max_duration:
             return
         num_imus = len(msg.stamps)

@@ -8,7 +8,6 @@ module_<i>_newest_stamp: the calibration node reads them to name a module that s
 """
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -18,7 +17,9 @@ from ufo_msgs.msg import ImuSet
 
 from ufo_estimation.core.aggregator import (AGGREGATOR_STATUS_NAME, ImuAligner,
                                            module_counts_to_pairs)
+from ufo_common.core.stamps import stamp_seconds
 from ufo_common.node_support import float_range, int_range, run_node, sensor_qos
+from ufo_common.stamps import time_msg
 from ufo_common.topics import absolute, module_imu_topic
 
 # Reliable and transient local with 60 s of history: a calibration node matched late (discovery
@@ -68,7 +69,7 @@ class ImuAggregatorNode(Node):
 
     def _on_sample(self, module_id: int):
         def on_sample(msg: Imu) -> None:
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            stamp = stamp_seconds(msg.header.stamp)
             w, a = msg.angular_velocity, msg.linear_acceleration
             verdict = self._aligner.add(module_id, stamp, np.array([w.x, w.y, w.z]),
                                         np.array([a.x, a.y, a.z]))
@@ -83,7 +84,7 @@ class ImuAggregatorNode(Node):
 
     def _to_msg(self, imu_set) -> ImuSet:
         msg = ImuSet()
-        msg.header.stamp = _to_time(imu_set.stamp_s)
+        msg.header.stamp = time_msg(imu_set.stamp_s)
         msg.header.frame_id = 'base_link'
         msg.stamps = imu_set.stamps.tolist()
         msg.angular_velocity = imu_set.gyro.ravel().tolist()
@@ -104,11 +105,6 @@ class ImuAggregatorNode(Node):
         diag.header.stamp = self.get_clock().now().to_msg()
         diag.status = [status]
         self._diag_pub.publish(diag)
-
-
-def _to_time(seconds: float):
-    nanoseconds = int(round(seconds * 1e9))
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
 def main(args=None):

@@ -50,7 +50,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
+from ufo_common.core.stamps import stamp_nanoseconds
 from ufo_common.node_support import float_range, int_range, log_at, run_node, sensor_qos
+from ufo_common.stamps import time_msg_from_nanoseconds
 from ufo_msgs.msg import RotorThrusts
 
 from ufo_hardware.core.fc_commands import (
@@ -112,10 +114,6 @@ class PendingRequest:
     command: int
     answered: threading.Event = field(default_factory=threading.Event)
     result: int = -1
-
-
-def stamp_ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def read_signing_key(path: str) -> bytes:
@@ -403,7 +401,7 @@ class MavlinkBridgeNode(Node):
             controls = np.zeros(ACTUATOR_CONTROLS)
             controls[:thrust.size] = self._curve.command(thrust)
             self.counts['saturated_thrusts'] += self._curve.saturated(thrust)
-            stamp = stamp_ns(msg.header.stamp)
+            stamp = stamp_nanoseconds(msg.header.stamp)
             self._send(self._mav.set_actuator_control_target_encode(
                 stamp // 1000, 0, self._target_system, self._fc_component, controls.tolist()))
             self.counts['commands_out'] += 1
@@ -412,7 +410,7 @@ class MavlinkBridgeNode(Node):
 
     def _on_mocap(self, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
-        stamp = stamp_ns(msg.header.stamp)
+        stamp = stamp_nanoseconds(msg.header.stamp)
         with self._lock:
             try:
                 position = enu_to_ned([p.x, p.y, p.z])
@@ -634,7 +632,7 @@ class MavlinkBridgeNode(Node):
             return
         self._last_imu_stamp = stamp
         out = Imu()
-        out.header.stamp.sec, out.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        out.header.stamp = time_msg_from_nanoseconds(stamp)
         out.header.frame_id = 'module_0'
         q = self._attitude[0]
         out.orientation.x, out.orientation.y, out.orientation.z, out.orientation.w = q.tolist()

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from ufo_control.core.flight import FlightConfig
 from ufo_common.core.modules import load_modules
+from ufo_common.core.stamps import message_time
 from ufo_common.core.yaml_files import load_node_parameters
 
-from ufo_sim.core.closed_loop import ClosedLoopError, Mission, fly_mission, message_time
+from ufo_sim.core.closed_loop import ClosedLoopError, Mission, fly_mission
 from ufo_sim.core.engine import sim_config_from_parameters
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 

@@ -7,9 +7,10 @@ import numpy as np
 from ament_index_python.packages import get_package_share_directory
 from ufo_estimation.core.aggregator import ImuAligner
 from ufo_common.core.modules import load_modules
+from ufo_common.core.stamps import message_time
 from ufo_estimation.core.recording import ModuleStream, align_streams
 
-from ufo_sim.core.closed_loop import fly_mission, message_time
+from ufo_sim.core.closed_loop import fly_mission
 from ufo_sim.core.engine import SimConfig, SimulationEngine
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 from ufo_sim.core.sensors import ImuErrorConfig

@@ -6,15 +6,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ufo_common.core.constants import GRAVITY
 from ufo_common.core.modules import load_modules
 from ufo_sim.core.engine import (PHASE_CALIBRATION, PHASE_FLIGHT, EngineStateError, SimConfig,
                                  SimConfigError, SimulationEngine, ThrustCommandError)
-from ufo_common.core.rotation import quaternion_multiply
+from ufo_common.core.rotation import quaternion_multiply, quaternion_to_matrix
 
-from ufo_sim.core.hand_motion import HandMotion, HandMotionError, quaternion_to_matrix
+from ufo_sim.core.hand_motion import HandMotion, HandMotionError
 from ufo_sim.core.physics import RigidBodySim
-from ufo_sim.core.platform import GRAVITY, build_model, hover_thrust, load_platform, \
-    paper_platform_path
+from ufo_sim.core.platform import build_model, hover_thrust, load_platform, paper_platform_path
 from ufo_sim.core.sensors import ImuErrorConfig, ImuSensor, MocapModel, SensorConfigError
 
 MODULES = load_modules(Path(__file__).resolve().parents[2]
@@ -32,7 +32,7 @@ def run(engine, thrust, seconds):
 
 
 def tilt_rad(quaternion):
-    return float(np.arccos(np.clip(quaternion_to_matrix(quaternion)[2, 2], -1.0, 1.0)))
+    return float(np.arccos(np.clip(quaternion_to_matrix(*quaternion)[2, 2], -1.0, 1.0)))
 
 
 @pytest.mark.parametrize('name, rotor', [('A', 1), ('D', 3), ('F', 5)])
@@ -50,7 +50,7 @@ def test_an_off_centre_thrust_gives_the_expected_angular_acceleration(name, roto
     torque = np.cross(arm, [0.0, 0.0, 3.0]) + [0.0, 0.0, model.drag_torque_ratios[rotor] * 3.0]
     np.testing.assert_allclose(state.angular_acceleration, np.linalg.solve(model.inertia, torque),
                                rtol=1e-4, atol=1e-3)
-    expected = quaternion_to_matrix(attitude) @ [0.0, 0.0, 3.0 / model.mass] + G_WORLD
+    expected = quaternion_to_matrix(*attitude) @ [0.0, 0.0, 3.0 / model.mass] + G_WORLD
     np.testing.assert_allclose(state.acceleration, expected, atol=2e-3)
 
 
@@ -103,7 +103,7 @@ def test_module_imus_read_gravity_at_rest_on_the_ground(name):
     assert {s.module_id for s in samples} == set(range(model.num_rotors + 1))
     np.testing.assert_allclose([s.gyro for s in samples], 0.0, atol=1e-3)
     # Specific force points up in the world: R R_i a_i = -g.
-    to_world = quaternion_to_matrix(rest.quaternion)
+    to_world = quaternion_to_matrix(*rest.quaternion)
     up = [to_world @ model.imu_rotations[s.module_id] @ s.accel for s in samples]
     np.testing.assert_allclose(up, np.tile(-G_WORLD, (len(samples), 1)), atol=0.01)
     if name == 'A':   # modules at one height: it rests level, module z reads +g
@@ -167,7 +167,7 @@ def test_hand_motion_imus_satisfy_eqn_modulerationmatrix_and_eqn_imu0(hand_run):
         # eqn.imu0 with R'' and P_gc'' by central differences of the pose (independent of the
         # engine's angular-acceleration formula).
         poses = [hand.sample(t + d) for d in (-h, 0.0, h)]
-        rotations = [quaternion_to_matrix(p.quaternion) for p in poses]
+        rotations = [quaternion_to_matrix(*p.quaternion) for p in poses]
         gc = [p.position + r @ model.gc_from_cm for p, r in zip(poses, rotations)]
         gc_accel = (gc[0] - 2 * gc[1] + gc[2]) / h ** 2
         rotation_accel = (rotations[0] - 2 * rotations[1] + rotations[2]) / h ** 2

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ufo_control.core.flight import FlightConfig
+from ufo_common.core.constants import GRAVITY
 from ufo_estimation.core.calibration import ModuleFaultError
 from ufo_common.core.modules import load_modules
 from ufo_common.core.yaml_files import load_node_parameters
@@ -17,8 +18,7 @@ from ufo_sim.core.engine import SimConfig, SimConfigError, SimulationEngine, \
     sim_config_from_parameters
 from ufo_sim.core.faults import FaultFileError, MocapFaults, load_faults
 from ufo_sim.core.metrics import fault_fields, max_error_cm, motors_stopped_s
-from ufo_sim.core.platform import GRAVITY, build_model, hover_thrust, load_platform, \
-    paper_platform_path
+from ufo_sim.core.platform import build_model, hover_thrust, load_platform, paper_platform_path
 from ufo_sim.core.sensors import ImuErrorConfig, MocapSample
 
 SRC = Path(__file__).resolve().parents[2]

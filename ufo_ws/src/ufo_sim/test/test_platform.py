@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import yaml
 
+from ufo_common.core.constants import GRAVITY
 from ufo_common.core.modules import load_modules
-from ufo_sim.core.platform import (GRAVITY, MIN_ROTOR_SPACING_M, PayloadGeometry, PlatformError,
+from ufo_sim.core.platform import (MIN_ROTOR_SPACING_M, PayloadGeometry, PlatformError,
                                    build_model, hover_thrust, load_platform, paper_platform_path,
                                    payload_inertia)
 

@@ -48,6 +48,7 @@ from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix
 from ufo_control.core.flight import FlightConfig
 from ufo_common.bag import BagReadError, read_messages
 from ufo_common.core.modules import ModuleSpecError, load_modules
+from ufo_common.core.stamps import stamp_seconds
 from ufo_common.core.yaml_files import load_node_parameters
 from ufo_sim.core.faults import FaultFileError, load_faults
 from ufo_sim.core.profiles import (DEFAULT_PROFILE, PROFILE_NAMES, SimProfileError,
@@ -102,10 +103,6 @@ def _raise_interrupted(signum, _frame) -> None:
     for stop_signal in STOP_SIGNALS:
         signal.signal(stop_signal, signal.SIG_IGN)
     raise DemoInterrupted(signal.Signals(signum).name)
-
-
-def _stamp_s(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 def resolve_platform(spec: str) -> Path:
@@ -191,7 +188,7 @@ class DemoNode(Node):
         self.config_matrix = msg
 
     def _on_calibration_progress(self, msg: CalibrationProgress) -> None:
-        self.newest_calibration_set_s = _stamp_s(msg.header.stamp)
+        self.newest_calibration_set_s = stamp_seconds(msg.header.stamp)
 
     def call(self, name: str, timeout_s: float = 30.0) -> str:
         """Call a Trigger service; DemoError with its message when it fails."""
@@ -503,16 +500,16 @@ def _flight_tracks(bag: Path):
     the message stamps."""
     messages = read_messages(bag, list(STREAM_PERIODS_S) + ['/ufo/setpoint',
                                                             '/ufo/controller/state'])
-    truth = np.array([(_stamp_s(m.header.stamp), m.pose.pose.position.x, m.pose.pose.position.y,
-                       m.pose.pose.position.z, m.pose.pose.orientation.x,
+    truth = np.array([(stamp_seconds(m.header.stamp), m.pose.pose.position.x,
+                       m.pose.pose.position.y, m.pose.pose.position.z, m.pose.pose.orientation.x,
                        m.pose.pose.orientation.y, m.pose.pose.orientation.z,
                        m.pose.pose.orientation.w)
                       for _, m in messages['/ufo/sim/ground_truth']]).reshape(-1, 8)
-    setpoints = np.array([(_stamp_s(m.header.stamp), m.position.x, m.position.y, m.position.z)
+    setpoints = np.array([(stamp_seconds(m.header.stamp), m.position.x, m.position.y, m.position.z)
                           for _, m in messages['/ufo/setpoint']]).reshape(-1, 4)
-    lyapunov = np.array([(_stamp_s(m.header.stamp), m.v_s)
+    lyapunov = np.array([(stamp_seconds(m.header.stamp), m.v_s)
                          for _, m in messages['/ufo/controller/state']]).reshape(-1, 2)
-    missing = {topic: missing_samples(np.array([_stamp_s(m.header.stamp)
+    missing = {topic: missing_samples(np.array([stamp_seconds(m.header.stamp)
                                                 for _, m in messages[topic]]), period)
                for topic, period in STREAM_PERIODS_S.items()}
     return truth, setpoints, lyapunov, missing
@@ -522,14 +519,14 @@ def _fault_fields(bag: Path, faults: list, t_takeoff: float) -> dict:
     """summary.json's faults, events and motors_stopped_s from the flight bag (the closed
     loop's definition: metrics.fault_fields)."""
     messages = read_messages(bag, ['/ufo/rotor_thrusts', '/ufo/flight_events'])
-    commands = [(_stamp_s(m.header.stamp), np.asarray(m.thrust, dtype=float))
+    commands = [(stamp_seconds(m.header.stamp), np.asarray(m.thrust, dtype=float))
                 for _, m in messages['/ufo/rotor_thrusts']]
     # before an A-hat the controller commands no rotor: those commands are empty (all zero)
     width = max((len(thrust) for _, thrust in commands), default=0)
     thrusts = np.zeros((len(commands), width))
     for row, (_, thrust) in zip(thrusts, commands):
         row[:len(thrust)] = thrust
-    events = [(_stamp_s(m.header.stamp), m.kind, m.message)
+    events = [(stamp_seconds(m.header.stamp), m.kind, m.message)
               for _, m in messages['/ufo/flight_events']]
     return fault_fields(faults, events, np.array([t for t, _ in commands]), thrusts, t_takeoff)
 

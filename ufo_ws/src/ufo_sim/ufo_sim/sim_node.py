@@ -27,7 +27,6 @@ import time
 import numpy as np
 import rclpy
 from ament_index_python.packages import get_package_share_directory
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
@@ -38,7 +37,9 @@ from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_common.core.modules import load_modules
+from ufo_common.core.stamps import stamp_seconds
 from ufo_common.node_support import float_range, int_range, run_node
+from ufo_common.stamps import time_msg
 from ufo_msgs.msg import RotorThrusts
 
 from ufo_sim.core.engine import (IMU_ERROR_PARAMETERS, SimConfig, SimulationEngine,
@@ -58,11 +59,6 @@ SENSOR_PUB_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 MODULE_IMU_PUB_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
-def to_time(seconds: float) -> Time:
-    nanoseconds = int(round(seconds * 1e9))
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
-
 
 
 class SimNode(Node):
@@ -194,14 +190,14 @@ class SimNode(Node):
 
     # --- publishing ---------------------------------------------------------------------------
     def publish(self, out) -> None:
-        stamp = to_time(out.time_s)
+        stamp = time_msg(out.time_s)
         # Mocap delivered in (t_{k-1}, t_k] goes out before /ufo/imu at t_k: one participant's
         # samples reach the controller in the order sent, so step k always sees them (a lockstep
         # run repeats exactly). /ufo/imu then goes out before the rest: its answer is what the
         # lockstep waits for.
         for sample in out.mocap:
             msg = PoseStamped()
-            msg.header.stamp = to_time(sample.stamp_s)
+            msg.header.stamp = time_msg(sample.stamp_s)
             msg.header.frame_id = 'world'
             _fill_vector(msg.pose.position, sample.position)
             _fill_quaternion(msg.pose.orientation, sample.quaternion)
@@ -215,7 +211,7 @@ class SimNode(Node):
                                         or self._module_imus_in_flight) else ()
         for sample in module_imu:
             msg = Imu()
-            msg.header.stamp = to_time(sample.stamp_s)
+            msg.header.stamp = time_msg(sample.stamp_s)
             msg.header.frame_id = f'module_{sample.module_id}'
             msg.orientation_covariance[0] = -1.0
             _fill_vector(msg.angular_velocity, sample.gyro)
@@ -279,7 +275,7 @@ class SimNode(Node):
             executor.spin_once(timeout_sec=self._resend_timeout)
             if time.monotonic() - sent > self._resend_timeout:
                 self.get_logger().warning(
-                    f'no /ufo/rotor_thrusts for t={stamp.sec + stamp.nanosec * 1e-9:.3f} s: '
+                    f'no /ufo/rotor_thrusts for t={stamp_seconds(stamp):.3f} s: '
                     f'sending the tick again', throttle_duration_sec=5.0)
                 self._imu_pub.publish(self._attitude_msg)
                 sent = time.monotonic()
@@ -300,7 +296,7 @@ class SimNode(Node):
         self._resumed = False
         # /clock reaches t only now, once the controller has answered tick t: a mission script
         # acting on it finds every node's state at t, however loaded the machine.
-        self._clock_pub.publish(Clock(clock=to_time(t)))
+        self._clock_pub.publish(Clock(clock=time_msg(t)))
         self.get_logger().info(f'paused at {t:.3f} s: waiting for /ufo/sim/resume')
         while rclpy.ok() and not self._resumed:
             executor.spin_once(timeout_sec=0.05)
@@ -319,7 +315,7 @@ class SimNode(Node):
                 self._pause_if_due(executor, out.time_s)
                 thrust = self._latest_command()
             elif self._lockstep:
-                thrust = self._wait_for_command(executor, to_time(out.time_s))
+                thrust = self._wait_for_command(executor, time_msg(out.time_s))
                 self._pause_if_due(executor, out.time_s)
             else:
                 self._pause_if_due(executor, out.time_s)

@@ -63,11 +63,10 @@ from typing import Mapping, Union
 
 import numpy as np
 from ufo_common.core.arrays import checked_array, read_only_copy
+from ufo_common.core.constants import GRAVITY
 
 from ufo_control.core.allocation import allocate
 from ufo_control.core.trajectory import FlatOutput
-
-GRAVITY = 9.81  # m/s^2
 
 GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
               'lambda_z', 'lambda_phi', 'lambda_theta', 'lambda_psi',
@@ -187,12 +186,6 @@ class ControllerGains:
         """The paper's gains for the hovering flights."""
         return cls(k_d=4.0, k_p=8.0, k=4.0, k_z=2.0, k_phi=9.0, k_theta=9.0, k_psi=9.0,
                    lambda_z=1.2e-2, lambda_phi=3.5e-2, lambda_theta=3.5e-2, lambda_psi=3.5e-3)
-
-    @classmethod
-    def trajectory(cls) -> 'ControllerGains':
-        """The paper's gains for the trajectory-tracking flights."""
-        return cls(k_d=4.0, k_p=8.0, k=4.0, k_z=2.0, k_phi=10.0, k_theta=10.0, k_psi=10.0,
-                   lambda_z=3.5e-2, lambda_phi=1.1e-1, lambda_theta=1.3e-1, lambda_psi=1.0e-2)
 
     @classmethod
     def from_mapping(cls, values: Mapping) -> 'ControllerGains':
@@ -398,10 +391,6 @@ class AdaptiveGeometricController:
     def gravity(self) -> float:
         """g, m/s^2."""
         return self._gravity
-
-    def set_a_hat(self, a_hat) -> None:
-        """Replace A_hat (4, N), e.g. after trimming; the s u^T accumulator is kept."""
-        self._install(a_hat)
 
     def reset_accumulator(self) -> None:
         """Forget the s u^T samples gathered since the last :meth:`adapt`."""

@@ -39,6 +39,7 @@ from ufo_common.core.arrays import checked_array
 
 from .controller import (
     ADAPTATION_BOUND,
+    GAIN_NAMES,
     AdaptiveGeometricController,
     ControllerGains,
     ControllerInputError,
@@ -52,11 +53,6 @@ from .supervisor import (CrashDetector, FrozenPoseDetector, LandedDetector, Supe
                          SupervisorConfigError, tilt_rad)
 from .trajectory import FlatOutput, HelixPlan, HoverMission
 
-GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
-              'lambda_z', 'lambda_phi', 'lambda_theta', 'lambda_psi',
-              'integral_z', 'integral_attitude', 'observer_z', 'observer_attitude',
-              'disturbance_limit_z', 'disturbance_limit_attitude',
-              'integral_xy', 'observer_xy', 'disturbance_limit_xy')
 PARAMETER_FIELDS = {     # controller node parameter -> FlightConfig field
     'control_rate': 'control_rate_hz', 'adaptation_rate': 'adaptation_rate_hz',
     'mocap_velocity_window': 'mocap_velocity_window',

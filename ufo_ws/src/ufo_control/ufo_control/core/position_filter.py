@@ -43,8 +43,7 @@ import math
 
 import numpy as np
 from ufo_common.core.arrays import checked_array
-
-GRAVITY = 9.81  # m/s^2
+from ufo_common.core.constants import GRAVITY
 
 
 class PositionFilterInputError(ValueError):

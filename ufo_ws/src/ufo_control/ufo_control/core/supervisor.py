@@ -35,8 +35,7 @@ from dataclasses import dataclass, fields
 from typing import Optional
 
 import numpy as np
-
-GRAVITY = 9.81  # m/s^2
+from ufo_common.core.constants import GRAVITY
 
 
 class SupervisorConfigError(ValueError):

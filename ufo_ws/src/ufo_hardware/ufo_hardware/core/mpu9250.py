@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from ufo_common.core.constants import STANDARD_GRAVITY
 
 # Register addresses (RM-MPU-9250A-00, section 3, Table 1).
 SMPLRT_DIV = 0x19
@@ -69,7 +70,6 @@ GYRO_SENSITIVITY_LSB_PER_DPS = {250: 131.0, 500: 65.5, 1000: 32.8, 2000: 16.4}
 ACCEL_SENSITIVITY_LSB_PER_G = {2: 16384.0, 4: 8192.0, 8: 4096.0, 16: 2048.0}
 GYRO_FS_SEL = {250: 0, 500: 1, 1000: 2, 2000: 3}
 ACCEL_FS_SEL = {2: 0, 4: 1, 8: 2, 16: 3}
-STANDARD_GRAVITY = 9.80665                    # m/s^2 per g
 TEMP_SENSITIVITY_LSB_PER_C = 333.87           # RM section 4.18: T = TEMP_OUT / 333.87 + 21
 TEMP_OFFSET_C = 21.0
 

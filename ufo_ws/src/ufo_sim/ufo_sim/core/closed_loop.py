@@ -21,6 +21,7 @@ from typing import Optional
 import numpy as np
 from ufo_control.core.flight import FlightConfig, FlightStack
 from ufo_common.core.rotation import quaternion_to_matrix
+from ufo_common.core.stamps import message_time
 from ufo_estimation.core.aggregator import ImuAligner, missing_sets_error
 from ufo_estimation.core.calibration import (CalibrationInputError, CalibrationOptions,
                                              CalibrationResult, check_fit, solve_calibration)
@@ -204,10 +205,3 @@ def _solve(sets, t_end, modules, model, options, module_counts) -> CalibrationRe
                              np.array([s.accel for s in window]), modules, model.spins,
                              options,
                              module_stamps=np.array([s.stamps for s in window]))
-
-
-def message_time(seconds: float) -> float:
-    """``seconds`` as a node reads it back from a builtin_interfaces/Time stamp (integer
-    nanoseconds, then sec + nanosec * 1e-9): the graph's nodes compute on these values."""
-    nanoseconds = int(round(seconds * 1e9))
-    return nanoseconds // 1_000_000_000 + (nanoseconds % 1_000_000_000) * 1e-9

@@ -27,13 +27,14 @@ from dataclasses import dataclass, field, replace
 from typing import Mapping, Optional, Tuple
 
 import numpy as np
-from ufo_common.core.rotation import quaternion_multiply
+from ufo_common.core.constants import GRAVITY
+from ufo_common.core.rotation import quaternion_multiply, quaternion_to_matrix
 
 from ufo_sim.core.faults import FaultSchedule, MocapFaults
-from ufo_sim.core.hand_motion import HandMotion, quaternion_to_matrix, rotation_vector_quaternion
+from ufo_sim.core.hand_motion import HandMotion, rotation_vector_quaternion
 from ufo_sim.core.hardware import HardwareRigidBodySim, draw_hardware, perturb_payload
 from ufo_sim.core.physics import RigidBodySim
-from ufo_sim.core.platform import GRAVITY, RigidBodyModel
+from ufo_sim.core.platform import RigidBodyModel
 from ufo_sim.core.profiles import SimProfile, load_sim_profile
 from ufo_sim.core.sensors import ImuErrorConfig, ImuSensor, MocapModel, VibrationNoise
 from ufo_sim.core.wind import DrydenWind
@@ -339,7 +340,8 @@ class SimulationEngine:
         half_yaw = config.initial_yaw_rad / 2.0
         self._yaw_quaternion = np.array([0.0, 0.0, math.sin(half_yaw), math.cos(half_yaw)])
         gc_xy = np.asarray(config.initial_xy_m, dtype=float)
-        cm_xy = gc_xy - (quaternion_to_matrix(self._yaw_quaternion) @ model.gc_from_cm)[:2]
+        yaw_rotation = quaternion_to_matrix(*self._yaw_quaternion, normalise=False)
+        cm_xy = gc_xy - (yaw_rotation @ model.gc_from_cm)[:2]
         self._ground_cm = np.r_[cm_xy, self._physics.resting_cm_height]
         if config.calibration_seconds > 0.0:
             ticks = math.ceil(config.calibration_seconds / self.tick_s - _TIME_EPS)
@@ -507,7 +509,8 @@ class SimulationEngine:
             quaternion = quaternion_multiply(self._yaw_quaternion, motion.quaternion[k])
             result.append(_Kinematics(
                 position=motion.position[k], quaternion=quaternion,
-                rotation=quaternion_to_matrix(quaternion), velocity=motion.velocity[k],
+                rotation=quaternion_to_matrix(*quaternion, normalise=False),
+                velocity=motion.velocity[k],
                 acceleration=motion.acceleration[k], angular_velocity=motion.angular_velocity[k],
                 angular_acceleration=motion.angular_acceleration[k]))
         return result

@@ -64,15 +64,6 @@ def rotation_vector_quaternion(rotation_vector: np.ndarray) -> np.ndarray:
     return np.r_[np.sin(angle / 2.0) / angle * np.asarray(rotation_vector), np.cos(angle / 2.0)]
 
 
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(3,3) rotation matrix of a unit xyzw quaternion (4,)."""
-    x, y, z, w = q
-    return np.array([
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)]])
-
-
 def euler_zyx_body_rates(angles, rates, accels) -> Tuple[np.ndarray, np.ndarray]:
     """Body angular velocity and acceleration of Z-Y-X Euler angles.
 

@@ -12,8 +12,10 @@ from typing import Optional
 
 import numpy as np
 import pybullet
+from ufo_common.core.constants import GRAVITY
+from ufo_common.core.rotation import matrix_to_quaternion
 
-from ufo_sim.core.platform import GRAVITY, RigidBodyModel
+from ufo_sim.core.platform import RigidBodyModel
 
 DEFAULT_DT = 1.0 / 1200.0                 # s
 MODULE_BOX_HALF_EXTENTS = (0.025, 0.025, 0.02)   # m, contact box at each module's CM
@@ -37,24 +39,6 @@ class RigidBodyState:
     angular_velocity: np.ndarray
     acceleration: np.ndarray
     angular_acceleration: np.ndarray
-
-
-def _quaternion_from_matrix(rotation: np.ndarray) -> np.ndarray:
-    """(4,) xyzw of a proper rotation matrix (3,3)."""
-    w = np.sqrt(max(0.0, 1.0 + np.trace(rotation))) / 2.0
-    if w > 0.1:
-        return np.array([(rotation[2, 1] - rotation[1, 2]) / (4 * w),
-                         (rotation[0, 2] - rotation[2, 0]) / (4 * w),
-                         (rotation[1, 0] - rotation[0, 1]) / (4 * w), w])
-    k = int(np.argmax(np.diag(rotation)))
-    i, j = (k + 1) % 3, (k + 2) % 3
-    s = np.sqrt(1.0 + rotation[k, k] - rotation[i, i] - rotation[j, j]) * 2.0
-    q = np.empty(4)
-    q[k] = s / 4.0
-    q[i] = (rotation[i, k] + rotation[k, i]) / s
-    q[j] = (rotation[j, k] + rotation[k, j]) / s
-    q[3] = (rotation[j, i] - rotation[i, j]) / s
-    return q
 
 
 class RigidBodySim:
@@ -83,7 +67,7 @@ class RigidBodySim:
         if np.linalg.det(vectors) < 0.0:
             vectors[:, 0] = -vectors[:, 0]
         self._body_from_principal = vectors               # columns: principal axes, body coords
-        q_body_principal = _quaternion_from_matrix(vectors)
+        q_body_principal = matrix_to_quaternion(vectors)
         self._q_body_principal = q_body_principal.tolist()
         self._q_principal_body = (q_body_principal * [-1.0, -1.0, -1.0, 1.0]).tolist()
         # Thrust direction and the torque per unit rotor thrust (A_u rows 2-4), principal axes.
@@ -133,14 +117,14 @@ class RigidBodySim:
         lengths = [payload.size[1] if payload.shape == 'cylinder' else 0.0]
         half_extents = [[0.0] * 3 if payload.shape == 'cylinder' else (payload.size / 2.0).tolist()]
         positions = [(to_principal @ self.model.payload_center_cm).tolist()]
-        orientations = [_quaternion_from_matrix(payload_rotation).tolist()]
+        orientations = [matrix_to_quaternion(payload_rotation).tolist()]
         for cm, rotation in zip(self.model.module_cm_positions, self.model.imu_rotations):
             shape_types.append(pybullet.GEOM_BOX)
             radii.append(0.0)
             lengths.append(0.0)
             half_extents.append(list(MODULE_BOX_HALF_EXTENTS))
             positions.append((to_principal @ cm).tolist())
-            orientations.append(_quaternion_from_matrix(to_principal @ rotation).tolist())
+            orientations.append(matrix_to_quaternion(to_principal @ rotation).tolist())
         return pybullet.createCollisionShapeArray(
             shapeTypes=shape_types, radii=radii, lengths=lengths, halfExtents=half_extents,
             collisionFramePositions=positions, collisionFrameOrientations=orientations,

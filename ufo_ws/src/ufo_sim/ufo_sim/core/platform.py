@@ -16,10 +16,10 @@ from typing import Mapping, Optional, Union
 import numpy as np
 from scipy.optimize import linprog
 from ufo_common.core.arrays import checked_array, freeze_array_fields
+from ufo_common.core.constants import GRAVITY
 from ufo_common.core.modules import SPIN_SIGNS, ModuleSpec
 from ufo_common.core.yaml_files import load_yaml
 
-GRAVITY = 9.81                  # m/s^2
 HOVER_THRUST_MARGIN = 1.3       # total max thrust must reach this multiple of m g
 MAX_CONDITION_NUMBER = 1.0e3    # of A; the paper's platforms have 20-70
 # Rotor axes closer than this in plan (platform xy) are refused: one radius of the paper's 6-inch

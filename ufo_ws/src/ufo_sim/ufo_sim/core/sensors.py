@@ -11,10 +11,9 @@ from typing import List, Tuple
 import numpy as np
 from ufo_common.core.rotation import quaternion_multiply
 from ufo_common.core.arrays import checked_array
+from ufo_common.core.constants import STANDARD_GRAVITY
 
 from ufo_sim.core.hand_motion import rotation_vector_quaternion
-
-STANDARD_GRAVITY = 9.80665   # m/s^2 per g, for datasheet micro-g figures
 
 
 class SensorConfigError(ValueError):
