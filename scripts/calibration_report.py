@@ -25,6 +25,7 @@ import yaml
 from ament_index_python.packages import get_package_share_directory
 from threadpoolctl import threadpool_limits
 from ufo_estimation.core.calibration import MAX_FIT_RATIO, CalibrationOptions, solve_calibration
+from ufo_common.core.constants import STANDARD_GRAVITY
 from ufo_common.core.modules import load_modules
 from ufo_estimation.core.recording import ModuleStream, align_streams
 from ufo_sim.core.engine import PHASE_CALIBRATION, SimConfig, SimulationEngine
@@ -36,13 +37,12 @@ from ufo_sim.core.sensors import ImuErrorConfig
 ROOT = Path(__file__).resolve().parents[1]
 TABLES = ROOT.parent / 'shared' / 'paper' / 'tables.yaml'
 PLATFORMS = ('A', 'B', 'C', 'D', 'E', 'F')
-# What real MPU9250-class modules read by a Raspberry Pi do, per IMU: the
-# datasheet white noise, biases up to about 0.5 m/s^2 and 1 deg/s, 1-2 % scale factors, a
-# constant read delay of a few ms, jitter of the sampled instant, a sampling phase of its own
-# and noise on the stamps.
+# What real MPU9250-class modules read by a Raspberry Pi do, per IMU: the datasheet white noise,
+# biases up to about 0.5 m/s^2 and 1 deg/s, 1-2 % scale factors, a constant read delay of a few
+# ms, jitter of the sampled instant, a sampling phase of its own and noise on the stamps.
 HARDWARE_ERRORS = ImuErrorConfig(
     gyro_noise_density=float(np.radians(0.01)),   # rad/s/sqrt(Hz)
-    accel_noise_density=300e-6 * 9.80665,         # m/s^2/sqrt(Hz)
+    accel_noise_density=300e-6 * STANDARD_GRAVITY,  # m/s^2/sqrt(Hz)
     gyro_bias_sigma=float(np.radians(1.0)),       # rad/s
     accel_bias_sigma=0.25,                        # m/s^2 (2 sigma = 0.5)
     scale_factor_sigma=0.015,                     # fraction
@@ -150,7 +150,7 @@ def render(rows: dict, random_rows: list, tables: dict, args, elapsed_s: float) 
         '| error | value |',
         '| --- | --- |',
         f'| white noise | gyro {np.degrees(e.gyro_noise_density):.3f} deg/s/sqrt(Hz), accel '
-        f'{e.accel_noise_density / 9.80665 * 1e6:.0f} ug/sqrt(Hz) (MPU9250 datasheet) |',
+        f'{e.accel_noise_density / STANDARD_GRAVITY * 1e6:.0f} ug/sqrt(Hz) (MPU9250 datasheet) |',
         f'| bias, 1 sigma per axis | gyro {np.degrees(e.gyro_bias_sigma):.1f} deg/s, accel '
         f'{e.accel_bias_sigma} m/s^2 (so up to about 0.5 m/s^2) |',
         f'| scale factor, 1 sigma per axis | {100 * e.scale_factor_sigma:.1f} % (gyro and accel) |',

@@ -15,6 +15,17 @@ DEMO_ARGS = ['--platform', 'A', '--calibration-seconds', '20', '--flight-seconds
              '--seed', '3']
 
 
+def assert_within_a_per_cent_per_row(config_matrix, reference):
+    """Every entry of a configuration matrix (4, N) within 1 % of its row's largest magnitude in
+    ``reference``: A's rows differ 25-fold in scale (A: the mass row about 1, the torque rows
+    about 26), so one absolute tolerance would be loose on one and tight on another."""
+    config_matrix = np.asarray(config_matrix, dtype=float).reshape(4, -1)
+    reference = np.asarray(reference, dtype=float).reshape(4, -1)
+    scale = np.abs(reference).max(axis=1, keepdims=True)
+    relative = np.abs(config_matrix - reference) / scale
+    assert np.all(relative <= 0.01), relative
+
+
 def run_demo(out):
     return subprocess.run([str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', *DEMO_ARGS,
                            '--out', str(out)],
@@ -41,11 +52,13 @@ def test_demo_exits_cleanly_and_reports(short_demo):
 def test_demo_calibrates_and_stays_near_the_setpoint(short_demo):
     out, result = short_demo
     summary = json.loads((out / 'summary.json').read_text())
-    assert summary['calibration']['position_rmse_cm'] < 3.0
-    assert summary['calibration']['rotation_rmse_deg'] < 5.0
-    # 8 s after the take-off command until landing: within 10 cm of the setpoint throughout
-    # (platform A flies within about 4 cm here)
-    assert summary['max_error_cm'] < 10.0
+    # A few times what this run gives (0.038 cm, 0.005 deg): a module subscription matched late
+    # costs the window a few samples (docs/determinism.md)
+    assert summary['calibration']['position_rmse_cm'] < 0.15
+    assert summary['calibration']['rotation_rmse_deg'] < 0.03
+    # 8 s after the take-off command until landing: within 3 cm of the setpoint throughout
+    # (platform A flies within about 0.7 cm here)
+    assert summary['max_error_cm'] < 3.0
 
 
 def test_demo_bag_is_complete(short_demo):
@@ -81,16 +94,15 @@ def test_a_second_run_with_the_same_seed_repeats(short_demo, tmp_path):
     for timing in ('real_time_factor', 'wall_seconds'):
         first.pop(timing), second.pop(timing)
     # The same calibration: byte for byte when every node matched the sim's writers in time
-    # (the sim's discovery_settle); a later match costs the window a few samples (README,
-    # "Determinism").
+    # (the sim's discovery_settle); a later match costs the window a few samples
+    # (docs/determinism.md).
     from ufo_estimation.core.calibration_io import read_calibration
     calibrations = [read_calibration(d / 'calibration.yaml') for d in (out, again)]
     assert np.max(np.abs(calibrations[0].positions - calibrations[1].positions)) < 5e-4
-    assert np.allclose(calibrations[0].config_matrix, calibrations[1].config_matrix, rtol=1e-2,
-                       atol=0.1)
+    assert_within_a_per_cent_per_row(calibrations[0].config_matrix, calibrations[1].config_matrix)
     # Every command of the flight, tick by tick. Bit for bit when DDS delivers every mocap sample
-    # to the controller; on a loaded machine it can lose one in a few thousand (README,
-    # "Determinism"): nine runs at once on two cores differed by 3.3 mN at most, against the
+    # to the controller; on a loaded machine it can lose one in a few thousand
+    # (docs/determinism.md): nine runs at once on two cores differed by 3.3 mN at most, against the
     # 2.4 N of hover thrust and the 0.05 N asserted here.
     (stamps, thrusts), (stamps_again, thrusts_again) = (
         rotor_thrusts(d / 'flight.mcap') for d in (out, again))
@@ -134,5 +146,4 @@ def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
     published = read_messages(out / 'flight.mcap', ['/ufo/config_matrix'])['/ufo/config_matrix']
     # The same calibration to within a per cent: a module subscription that matched the sim
     # late costs the graph's aggregator a few samples the loop has.
-    assert np.allclose(published[0][1].matrix, run.calibration.config_matrix.ravel(),
-                       rtol=1e-2, atol=0.1)
+    assert_within_a_per_cent_per_row(published[0][1].matrix, run.calibration.config_matrix)

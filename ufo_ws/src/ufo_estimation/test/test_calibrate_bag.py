@@ -18,8 +18,8 @@ from . import imu_bags, synthetic
 REPO = Path(__file__).resolve().parents[4]
 MODULES_FILE = Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config' / 'modules_paper.yaml'
 SPIN_5 = 'cw,ccw,cw,ccw,cw'
-# The hardware errors: accel biases up to 0.5 m/s^2, gyro biases of 1 deg/s, 1.5 %
-# scale factors, MPU9250 white noise, read delays up to 5 ms.
+# What MPU9250-class modules on real mounts do: accel biases up to 0.5 m/s^2, gyro biases of
+# 1 deg/s, 1.5 % scale factors, MPU9250 white noise, read delays up to 5 ms.
 HARDWARE_ERRORS = synthetic.ImuErrors(
     gyro_noise_std=synthetic.MPU9250_GYRO_NOISE_STD,
     accel_noise_std=synthetic.MPU9250_ACCEL_NOISE_STD,

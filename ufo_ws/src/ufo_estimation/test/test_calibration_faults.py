@@ -15,8 +15,8 @@ from . import synthetic
 
 MODULES_FILE = Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config' / 'modules_paper.yaml'
 SPIN = ['cw', 'ccw', 'cw', 'ccw']
-# The hardware: MPU9250 white noise, 1 deg/s and 0.4 m/s^2 biases, 1.5 % scale
-# factors, read delays up to 5 ms.
+# What MPU9250-class modules on real mounts do: white noise, 1 deg/s and 0.4 m/s^2 biases,
+# 1.5 % scale factors, read delays up to 5 ms.
 HARDWARE_ERRORS = synthetic.ImuErrors(
     gyro_noise_std=synthetic.MPU9250_GYRO_NOISE_STD,
     accel_noise_std=synthetic.MPU9250_ACCEL_NOISE_STD,

@@ -172,9 +172,9 @@ def test_link_monitor_failsafe_sequence():
     assert monitor.status(0.0).state == 'waiting'
     assert monitor.heartbeat(0.0, armed=False)                    # first heartbeat connects
     assert monitor.status(0.0).reason == 'no IMU stream yet'
-    assert not monitor.commands_allowed(0.0)
+    assert monitor.status(0.0).state != 'up'
     monitor.imu(0.01)
-    assert monitor.commands_allowed(0.02)
+    assert monitor.status(0.02).state == 'up'
     assert monitor.transition(0.02).state == 'up'
     assert monitor.transition(0.03) is None
     # IMU stale for several control periods: lost, although heartbeats go on.
@@ -186,8 +186,8 @@ def test_link_monitor_failsafe_sequence():
     # Heartbeat silent for more than 3 s while the IMU goes on: lost at 3 s, not before.
     for k in range(1, 400):
         monitor.imu(1.0 + 0.01 * k)
-    assert monitor.commands_allowed(3.99)
-    assert not monitor.commands_allowed(4.01)
+    assert monitor.status(3.99).state == 'up'
+    assert monitor.status(4.01).state != 'up'
     status = monitor.transition(4.01)
     assert status.state == 'lost' and 'no HEARTBEAT for 3.0 s' in status.reason
     assert monitor.heartbeat(4.5, armed=False)       # back: a reconnect, re-request the streams
@@ -206,31 +206,31 @@ def test_a_loss_while_armed_latches_until_the_fc_reports_disarmed():
     monitor.imu(4.0)
     status = monitor.transition(4.01)
     assert status.state == 'latched' and 'until it reports disarmed' in status.reason
-    assert not monitor.commands_allowed(4.01)
+    assert monitor.status(4.01).state != 'up'
     for k in range(1, 301):                              # the IMU streams on at 100 Hz
         monitor.imu(4.0 + 0.01 * k)
         if k == 100:
             monitor.heartbeat(5.0, armed=True)
-            assert not monitor.commands_allowed(5.0)
+            assert monitor.status(5.0).state != 'up'
         if k == 200:
             monitor.heartbeat(6.0, armed=False)          # the FC disarmed: the latch ends
-            assert monitor.commands_allowed(6.0)
+            assert monitor.status(6.0).state == 'up'
         if k == 250:
             monitor.heartbeat(6.5, armed=True)           # a new arm: commands flow
-    assert monitor.commands_allowed(7.0)
+    assert monitor.status(7.0).state == 'up'
 
 
 def test_a_gap_nobody_polled_still_latches_and_a_disarmed_loss_does_not():
     monitor = LinkMonitor(heartbeat_timeout=3.0, imu_timeout=0.1)
     monitor.heartbeat(0.0, armed=True)
     monitor.imu(0.0)
-    assert monitor.commands_allowed(0.05)
+    assert monitor.status(0.05).state == 'up'
     monitor.imu(0.5)                                     # 0.5 s IMU gap, seen at its end
     assert monitor.status(0.51).state == 'latched'
     disarmed = LinkMonitor(heartbeat_timeout=3.0, imu_timeout=0.1)
     disarmed.heartbeat(0.0, armed=False)
     disarmed.imu(0.0)
-    assert disarmed.commands_allowed(0.05)
+    assert disarmed.status(0.05).state == 'up'
     disarmed.imu(0.5)
     assert disarmed.status(0.51).state == 'up'
 

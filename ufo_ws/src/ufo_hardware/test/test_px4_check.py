@@ -81,7 +81,7 @@ def test_missing_parameter_counts_as_unsafe(stand_in_factory):
 def test_no_flight_controller_exits_2_after_connect_timeout():
     result = run_check(free_udp_port())
     assert result.returncode == 2, result.stdout + result.stderr
-    # It gives up after connect_timeout (default 3 s, within the 5 s): one line.
+    # It gives up after connect_timeout (default 3 s: an operator waits no longer): one line.
     errors = [line for line in result.stderr.splitlines() if line.startswith('px4_check:')]
     assert len(errors) == 1 and 'within 3.0 s: flight controller not reached' in errors[0]
     assert 'Traceback' not in result.stderr

@@ -1,7 +1,9 @@
 """The experiment pipeline: one short flight through fly() and the report it feeds."""
 
-import numpy as np
-
+from ufo_sim.core.closed_loop import Mission
+from ufo_sim.core.metrics import HOVER_WINDOWS_S
+from ufo_sim.core.platform import paper_platform_path
+from ufo_sim.core.random_platform import MAX_MODULES, MIN_MODULES
 from ufo_sim.experiment_report import write_report
 from ufo_sim.experiments import Job, fly, main, plan
 
@@ -23,16 +25,20 @@ def test_a_short_hover_flight_reports_its_figures(tmp_path):
         assert (tmp_path / 'figures' / name).stat().st_size > 0
 
 
-def test_the_full_plan_is_the_issue_s():
+def test_the_full_plan_hovers_through_every_window_the_report_measures():
+    """Every flight of the full plan is its own (no two alike), each hover flight reaches the
+    report's last window before its land call, and the random platforms span every module count
+    the generator makes."""
     jobs = plan(quick=False)
-    hover = [j for j in jobs if j.kind == 'hover']
-    assert sorted({j.platform for j in hover}) == list('ABCDEF') and len(hover) == 30
-    assert all(j.flight_s == 120.0 for j in hover)
-    assert len([j for j in jobs if j.kind == 'paper']) == 30
-    assert {j.platform for j in jobs if j.kind == 'ablation'} == {'A', 'D'}
-    random = [j for j in jobs if j.kind == 'random']
-    assert len(random) == 100 and set(np.unique([j.num_modules for j in random])) == set(
-        range(4, 9))
+    assert len({job.label for job in jobs}) == len(jobs)
+    last_window_end_s = max(end for _, end in HOVER_WINDOWS_S.values())
+    for job in jobs:
+        if job.kind in ('hover', 'paper', 'ablation'):
+            assert paper_platform_path(job.platform).is_file(), job.label
+            mission = Mission(calibration_s=job.calibration_s, flight_s=job.flight_s)
+            assert mission.land_s - mission.takeoff_s >= last_window_end_s, job.label
+    random = [job for job in jobs if job.kind == 'random']
+    assert {job.num_modules for job in random} == set(range(MIN_MODULES, MAX_MODULES + 1))
 
 
 def test_a_flight_with_a_fault_file_reports_the_summary_s_fault_fields(tmp_path):

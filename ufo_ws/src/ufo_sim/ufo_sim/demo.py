@@ -7,7 +7,7 @@
 Starts recorder, imu_aggregator, calibration, controller and sim as processes talking over DDS,
 then drives the run in sim time. The sim pauses at the mission's event times, so the service calls
 below land on exact ticks; it starts only once every consumer is subscribed, and the sensor
-subscriptions are reliable, so a run repeats for a seed (README, "Determinism"):
+subscriptions are reliable, so a run repeats for a seed (docs/determinism.md):
 
     0 s                 calibration window opens; the sim turns the platform as a hand would
     T_cal               calibration finished -> A-hat; the platform is put on the ground

@@ -164,10 +164,6 @@ class LinkMonitor:
         return LinkStatus(state=state, reason=reason, heartbeat_age=heartbeat_age,
                           imu_age=imu_age, heartbeat_fresh=heartbeat_fresh)
 
-    def commands_allowed(self, t: float) -> bool:
-        """Whether an actuator command may be sent at ``t`` (s): the link is up."""
-        return self.status(t).state == 'up'
-
     def transition(self, t: float) -> Optional[LinkStatus]:
         """The status at ``t`` if its state changed since the last call (to report it), else
         None. Also notes a heartbeat timeout, so the next HEARTBEAT counts as a reconnect."""

@@ -5,8 +5,8 @@ translation, ending at rest at the start pose at ``duration_s``. Every derivativ
 the simulated IMUs see exactly the motion the truth reports.
 
 The attitude is parameterised by Z-Y-X Euler angles (R = Rz(yaw) Ry(pitch) Rx(roll)), each a
-windowed sum of random sinusoids (0.1-1 Hz). The brief asked for sinusoids on a rotation vector;
-Euler angles give the same excitation with closed-form body rates and accelerations (the rotation
+windowed sum of random sinusoids (0.1-1 Hz). Euler angles rather than sinusoids on a rotation
+vector: they give the same excitation with closed-form body rates and accelerations (the rotation
 vector's Jacobian needs series expansions near zero angle), and at <= 60 deg per angle they stay
 far from the gimbal singularity at 90 deg pitch.
 """
