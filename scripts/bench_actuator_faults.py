@@ -20,7 +20,7 @@ nominal window (mean |u_k - u_(k-1)| over rotors and control steps, N). Variants
 'both' (module docstring of ufo_control.core.controller, item 5), 'config' as controller.yaml.
 
 The push and the payload reach into the engine's PyBullet body (SimulationEngine._physics):
-a stand-in until the sim's own fault injection (issue 8, item 1) lands.
+written before the sim's own fault injection (ufo_sim.core.faults: gust, payload_change).
 
 Run: . scripts/env.sh && python scripts/bench_actuator_faults.py [--platforms A D F]
      [--variants baseline integral integral-xy observer both config]

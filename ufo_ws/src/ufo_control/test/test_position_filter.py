@@ -15,13 +15,14 @@ from ufo_control.core.controller import (AdaptiveGeometricController, Controller
                                          SingularConfigurationError, VehicleState)
 from ufo_control.core.position_filter import (InertialMocapFilter, NoMocapError,
                                               PositionFilterInputError)
+from ufo_common.core.constants import GRAVITY
 from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_control.core.state_estimation import MocapTracker
 from ufo_control.core.trajectory import HoverMission
 
 IMU_RATE_HZ = 150.0
 MOCAP_RATE_HZ = 75.0
-GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
+GRAVITY_WORLD = np.array([0.0, 0.0, -GRAVITY])
 BODY_BIAS = np.array([0.08, -0.05, 0.06])            # m/s^2, accelerometer bias, body axes
 
 

@@ -239,8 +239,8 @@ def test_a_vehicle_pinned_and_pushed_on_the_ground_is_stopped_on_its_raw_mocap()
 
 @pytest.mark.parametrize('offset', [[0.5, 0.0, 0.0], [0.0, 0.0, -0.8]])
 def test_an_outlier_burst_in_the_air_is_no_crash_even_one_showing_the_ground(offset):
-    """0.5 m outliers at 10 Hz for 1 s at hover height (issue 8), and ones that put the vehicle
-    on the ground: the good samples between them keep the raw mocap off the ground."""
+    """0.5 m outliers at 10 Hz for 1 s at hover height, and ones that put the vehicle on the
+    ground: the good samples between them keep the raw mocap off the ground."""
     stack = airborne_stack()
     outputs = fly(stack, 5.0, 3.0, mocap_offset=lambda t: np.array(offset) if 5.0 <= t < 6.0
                   and round((t - 5.0) * 75.0) % 7 == 0 else None)

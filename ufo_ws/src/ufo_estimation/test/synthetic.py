@@ -14,7 +14,7 @@ with g = [0, 0, -9.81] m/s^2 (ENU) and a_gc the analytic acceleration of the GC 
 Optional IMU errors: white noise, constant biases, scale factors and a per-IMU delay. Recordings
 that the rigid-body model does not fit (for the fit check): :func:`flexing_mount`,
 :func:`remap_accel_axes`, :func:`swap_accelerometers`, and ``lever_arm_in_body_frame`` of
-:func:`simulate_recording` (the faulty IMU model of issue 8).
+:func:`simulate_recording` (an IMU model with the lever arm in the wrong frame).
 Nothing here imports ufo_estimation, so a bug there cannot hide in the truth.
 """
 
@@ -184,7 +184,7 @@ def simulate_recording(platform: SyntheticPlatform, rng: np.random.Generator, *,
     given RMS body rate per body axis (rad/s, frequencies drawn from ``rate_band_hz``) and GC
     translations (m, 0.1-0.6 Hz). ``lever_arm_in_body_frame``: a wrong IMU model that adds the
     lever-arm terms alpha x r_i + w x (w x r_i) in body axes to a module-frame reading (not a
-    rigid body: what issue 8's faulty sim recorded)."""
+    rigid body: what a sim with that bug records)."""
     num_imus = platform.positions.shape[0]
     rate = _SumOfSines(rng, rate_rms_rad_s, rate_band_hz, still_s, 2.0)
     translation = _SumOfSines(rng, [translation_rms_m] * 3, (0.1, 0.6), still_s, 2.0)

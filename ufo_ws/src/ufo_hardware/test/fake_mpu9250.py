@@ -19,12 +19,13 @@ import math
 import struct
 
 import numpy as np
+from ufo_common.core.constants import STANDARD_GRAVITY
 
 RESET_VALUES = {0x6B: 0x01, 0x75: 0x71}
 READ_ONLY = set(range(0x3A, 0x49)) | {0x75}
 GYRO_LSB_PER_DPS = (131.0, 65.5, 32.8, 16.4)          # by GYRO_FS_SEL
 ACCEL_LSB_PER_G = (16384.0, 8192.0, 4096.0, 2048.0)   # by ACCEL_FS_SEL
-G = 9.80665
+G = STANDARD_GRAVITY                                  # m/s^2 per g, the datasheet's unit
 
 
 def _nack() -> OSError:

@@ -429,7 +429,7 @@ class MavlinkBridgeNode(Node):
             # (the yaw variance at index 20) and falls back to EKF2_EVP_NOISE / EKF2_EVA_NOISE
             # only for a non-finite one: [NaN, 0 x 20] gave it a yaw variance of 0.
             covariance = [math.nan] * 21
-            # Stamped with the send time, not the capture time (issue 10, defect 3): PX4 maps
+            # Stamped with the send time, not the capture time: PX4 maps
             # usec to its clock once its TIMESYNC converges and stamps on arrival before, and
             # EKF2 subtracts EKF2_EV_DELAY either way; the send time is (to the link's delay)
             # the arrival time in both, so EKF2_EV_DELAY carries the whole mocap latency from

@@ -83,7 +83,7 @@ def test_a_take_off_that_tips_over_is_aborted_within_a_second():
 
 
 def test_an_outlier_burst_in_the_hover_cuts_nothing():
-    """0.5 m mocap outliers at 10 Hz for 1 s (issue 8): rejected by the gate, and no crash rule
+    """0.5 m mocap outliers at 10 Hz for 1 s: rejected by the gate, and no crash rule
     fires on the raw samples at hover height."""
     run = fly({'type': 'mocap_outlier', 'start': FAULT_START_S, 'duration': 1.0, 'rate': 10.0,
                'offset': [0.5, 0.0, 0.0]})

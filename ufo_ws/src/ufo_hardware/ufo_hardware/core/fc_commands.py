@@ -1,7 +1,7 @@
 """Mode and arming requests to a PX4 v1.13 flight controller, free of ROS and of the link: which
 request is safe now, the COMMAND_LONG it becomes, and how its COMMAND_ACK reads.
 
-The safe order (issue 10, defect 5; docs/mavlink_bridge.md, "Arming order"): actuator commands
+The safe order (docs/mavlink_bridge.md, "Arming order"): actuator commands
 stream first, then OFFBOARD while disarmed, then arm in OFFBOARD. "Arm, then OFFBOARD" would let
 the rate controller's outputs reach the motors through the pass-through mixer in between. v1.13
 allows OFFBOARD only while its offboard signal is present (SET_ACTUATOR_CONTROL_TARGET within

@@ -86,7 +86,6 @@ ACCEL_NOISE_DENSITY_M_S2 = 300e-6 * STANDARD_GRAVITY
 
 TCA9548A_ADDRESSES = range(0x70, 0x78)        # A2..A0 strapping
 MPU9250_I2C_ADDRESSES = (0x68, 0x69)          # AD0 low / high
-I2C_BLOCK_MAX = 32                            # SMBus block transfer limit
 SPI_READ = 0x80                               # SPI: bit 7 of the first byte set = read
 
 

@@ -25,7 +25,6 @@ MAV_PARAM_TYPE_REAL32 = 9
 _INTEGER_TYPES = {1: '<B', 2: '<b', 3: '<H', 4: '<h', 5: '<I', MAV_PARAM_TYPE_INT32: '<i'}
 
 COMMANDER = 'src/modules/commander/commander_params.c'
-STATE_MACHINE = 'src/modules/commander/state_machine_helper.cpp'
 EKF2 = 'src/modules/ekf2/ekf2_params.c'
 STORED = 'stored sources (pre-v1.13 629f7ba and v1.14 agree)'
 ISSUE = 'issue 10 (v1.13.0 sources), not re-read here'

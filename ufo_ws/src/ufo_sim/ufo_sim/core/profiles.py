@@ -19,7 +19,7 @@ from ufo_common.core.yaml_files import load_yaml
 from ufo_sim.core.platform import shipped_file
 
 PROFILE_NAMES = ('ideal', 'hardware')
-DEFAULT_PROFILE = 'ideal'    # the controller's part of issue 9 is not done: hardware is opt-in
+DEFAULT_PROFILE = 'ideal'    # the controller is not yet made for 'hardware': it is opt-in
 
 
 class SimProfileError(ValueError):
