@@ -20,7 +20,7 @@ nominal window (mean |u_k - u_(k-1)| over rotors and control steps, N). Variants
 'both' (module docstring of ufo_control.core.controller, item 5), 'config' as controller.yaml.
 
 The push and the payload reach into the engine's PyBullet body (SimulationEngine._physics):
-a stand-in until the sim's own fault injection (issue 8, item 1) lands.
+written before the sim's own fault injection (ufo_sim.core.faults: gust, payload_change).
 
 Run: . scripts/env.sh && python scripts/bench_actuator_faults.py [--platforms A D F]
      [--variants baseline integral integral-xy observer both config]
@@ -43,7 +43,7 @@ from ufo_estimation.core.aggregator import ImuAligner
 from ufo_estimation.core.calibration import CalibrationOptions, Recording, solve_calibration
 from ufo_common.core.modules import load_modules
 from ufo_common.core.yaml_files import load_node_parameters
-from ufo_sim.core.closed_loop import message_time
+from ufo_common.core.stamps import message_time
 from ufo_sim.core.engine import SimulationEngine, sim_config_from_parameters
 from ufo_sim.core.metrics import tilt_angles
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path

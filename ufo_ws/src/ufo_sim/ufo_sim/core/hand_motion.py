@@ -5,8 +5,8 @@ translation, ending at rest at the start pose at ``duration_s``. Every derivativ
 the simulated IMUs see exactly the motion the truth reports.
 
 The attitude is parameterised by Z-Y-X Euler angles (R = Rz(yaw) Ry(pitch) Rx(roll)), each a
-windowed sum of random sinusoids (0.1-1 Hz). The brief asked for sinusoids on a rotation vector;
-Euler angles give the same excitation with closed-form body rates and accelerations (the rotation
+windowed sum of random sinusoids (0.1-1 Hz). Euler angles rather than sinusoids on a rotation
+vector: they give the same excitation with closed-form body rates and accelerations (the rotation
 vector's Jacobian needs series expansions near zero angle), and at <= 60 deg per angle they stay
 far from the gimbal singularity at 90 deg pitch.
 """
@@ -62,15 +62,6 @@ def rotation_vector_quaternion(rotation_vector: np.ndarray) -> np.ndarray:
     if angle < 1e-12:
         return np.array([*(0.5 * np.asarray(rotation_vector)), 1.0])
     return np.r_[np.sin(angle / 2.0) / angle * np.asarray(rotation_vector), np.cos(angle / 2.0)]
-
-
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(3,3) rotation matrix of a unit xyzw quaternion (4,)."""
-    x, y, z, w = q
-    return np.array([
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)]])
 
 
 def euler_zyx_body_rates(angles, rates, accels) -> Tuple[np.ndarray, np.ndarray]:
