@@ -1,4 +1,4 @@
-imu_aggregator:
+/**/imu_aggregator:   # any namespace: /ufo by default, or the remapped one
   ros__parameters:
     num_propelling_modules: 4   # N; module IMUs /ufo/module_0/imu .. /ufo/module_N/imu
     period: 0.01                # s, one set per module IMU sample (100 Hz)

@@ -85,19 +85,17 @@ def test_bad_settings_and_a_hat_are_named():
 def test_the_controller_parameters_file_builds_the_stack():
     from pathlib import Path
 
-    import yaml
+    from ufo_common.core.yaml_files import load_node_parameters
     from ufo_control.core.flight import (GAIN_NAMES, HELIX_PARAMETERS, PARAMETER_FIELDS,
                                          SUPERVISOR_PARAMETERS)
     config_dir = Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config'
-    values = yaml.safe_load((config_dir / 'controller.yaml').read_text())['controller'][
-        'ros__parameters']
+    values = load_node_parameters(config_dir / 'controller.yaml', 'controller')
     node_settings = {'sensor_reliability', 'state_divider'}
     known = (set(PARAMETER_FIELDS) | {f'gains.{g}' for g in GAIN_NAMES} | set(HELIX_PARAMETERS)
              | {'mission.trajectory', 'supervisor.enabled'} | set(SUPERVISOR_PARAMETERS)
              | node_settings)
     assert set(values) <= known, set(values) - known
-    trajectory = yaml.safe_load((config_dir / 'controller_trajectory.yaml').read_text())[
-        'controller']['ros__parameters']
+    trajectory = load_node_parameters(config_dir / 'controller_trajectory.yaml', 'controller')
     assert set(trajectory) <= known, set(trajectory) - known
     helix_flight = FlightConfig.from_parameters({**values, **trajectory})
     assert helix_flight.helix.radius_m == 0.5 and helix_flight.helix.duration_s == 30.0

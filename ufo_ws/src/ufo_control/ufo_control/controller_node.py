@@ -28,10 +28,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
-from ufo_common.node_support import float_range, int_range, log_at, run_node, sensor_qos
+from ufo_common.node_support import float_range, int_range, log_at, run_node
+from ufo_common.qos import topic_qos
+from ufo_common.topics import (ARM, CONFIG_MATRIX, CONTROLLER_STATE, DEFAULT_NAMESPACE,
+                               DIAGNOSTICS, DISARM, FLIGHT_EVENTS, IMU, LAND, MOCAP_POSE,
+                               ROTOR_THRUSTS, SETPOINT, TAKEOFF)
 from ufo_msgs.msg import (
     ConfigurationMatrix,
     ControllerState,
@@ -50,15 +53,9 @@ from ufo_control.core.trajectory import HelixPlan
 
 
 
-CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# A reliable writer drops what falls out of its history before a slow reader (a recorder on a
-# loaded machine) acknowledged it: keep 1.3 s at 150 Hz.
-OUTPUT_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
-# Events are rare and each one matters: a reader that joins late still gets the last 100.
-EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# QoS from the contract (ufo_common.topics): the outputs keep 200 (a reliable writer drops what
+# falls out of its history before a slow reader, a recorder on a loaded machine, acknowledged
+# it: 1.3 s at 150 Hz); the flight events keep their last 100 for a reader that joins late.
 WATCHDOG_PERIOD_S = 0.02        # node clock; well below supervisor.imu_stale (0.1 s)
 LATE_PERIODS = 3                # IMU periods without a sample before the node sends the trim
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -72,14 +69,15 @@ def stamp_seconds(stamp) -> float:
 class ControllerNode(Node):
 
     def __init__(self, **kwargs):
-        super().__init__('controller', **kwargs)
+        super().__init__('controller', namespace=kwargs.pop('namespace', DEFAULT_NAMESPACE),
+                         **kwargs)
         gain_defaults = ControllerGains.hover()
         for name in GAIN_NAMES:
             self.declare_parameter(f'gains.{name}', float(getattr(gain_defaults, name)),
                                    float_range(f'controller gain {name} (paper Table '
                                                f'"Controller gains")', 0.0, 1000.0))
         self.declare_parameter('control_rate', 150.0, float_range(
-            'rate of /ufo/imu that clocks the control step, Hz', 10.0, 1000.0))
+            f'rate of {IMU.name} that clocks the control step, Hz', 10.0, 1000.0))
         self.declare_parameter('adaptation_rate', 25.0, float_range(
             'rate of the A-hat update (eqn.adaptivelaw), Hz; 0 disables adaptation', 0.0, 1000.0))
         self.declare_parameter('adaptation_bound', ADAPTATION_BOUND, float_range(
@@ -90,7 +88,7 @@ class ControllerNode(Node):
         self.declare_parameter('mocap_latency_compensation', False, ParameterDescriptor(
             description='position_source mocap: extrapolate the line fit to the IMU time'))
         self.declare_parameter('sensor_reliability', 'best_effort', ParameterDescriptor(
-            description='QoS reliability of the /ufo/imu and /ufo/mocap/pose subscriptions: '
+            description=f'QoS reliability of the {IMU.name} and {MOCAP_POSE.name} subscriptions: '
                         'best_effort (matches every driver) or reliable (nothing lost from the '
                         'sim: a lockstep run repeats exactly)'))
         self.declare_parameter('position_source', 'filter', ParameterDescriptor(
@@ -122,7 +120,7 @@ class ControllerNode(Node):
                                    if isinstance(default, bool)
                                    else float_range(description, low, high))
         self.declare_parameter('state_divider', 3, int_range(
-            'publish /ufo/controller/state and /ufo/setpoint every n-th step', 1, 1000))
+            f'publish {CONTROLLER_STATE.name} and {SETPOINT.name} every n-th step', 1, 1000))
 
         self._state_divider = max(1, self.get_parameter('state_divider').value)
         # A FlightConfigError (a ValueError) is a user's mistake: run_node prints one line.
@@ -132,20 +130,26 @@ class ControllerNode(Node):
         self._last_command = None        # RotorThrusts answering the newest /ufo/imu sample
         self._imu_arrival_ns = None      # node clock when the newest /ufo/imu sample was taken
 
-        self._thrust_pub = self.create_publisher(RotorThrusts, '/ufo/rotor_thrusts', OUTPUT_QOS)
-        self._state_pub = self.create_publisher(ControllerState, '/ufo/controller/state',
-                                                 OUTPUT_QOS)
-        self._setpoint_pub = self.create_publisher(FlatSetpoint, '/ufo/setpoint', OUTPUT_QOS)
-        self._event_pub = self.create_publisher(FlightEvent, '/ufo/flight_events', EVENT_QOS)
-        sensors = sensor_qos(self.get_parameter('sensor_reliability').value, depth=10)
-        self.create_subscription(Imu, '/ufo/imu', self._on_imu, sensors)
-        self.create_subscription(PoseStamped, '/ufo/mocap/pose', self._on_mocap, sensors)
-        self.create_subscription(ConfigurationMatrix, '/ufo/config_matrix', self._on_config,
-                                 CONFIG_MATRIX_QOS)
-        for name in ('arm', 'disarm', 'takeoff', 'land'):
-            self.create_service(Trigger, f'/ufo/{name}',
-                                self._command(name, getattr(self._flight, name)))
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._thrust_pub = self.create_publisher(RotorThrusts, ROTOR_THRUSTS.name,
+                                                 topic_qos(ROTOR_THRUSTS))
+        self._state_pub = self.create_publisher(ControllerState, CONTROLLER_STATE.name,
+                                                topic_qos(CONTROLLER_STATE))
+        self._setpoint_pub = self.create_publisher(FlatSetpoint, SETPOINT.name,
+                                                   topic_qos(SETPOINT))
+        self._event_pub = self.create_publisher(FlightEvent, FLIGHT_EVENTS.name,
+                                                topic_qos(FLIGHT_EVENTS))
+        reliability = self.get_parameter('sensor_reliability').value
+        self._imu_sub = self.create_subscription(Imu, IMU.name, self._on_imu,
+                                                 topic_qos(IMU, reliability))
+        self.create_subscription(PoseStamped, MOCAP_POSE.name, self._on_mocap,
+                                 topic_qos(MOCAP_POSE, reliability))
+        self._config_sub = self.create_subscription(ConfigurationMatrix, CONFIG_MATRIX.name,
+                                                    self._on_config, topic_qos(CONFIG_MATRIX))
+        for service, command in ((ARM, self._flight.arm), (DISARM, self._flight.disarm),
+                                 (TAKEOFF, self._flight.takeoff), (LAND, self._flight.land)):
+            self.create_service(Trigger, service.name, self._command(service.name, command))
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
+                                               topic_qos(DIAGNOSTICS))
         self.create_timer(WATCHDOG_PERIOD_S, self._watch_imu)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
@@ -162,7 +166,7 @@ class ControllerNode(Node):
                                            f'elements (need 4 x N)')
             self._flight.set_config_matrix(np.reshape(msg.matrix, (4, n)), msg.max_thrust)
         except ConfigMatrixRejected as err:
-            self.get_logger().error(f'/ufo/config_matrix rejected: {err}')
+            self.get_logger().error(f'{self._config_sub.topic_name} rejected: {err}')
             return
         self.get_logger().info(f'A-hat received: {n} rotors, mass {msg.mass:.3f} kg')
 
@@ -187,8 +191,8 @@ class ControllerNode(Node):
         omega = np.array([w.x, w.y, w.z])
         accel = np.array([a.x, a.y, a.z])
         if rotation is None or not np.all(np.isfinite(omega)) or not np.all(np.isfinite(accel)):
-            self.get_logger().warning('/ufo/imu sample with a non-finite or invalid value '
-                                      'dropped', throttle_duration_sec=1.0)
+            self.get_logger().warning(f'{self._imu_sub.topic_name} sample with a non-finite or '
+                                      f'invalid value dropped', throttle_duration_sec=1.0)
             return
         out = self._flight.step(t, rotation, omega, accel)
         self._imu_arrival_ns = self.get_clock().now().nanoseconds

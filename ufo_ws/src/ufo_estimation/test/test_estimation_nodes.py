@@ -15,7 +15,9 @@ from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix, ImuSet
 
-from ufo_estimation.calibration_node import IMU_SET_QOS, CalibrationNode
+from ufo_common.qos import topic_qos
+from ufo_common.topics import IMU_SET
+from ufo_estimation.calibration_node import CalibrationNode
 from ufo_estimation.core.calibration_io import read_calibration
 from ufo_estimation.imu_aggregator_node import ImuAggregatorNode
 
@@ -289,7 +291,7 @@ def test_accept_poor_fit_publishes_a_poor_fit_with_a_warning(tmp_path):
         Parameter('spin', value=SPIN), Parameter('output_file', value=str(output)),
         Parameter('accept_poor_fit', value=True)])
     harness = Harness()
-    set_pub = harness.create_publisher(ImuSet, '/ufo/imu_set', IMU_SET_QOS)
+    set_pub = harness.create_publisher(ImuSet, '/ufo/imu_set', topic_qos(IMU_SET))
     executor = SingleThreadedExecutor()
     for node in (calibration, harness):
         executor.add_node(node)

@@ -26,7 +26,6 @@ from ament_index_python.packages import get_package_share_directory
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix, ImuSet
 
@@ -47,16 +46,13 @@ from ufo_estimation.core.calibration_io import (
 )
 from ufo_common.core.modules import ModuleSpecError, load_modules, parse_spin
 from ufo_common.node_support import float_range, log_at, run_node
+from ufo_common.qos import topic_qos
+from ufo_common.topics import (CALIBRATION_FINISH, CALIBRATION_PROGRESS, CALIBRATION_START,
+                               CONFIG_MATRIX, DEFAULT_NAMESPACE, DIAGNOSTICS, IMU_SET)
 
-CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# As the aggregator publishes it: a late or slow reader still gets the last 60 s of sets.
-IMU_SET_QOS = QoSProfile(depth=6000, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-PROGRESS_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 # Best effort matches every /diagnostics publisher; a lost status is harmless: only the newest
 # counts, and the aggregator sends one a second.
-DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+DIAGNOSTICS_RELIABILITY = 'best_effort'
 
 
 def config_matrix_msg(result, stamp) -> ConfigurationMatrix:
@@ -78,7 +74,8 @@ def config_matrix_msg(result, stamp) -> ConfigurationMatrix:
 class CalibrationNode(Node):
 
     def __init__(self, **kwargs):
-        super().__init__('calibration', **kwargs)
+        super().__init__('calibration', namespace=kwargs.pop('namespace', DEFAULT_NAMESPACE),
+                         **kwargs)
         default_modules = str(Path(get_package_share_directory('ufo_bringup'))
                               / 'config' / 'modules_paper.yaml')
         self.declare_parameter('modules_file', '', ParameterDescriptor(
@@ -130,21 +127,22 @@ class CalibrationNode(Node):
 
         self._collecting = False
         self._stamps, self._gyro, self._accel, self._module_stamps = [], [], [], []
-        self._pub = self.create_publisher(ConfigurationMatrix, '/ufo/config_matrix',
-                                          CONFIG_MATRIX_QOS)
-        self._progress_pub = self.create_publisher(CalibrationProgress,
-                                                   '/ufo/calibration/progress', PROGRESS_QOS)
+        self._pub = self.create_publisher(ConfigurationMatrix, CONFIG_MATRIX.name,
+                                          topic_qos(CONFIG_MATRIX))
+        self._progress_pub = self.create_publisher(CalibrationProgress, CALIBRATION_PROGRESS.name,
+                                                   topic_qos(CALIBRATION_PROGRESS))
         self._rate_square_sum = np.zeros(3)
         self._malformed_sets = 0
         # The imu_aggregator's newest per-module sample counts, and those at /start (None:
         # no status yet).
         self._module_counts = None
         self._window_start_counts = None
-        self.create_subscription(ImuSet, '/ufo/imu_set', self._on_set, IMU_SET_QOS)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
-                                 DIAGNOSTICS_QOS)
-        self.create_service(Trigger, '/ufo/calibration/start', self._on_start)
-        self.create_service(Trigger, '/ufo/calibration/finish', self._on_finish)
+        self._set_sub = self.create_subscription(ImuSet, IMU_SET.name, self._on_set,
+                                                 topic_qos(IMU_SET))
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS.name, self._on_diagnostics,
+                                 topic_qos(DIAGNOSTICS, DIAGNOSTICS_RELIABILITY))
+        self.create_service(Trigger, CALIBRATION_START.name, self._on_start)
+        self.create_service(Trigger, CALIBRATION_FINISH.name, self._on_finish)
         if stored:
             self._publish_stored(Path(stored))
 
@@ -169,8 +167,9 @@ class CalibrationNode(Node):
                 or (self._stamps and num_imus != self._module_stamps[0].size)):
             self._malformed_sets += 1
             self.get_logger().warning(
-                f'/ufo/imu_set: set of {num_imus} stamps, {len(msg.angular_velocity)} rates, '
-                f'{len(msg.linear_acceleration)} accelerations ignored (the window\'s sets have '
+                f'{self._set_sub.topic_name}: set of {num_imus} stamps, '
+                f'{len(msg.angular_velocity)} rates, {len(msg.linear_acceleration)} accelerations '
+                f'ignored (the window\'s sets have '
                 f'{self._module_stamps[0].size if self._stamps else "?"} modules)',
                 throttle_duration_sec=2.0)
             return
@@ -208,9 +207,9 @@ class CalibrationNode(Node):
         if self._window_start_counts is not None and \
                 len(self._window_start_counts) == len(counts):
             counts = [now.since(then) for now, then in zip(counts, self._window_start_counts)]
-        return missing_sets_error(counts, f' ({len(self._stamps)} /ufo/imu_set received during '
-                                          f'the window; sample counts from the imu_aggregator '
-                                          f'on /diagnostics)')
+        return missing_sets_error(counts, f' ({len(self._stamps)} {self._set_sub.topic_name} '
+                                          f'received during the window; sample counts from the '
+                                          f'imu_aggregator on /diagnostics)')
 
     def _on_start(self, _request, response):
         if self._output.exists() and not self._overwrite:
@@ -222,8 +221,8 @@ class CalibrationNode(Node):
             self._malformed_sets = 0
             self._window_start_counts = self._module_counts
             self._collecting = True
-            response.success, response.message = True, 'collecting /ufo/imu_set: turn the ' \
-                'platform about all three axes'
+            response.success, response.message = True, (
+                f'collecting {self._set_sub.topic_name}: turn the platform about all three axes')
         self.get_logger().info(f'start: {response.message}')
         return response
 
@@ -238,9 +237,10 @@ class CalibrationNode(Node):
                     raise missing
             if not self._stamps:
                 raise CalibrationInputError(
-                    f'no /ufo/imu_set received during the window ({self._malformed_sets} '
-                    f'malformed sets ignored); the aggregator makes a set only when every module '
-                    f'0..N sent a finite sample, so one silent or NaN module IMU stops them all '
+                    f'no {self._set_sub.topic_name} received during the window '
+                    f'({self._malformed_sets} malformed sets ignored); the aggregator makes a set '
+                    f'only when every module 0..N sent a finite sample, so one silent or NaN '
+                    f'module IMU stops them all '
                     f'(its drop counts are on /diagnostics)')
             result = solve_calibration(np.array(self._stamps), np.array(self._gyro),
                                        np.array(self._accel), self._modules, self._spin,

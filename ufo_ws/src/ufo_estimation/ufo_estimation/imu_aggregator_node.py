@@ -12,28 +12,27 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from ufo_msgs.msg import ImuSet
 
 from ufo_estimation.core.aggregator import (AGGREGATOR_STATUS_NAME, ImuAligner,
                                            module_counts_to_pairs)
-from ufo_common.node_support import float_range, int_range, run_node, sensor_qos
-from ufo_common.topics import absolute, module_imu_topic
+from ufo_common.node_support import float_range, int_range, run_node
+from ufo_common.qos import topic_qos
+from ufo_common.topics import DEFAULT_NAMESPACE, DIAGNOSTICS, IMU_SET, module_imu
 
-# Reliable and transient local with 60 s of history: a calibration node matched late (discovery
-# takes a moment when a graph starts) still gets every set, and so does one that a loaded CPU
-# leaves seconds behind (a reliable writer drops what falls out of its history unacknowledged:
-# with 5 s, a demo beside a CPU-bound job lost a fifth of its sets).
-IMU_SET_QOS = QoSProfile(depth=6000, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# IMU_SET is latched with 60 s of history (ufo_common.topics): a calibration node matched late
+# (discovery takes a moment when a graph starts) still gets every set, and so does one that a
+# loaded CPU leaves seconds behind (a reliable writer drops what falls out of its history
+# unacknowledged: with 5 s, a demo beside a CPU-bound job lost a fifth of its sets).
 MODULE_IMU_DEPTH = 1000   # 10 s of samples per module: the aggregator may fall behind as long
 
 
 class ImuAggregatorNode(Node):
 
     def __init__(self, **kwargs):
-        super().__init__('imu_aggregator', **kwargs)
+        super().__init__('imu_aggregator', namespace=kwargs.pop('namespace', DEFAULT_NAMESPACE),
+                         **kwargs)
         self.declare_parameter('num_propelling_modules', 4, int_range(
             'N: propelling modules (module IMUs are 0..N)', 4, 32))
         self.declare_parameter('period', 0.01, float_range(
@@ -51,19 +50,21 @@ class ImuAggregatorNode(Node):
                         'every driver) or reliable (no loss from a reliable publisher)'))
         # N+1 streams arrive in bursts when the CPU is busy, and a sample lost from one module
         # costs the whole set of its tick: a deep queue.
-        module_qos = sensor_qos(self.get_parameter('reliability').value,
-                                depth=MODULE_IMU_DEPTH,
-                                durability=self.get_parameter('durability').value)
+        module_qos = topic_qos(module_imu(0), self.get_parameter('reliability').value,
+                               depth=MODULE_IMU_DEPTH,
+                               durability=self.get_parameter('durability').value)
         self._num_modules = self.get_parameter('num_propelling_modules').value + 1
         self._aligner = ImuAligner(
             self._num_modules, period_s=self.get_parameter('period').value,
             tolerance_s=self.get_parameter('tolerance').value,
             max_age_s=self.get_parameter('max_age').value)
-        self._set_pub = self.create_publisher(ImuSet, '/ufo/imu_set', IMU_SET_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        for module_id in range(self._num_modules):
-            self.create_subscription(Imu, absolute(module_imu_topic(module_id)),
-                                     self._on_sample(module_id), module_qos)
+        self._set_pub = self.create_publisher(ImuSet, IMU_SET.name, topic_qos(IMU_SET))
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
+                                               topic_qos(DIAGNOSTICS))
+        self._module_subs = [
+            self.create_subscription(Imu, module_imu(module_id).name, self._on_sample(module_id),
+                                     module_qos)
+            for module_id in range(self._num_modules)]
         self.create_timer(1.0, self._publish_diagnostics)
 
     def _on_sample(self, module_id: int):
@@ -74,7 +75,7 @@ class ImuAggregatorNode(Node):
                                         np.array([a.x, a.y, a.z]))
             if verdict != 'accepted':
                 self.get_logger().warning(
-                    f'{absolute(module_imu_topic(module_id))}: sample dropped ({verdict})',
+                    f'{self._module_subs[module_id].topic_name}: sample dropped ({verdict})',
                     throttle_duration_sec=2.0)
                 return
             for imu_set in self._aligner.pop_sets():

@@ -19,7 +19,9 @@ from sensor_msgs.msg import Imu
 from ufo_msgs.msg import ImuSet
 
 from ufo_hardware.core.mpu9250 import ImuProbeError, Mpu9250Error
-from ufo_estimation.imu_aggregator_node import IMU_SET_QOS, ImuAggregatorNode
+from ufo_common.qos import topic_qos
+from ufo_common.topics import IMU_SET
+from ufo_estimation.imu_aggregator_node import ImuAggregatorNode
 from ufo_hardware.imu_driver_node import ImuDriverNode
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -142,7 +144,7 @@ def test_the_aggregator_makes_one_set_of_every_poll(ros):
                                parameter_overrides=i2c_parameters(use_sim_time=True)))
     harness = add(Harness())
     sets = []
-    harness.create_subscription(ImuSet, '/ufo/imu_set', sets.append, IMU_SET_QOS)
+    harness.create_subscription(ImuSet, '/ufo/imu_set', sets.append, topic_qos(IMU_SET))
     clock = harness.create_publisher(Clock, '/clock', 10)
     # Discovery first: a poll published before the aggregator matched the driver is lost.
     module_pubs = [pub for pub in driver.publishers if pub.topic_name.startswith('/ufo/module_')]

@@ -29,8 +29,9 @@ from sensor_msgs.msg import Imu
 from ufo_hardware.core.mpu9250 import (I2cMuxBus, Mpu9250, Mpu9250Config, Mpu9250Error,
                                          SpiBus, Tca9548a, open_smbus, open_spidev,
                                          parse_axis_map, parse_spi_device, per_module)
-from ufo_common.topics import absolute, module_imu_topic
-from ufo_common.node_support import float_range, int_range, run_node, sensor_qos
+from ufo_common.node_support import float_range, int_range, run_node
+from ufo_common.qos import topic_qos
+from ufo_common.topics import DEFAULT_NAMESPACE, DIAGNOSTICS, module_imu
 
 COUNTERS = ('read_errors', 'repeated', 'skipped', 'saturated')
 
@@ -41,7 +42,8 @@ class ImuDriverNode(Node):
 
     def __init__(self, open_smbus: Callable = open_smbus, open_spidev: Callable = open_spidev,
                  sleep: Callable = time.sleep, **kwargs):
-        super().__init__('imu_driver', **kwargs)
+        super().__init__('imu_driver', namespace=kwargs.pop('namespace', DEFAULT_NAMESPACE),
+                         **kwargs)
         self.declare_parameter('num_propelling_modules', 4, int_range(
             'N: propelling modules; the driver reads N+1 chips (module 0 = control module)',
             0, 32))
@@ -99,10 +101,11 @@ class ImuDriverNode(Node):
         self._template.orientation_covariance[0] = -1.0    # no orientation
         self._template.angular_velocity_covariance[0::4] = [gyro_variance] * 3
         self._template.linear_acceleration_covariance[0::4] = [accel_variance] * 3
-        qos = sensor_qos(value('reliability'), depth=10)
-        self._pubs = [self.create_publisher(Imu, absolute(module_imu_topic(i)), qos)
+        self._pubs = [self.create_publisher(Imu, module_imu(i).name,
+                                            topic_qos(module_imu(i), value('reliability')))
                       for i in range(num_modules)]
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
+                                               topic_qos(DIAGNOSTICS))
         self.counts = [dict.fromkeys(COUNTERS, 0) for _ in range(num_modules)]
         self._temperatures = [float('nan')] * num_modules
         self.create_timer(1.0 / config.sample_rate_hz, self._poll)

@@ -47,10 +47,12 @@ from pymavlink.dialects.v20 import common as mavlink
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
-from ufo_common.node_support import float_range, int_range, log_at, run_node, sensor_qos
+from ufo_common.node_support import float_range, int_range, log_at, run_node
+from ufo_common.qos import topic_qos
+from ufo_common.topics import (DEFAULT_NAMESPACE, DIAGNOSTICS, FC_ARM, FC_OFFBOARD,
+                               FC_REQUEST_SERVICES, IMU, MOCAP_POSE, ROTOR_THRUSTS)
 from ufo_msgs.msg import RotorThrusts
 
 from ufo_hardware.core.fc_commands import (
@@ -96,10 +98,11 @@ STREAM_ATTEMPTS = 5                      # per (re)connect
 STAMP_FUTURE_NS, STAMP_PAST_NS = 5_000_000, 500_000_000
 REPLAY_WAIT_S = 5.0
 PARAM_RETRY_S, PARAM_ATTEMPTS = 0.3, 5   # PARAM_REQUEST_READ of the parameter check
-DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-# Best effort matches any publisher (the controller's is reliable); a command is worth sending
-# only when it is new, so nothing is gained by a late retransmission.
-COMMAND_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
+# The command subscription differs from the contract (ufo_common.topics) on purpose: best effort
+# matches any publisher (the controller's is reliable); a command is worth sending only when it
+# is new, so nothing is gained by a late retransmission.
+COMMAND_RELIABILITY, COMMAND_DEPTH = 'best_effort', 50
+IMU_RELIABILITY = 'reliable'             # the imu publisher: every subscriber matches it
 COMMAND_ATTEMPTS = 2                     # a mode / arming COMMAND_LONG: sent, then once again
 
 
@@ -193,13 +196,14 @@ def open_configured_link(node: Node):
 class MavlinkBridgeNode(Node):
 
     def __init__(self, **kwargs):
-        super().__init__('mavlink_bridge', **kwargs)
+        super().__init__('mavlink_bridge', namespace=kwargs.pop('namespace', DEFAULT_NAMESPACE),
+                         **kwargs)
         declare_link_parameters(self)
         self.declare_parameter('thrust_curve_file', '', ParameterDescriptor(
             description='thrust curve YAML of the propelling modules (empty: the paper\'s '
                         'assumed curve, config/thrust_curve_paper.yaml)'))
         self.declare_parameter('num_rotors', 4, int_range(
-            'propelling modules N = length of /ufo/rotor_thrusts (group 0 has 8 controls)',
+            f'propelling modules N = length of {ROTOR_THRUSTS.name} (group 0 has 8 controls)',
             1, ACTUATOR_CONTROLS))
         self.declare_parameter('imu_rate', 150.0, float_range(
             'HIGHRES_IMU rate asked for, Hz (it clocks the controller)', 1.0, 1000.0))
@@ -214,14 +218,14 @@ class MavlinkBridgeNode(Node):
             'no HIGHRES_IMU for this long: flight controller lost, s (30 control periods)',
             0.01, 5.0))
         self.declare_parameter('attitude_timeout', 0.2, float_range(
-            'a HIGHRES_IMU goes to /ufo/imu only with an ATTITUDE_QUATERNION this recent, s',
+            f'a HIGHRES_IMU goes to {IMU.name} only with an ATTITUDE_QUATERNION this recent, s',
             0.01, 5.0))
         self.declare_parameter('timesync_rate', 5.0, float_range(
             'TIMESYNC requests per second', 0.1, 50.0))
         self.declare_parameter('timesync_max_rtt', 0.05, float_range(
             'TIMESYNC answers with a longer round trip are not used, s', 0.001, 1.0))
         self.declare_parameter('sensor_reliability', 'best_effort', ParameterDescriptor(
-            description='QoS reliability of the /ufo/mocap/pose subscription'))
+            description=f'QoS reliability of the {MOCAP_POSE.name} subscription'))
         self.declare_parameter('tlog_path', '', ParameterDescriptor(
             description='write every frame in and out to this new .tlog (empty: none)'))
         self.declare_parameter('replay_tlog', '', ParameterDescriptor(
@@ -232,7 +236,8 @@ class MavlinkBridgeNode(Node):
             description='read the FC\'s parameters at every (re)connect (px4_check\'s rules) and '
                         'send no actuator command until all are safe'))
         self.declare_parameter('offboard_min_stream', 0.5, float_range(
-            '/ufo/fc/offboard and /ufo/fc/arm need actuator commands streaming this long, s',
+            f'{FC_OFFBOARD.name} and {FC_ARM.name} need actuator commands streaming this long, '
+            f's',
             0.1, 10.0))
         self.declare_parameter('command_ack_timeout', 1.0, float_range(
             'a mode / arming command is sent again after this long without COMMAND_ACK, s',
@@ -261,7 +266,6 @@ class MavlinkBridgeNode(Node):
         self._curve = load_thrust_curve(curve_file)
         self._monitor = LinkMonitor(value('heartbeat_timeout'), value('imu_timeout'))
         self._timesync = TimesyncEstimator(int(value('timesync_max_rtt') * 1e9))
-        sensors = sensor_qos(value('sensor_reliability'), depth=10)
 
         self._lock = threading.Lock()
         self.counts = Counter()          # drops and events by reason, read by /diagnostics
@@ -301,11 +305,14 @@ class MavlinkBridgeNode(Node):
             self._mav = self._link.mav
         self._tlog = TlogWriter(value('tlog_path')) if value('tlog_path') else None
 
-        self._imu_pub = self.create_publisher(Imu, '/ufo/imu', sensor_qos('reliable', depth=10))
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
-        self.create_subscription(RotorThrusts, '/ufo/rotor_thrusts', self._on_thrusts,
-                                 COMMAND_QOS)
-        self.create_subscription(PoseStamped, '/ufo/mocap/pose', self._on_mocap, sensors)
+        self._imu_pub = self.create_publisher(Imu, IMU.name, topic_qos(IMU, IMU_RELIABILITY))
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
+                                               topic_qos(DIAGNOSTICS))
+        self._command_sub = self.create_subscription(
+            RotorThrusts, ROTOR_THRUSTS.name, self._on_thrusts,
+            topic_qos(ROTOR_THRUSTS, COMMAND_RELIABILITY, COMMAND_DEPTH))
+        self.create_subscription(PoseStamped, MOCAP_POSE.name, self._on_mocap,
+                                 topic_qos(MOCAP_POSE, value('sensor_reliability')))
         self.create_timer(0.02, self._check_health)
         self.create_timer(1.0, self._publish_diagnostics)
         self._stop = threading.Event()
@@ -381,13 +388,13 @@ class MavlinkBridgeNode(Node):
             if thrust.size != self._num_rotors:
                 self.counts['dropped_thrust_wrong_length'] += 1
                 self.get_logger().error(
-                    f'/ufo/rotor_thrusts with {thrust.size} thrusts dropped (num_rotors '
-                    f'{self._num_rotors}): no command sent', throttle_duration_sec=1.0)
+                    f'{self._command_sub.topic_name} with {thrust.size} thrusts dropped '
+                    f'(num_rotors {self._num_rotors}): no command sent', throttle_duration_sec=1.0)
                 return
             if not np.all(np.isfinite(thrust)):
                 self.counts['dropped_thrust_non_finite'] += 1
-                self.get_logger().error('/ufo/rotor_thrusts with a non-finite thrust dropped: no '
-                                        'command sent', throttle_duration_sec=1.0)
+                self.get_logger().error(f'{self._command_sub.topic_name} with a non-finite thrust '
+                                        f'dropped: no command sent', throttle_duration_sec=1.0)
                 return
             if self._link is None:
                 self.counts['not_sent_replay'] += 1
@@ -449,10 +456,13 @@ class MavlinkBridgeNode(Node):
         handler waits for the FC's COMMAND_ACK (up to COMMAND_ATTEMPTS x command_ack_timeout)
         while this node's executor goes on sending commands (a stalled stream would be
         PX4's offboard loss) and the reader thread handles the ACK."""
-        self._requests_node = Node('mavlink_bridge_fc_requests', context=self.context)
-        for request in REQUESTS:
-            self._requests_node.create_service(Trigger, f'/ufo/fc/{request}',
-                                               partial(self._on_request, request))
+        # In the bridge's namespace, remapped or not.
+        self._requests_node = Node('mavlink_bridge_fc_requests', namespace=self.get_namespace(),
+                                   context=self.context)
+        self._request_services = {
+            request: self._requests_node.create_service(
+                Trigger, FC_REQUEST_SERVICES[request].name, partial(self._on_request, request))
+            for request in REQUESTS}
         self._requests_executor = SingleThreadedExecutor(context=self.context)
         self._requests_executor.add_node(self._requests_node)
         self._requests_thread = threading.Thread(target=self._spin_requests,
@@ -468,7 +478,7 @@ class MavlinkBridgeNode(Node):
     def _on_request(self, request: str, _request_msg, response):
         response.success, response.message = self._run_request(request)
         log_at(self.get_logger(), 'info' if response.success else 'warning',
-               f'/ufo/fc/{request}: {response.message}')
+               f'{self._request_services[request].service_name}: {response.message}')
         return response
 
     def _fc_view(self, mono: float) -> FcView:

@@ -2,9 +2,13 @@
 ROS install; rosbag2's CLI is not installable from the wheels).
 
     ./scripts/run ufo_sim recorder --ros-args -p output:=flight.mcap \
-        -p topics:="['/ufo/mocap/pose geometry_msgs/msg/PoseStamped']"
+        -p topics:="['mocap/pose geometry_msgs/msg/PoseStamped']"
 
-Each entry of ``topics`` is "NAME TYPE". Messages are stored as the CDR bytes received, stamped
+Each entry of ``topics`` is "NAME TYPE"; a relative NAME is resolved under the node's namespace
+(``/ufo`` unless remapped), and the bag holds the resolved names. The default is the contract's
+flight recording (ufo_common.topics.FLIGHT_RECORDING). A latched topic of the contract is read
+with its own profile (a recorder matched late still gets its history), every other one reliable
+with STREAM_DEPTH. Messages are stored as the CDR bytes received, stamped
 with the node's clock (sim time with use_sim_time). The bag is closed (metadata.yaml written) on
 SIGINT; a bag without metadata.yaml reads as truncated.
 """
@@ -13,18 +17,14 @@ from pathlib import Path
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from ufo_common.bag import BagRecorder
-from ufo_common.node_support import run_node
+from ufo_common.node_support import run_node, sensor_qos
+from ufo_common.qos import topic_qos
+from ufo_common.topics import ALL_TOPICS, DEFAULT_NAMESPACE, FLIGHT_RECORDING, absolute
 
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# The controller keeps its last 100 flight events for late readers: a recorder matched late
-# still records every one.
-EVENTS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
-STREAM = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
-TOPIC_QOS = {'/ufo/config_matrix': LATCHED, '/ufo/flight_events': EVENTS}   # others: STREAM
+STREAM_DEPTH = 200      # 1.3 s at 150 Hz: a reliable writer drops what a slow reader missed
+DEFAULT_TOPICS = [f'{topic.name} {topic.type}' for topic in FLIGHT_RECORDING]
 
 
 class RecorderError(ValueError):
@@ -36,9 +36,9 @@ def parse_topics(entries) -> dict:
     topics = {}
     for entry in entries:
         parts = entry.split()
-        if len(parts) != 2 or not parts[0].startswith('/') or parts[1].count('/') != 2:
+        if len(parts) != 2 or parts[1].count('/') != 2:
             raise RecorderError(f"topics: entry {entry!r} is not 'NAME TYPE' "
-                                f"(e.g. '/ufo/imu sensor_msgs/msg/Imu')")
+                                f"(e.g. {DEFAULT_TOPICS[0]!r})")
         topics[parts[0]] = parts[1]
     if not topics:
         raise RecorderError('topics: no topic to record')
@@ -53,18 +53,30 @@ def message_class(type_name: str):
         raise RecorderError(f'topics: unknown message type {type_name}') from None
 
 
+def recording_qos(topic_name: str, namespace: str) -> QoSProfile:
+    """The profile the recorder reads ``topic_name`` (resolved) with: a latched contract topic's
+    own (its history reaches a late recorder), else reliable, volatile, STREAM_DEPTH."""
+    for topic in ALL_TOPICS:
+        if topic.qos == 'latched' and absolute(topic.name, namespace) == topic_name:
+            return topic_qos(topic)
+    return sensor_qos('reliable', STREAM_DEPTH)
+
+
 class RecorderNode(Node):
 
     def __init__(self, **kwargs):
-        super().__init__('recorder', **kwargs)
+        super().__init__('recorder', namespace=kwargs.pop('namespace', DEFAULT_NAMESPACE),
+                         **kwargs)
         self.declare_parameter('output', '', ParameterDescriptor(
             description='bag directory to create (must not exist)'))
-        self.declare_parameter('topics', [''], ParameterDescriptor(
-            description="topics to record, each 'NAME TYPE'"))
+        self.declare_parameter('topics', DEFAULT_TOPICS, ParameterDescriptor(
+            description="topics to record, each 'NAME TYPE' (relative: under the node's "
+                        "namespace)"))
         output = self.get_parameter('output').value
         if not output:
             raise RecorderError('output: no bag directory given')
-        topics = parse_topics(e for e in self.get_parameter('topics').value if e)
+        topics = {self.resolve_topic_name(name): type_name for name, type_name in
+                  parse_topics(e for e in self.get_parameter('topics').value if e).items()}
         classes = {topic: message_class(type_name) for topic, type_name in topics.items()}
         try:
             self.bag = BagRecorder(Path(output), topics)
@@ -72,7 +84,7 @@ class RecorderNode(Node):
             raise RecorderError(f'output: {err}') from None
         for topic, msg_class in classes.items():
             self.create_subscription(msg_class, topic, self._writer(topic),
-                                     TOPIC_QOS.get(topic, STREAM), raw=True)
+                                     recording_qos(topic, self.get_namespace()), raw=True)
         self.get_logger().info(f'recording {len(topics)} topics to {output}')
 
     def destroy_node(self):

@@ -14,7 +14,7 @@ for no answer and applies the newest command it has.
 It stops advancing at each of ``pause_times`` (sim seconds) until /ufo/sim/resume is called, so a
 mission script can act on exact ticks.
 
-Publishes (frames REP-103: world ENU, body FLU):
+Publishes (default namespace, docs/topics.md; frames REP-103: world ENU, body FLU):
   /clock                     rosgraph_msgs/Clock
   /ufo/module_<i>/imu        sensor_msgs/Imu, module i frame, 100 Hz
   /ufo/imu                   sensor_msgs/Imu with orientation, control module, 150 Hz
@@ -32,13 +32,15 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_common.core.modules import load_modules
 from ufo_common.node_support import float_range, int_range, run_node
+from ufo_common.qos import topic_qos
+from ufo_common.topics import (CLOCK, DEFAULT_NAMESPACE, GROUND_TRUTH, IMU, MOCAP_POSE,
+                               ROTOR_THRUSTS, SIM_RESUME, module_imu)
 from ufo_msgs.msg import RotorThrusts
 
 from ufo_sim.core.engine import (IMU_ERROR_PARAMETERS, SimConfig, SimulationEngine,
@@ -48,16 +50,17 @@ from ufo_sim.core.platform import build_model, load_platform, paper_platform_pat
 from ufo_sim.core.profiles import DEFAULT_PROFILE, PROFILE_NAMES
 from ufo_sim.core.sensors import ImuErrorConfig
 
-# Deep enough that a slow reliable reader (a recorder or the aggregator on a loaded machine, up
-# to seconds behind the lockstep, which waits for the controller only) loses nothing.
-SENSOR_PUB_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+# The sim's sensor publishers differ from the contract (ufo_common.topics) on purpose: reliable
+# (a lockstep run repeats exactly) and deep enough that a slow reliable reader (a recorder or the
+# aggregator on a loaded machine, up to seconds behind the lockstep, which waits for the
+# controller only) loses nothing.
+SENSOR_RELIABILITY, SENSOR_PUB_DEPTH = 'reliable', 1000
 # The module IMUs keep their history for late-matched transient-local subscribers (volatile
 # ones match as well). The demo's aggregator stays volatile: a history burst arriving after the
 # first live samples reached it out of order, and the calibration lost a tenth of its accuracy;
 # the lockstep's discovery_settle is what keeps a late match from costing samples.
-MODULE_IMU_PUB_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+MODULE_IMU_DURABILITY = 'transient_local'
+COMMAND_DEPTH = 10              # the lockstep reads the newest command only
 
 def to_time(seconds: float) -> Time:
     nanoseconds = int(round(seconds * 1e9))
@@ -68,7 +71,7 @@ def to_time(seconds: float) -> Time:
 class SimNode(Node):
 
     def __init__(self, **kwargs):
-        super().__init__('sim', **kwargs)
+        super().__init__('sim', namespace=kwargs.pop('namespace', DEFAULT_NAMESPACE), **kwargs)
         defaults = SimConfig()
         self.declare_parameter('platform', 'A', ParameterDescriptor(
             description='platform A..F of the paper or a platform file path'))
@@ -85,12 +88,13 @@ class SimNode(Node):
         self.declare_parameter('real_time_factor', 1.0, float_range(
             'pace of the real-time mode (lockstep false)', 0.01, 100.0))
         self.declare_parameter('pause_times', [-1.0], ParameterDescriptor(
-            description='sim times (s) to pause at until /ufo/sim/resume; negative: none'))
-        self.declare_parameter('wait_for_subscribers', ['/ufo/imu', '/ufo/mocap/pose'],
+            description=f'sim times (s) to pause at until {SIM_RESUME.name}; negative: none'))
+        self.declare_parameter('wait_for_subscribers', [IMU.name, MOCAP_POSE.name],
                                ParameterDescriptor(
-            description="lockstep: 'TOPIC' or 'TOPIC COUNT' entries that must have (COUNT, "
-                        "default 1) subscribers before the first tick (the module IMU topics too "
-                        "when there is a calibration phase), so no consumer misses the start"))
+            description="lockstep: 'TOPIC' or 'TOPIC COUNT' entries (relative names under "
+                        "the node's namespace) that must have (COUNT, default 1) subscribers "
+                        "before the first tick (the module IMU topics too when there is a "
+                        "calibration phase), so no consumer misses the start"))
         self.declare_parameter('discovery_settle', 3.0, float_range(
             'lockstep: once every required subscriber is seen, wait this long (s, wall) before '
             'the first tick: a subscriber matches the sim\'s writers seconds after the sim saw it '
@@ -102,13 +106,14 @@ class SimNode(Node):
         self.declare_parameter('duration', 0.0, float_range(
             'stop after this many sim seconds (0: run until shut down)', 0.0, 1e6))
         self.declare_parameter('module_imus_in_flight', False, ParameterDescriptor(
-            description='keep streaming /ufo/module_<i>/imu after calibration (nothing in the '
-                        'flight path reads them; off saves the lockstep a third of its messages)'))
+            description=f'keep streaming {module_imu("<i>").name} after calibration (nothing '
+                        f'in the flight path reads them; off saves the lockstep a third of its '
+                        f'messages)'))
         self.declare_parameter('clock_divider', 3, int_range(
             'publish /clock every n-th tick (and at every pause): every node receives it, and '
             'the nodes act on message stamps, not on the clock', 1, 1000))
         self.declare_parameter('ground_truth_divider', 3, int_range(
-            'publish /ufo/sim/ground_truth every n-th tick', 1, 1000))
+            f'publish {GROUND_TRUTH.name} every n-th tick', 1, 1000))
         self.declare_parameter('mocap.latency_min', defaults.mocap_latency_s[0], float_range(
             'mocap latency lower bound, s', 0.0, 2.0))
         self.declare_parameter('mocap.latency_max', defaults.mocap_latency_s[1], float_range(
@@ -166,17 +171,20 @@ class SimNode(Node):
         self.commands_received = 0
 
         n = self.model.num_rotors
-        self._clock_pub = self.create_publisher(Clock, '/clock', 10)
-        self._module_pubs = [self.create_publisher(Imu, f'/ufo/module_{i}/imu',
-                                                   MODULE_IMU_PUB_QOS)
-                             for i in range(n + 1)]
-        self._imu_pub = self.create_publisher(Imu, '/ufo/imu', SENSOR_PUB_QOS)
-        self._mocap_pub = self.create_publisher(PoseStamped, '/ufo/mocap/pose', SENSOR_PUB_QOS)
-        self._truth_pub = self.create_publisher(Odometry, '/ufo/sim/ground_truth',
-                                            SENSOR_PUB_QOS)
-        self.create_subscription(RotorThrusts, '/ufo/rotor_thrusts', self._on_command,
-                                 COMMAND_QOS)
-        self.create_service(Trigger, '/ufo/sim/resume', self._on_resume)
+        self._clock_pub = self.create_publisher(Clock, CLOCK.name, topic_qos(CLOCK))
+        self._module_pubs = [
+            self.create_publisher(Imu, module_imu(i).name, topic_qos(
+                module_imu(i), SENSOR_RELIABILITY, SENSOR_PUB_DEPTH, MODULE_IMU_DURABILITY))
+            for i in range(n + 1)]
+        self._imu_pub, self._mocap_pub, self._truth_pub = (
+            self.create_publisher(msg_type, topic.name,
+                                  topic_qos(topic, SENSOR_RELIABILITY, SENSOR_PUB_DEPTH))
+            for msg_type, topic in ((Imu, IMU), (PoseStamped, MOCAP_POSE),
+                                    (Odometry, GROUND_TRUTH)))
+        self._command_sub = self.create_subscription(
+            RotorThrusts, ROTOR_THRUSTS.name, self._on_command,
+            topic_qos(ROTOR_THRUSTS, depth=COMMAND_DEPTH))
+        self.create_service(Trigger, SIM_RESUME.name, self._on_resume)
         self._zero = np.zeros(n)
         self.get_logger().info(
             f'platform {platform.name}: {n} rotors, {self.model.mass:.3f} kg, '
@@ -253,13 +261,14 @@ class SimNode(Node):
         ``wait_for_subscribers`` and, with a calibration phase, on every module IMU topic."""
         required = list(self._wait_for)
         if self.engine.calibration_end_s > 0.0:
-            required += [(f'/ufo/module_{i}/imu', 1) for i in range(len(self._module_pubs))]
+            required += [(publisher.topic_name, 1) for publisher in self._module_pubs]
         last_log = time.monotonic()
         while rclpy.ok():
-            waiting = [f'{topic} ({count} subscribers)' for topic, count in required
+            waiting = [f'{self.resolve_topic_name(topic, only_expand=True)} ({count} '
+                       f'subscribers)' for topic, count in required
                        if self.count_subscribers(topic) < count]
-            if self.count_publishers('/ufo/rotor_thrusts') == 0:
-                waiting.append('a publisher of /ufo/rotor_thrusts')
+            if self.count_publishers(ROTOR_THRUSTS.name) == 0:
+                waiting.append(f'a publisher of {self._command_sub.topic_name}')
             if not waiting:
                 settled = time.monotonic() + self._discovery_settle
                 while rclpy.ok() and time.monotonic() < settled:
@@ -279,8 +288,9 @@ class SimNode(Node):
             executor.spin_once(timeout_sec=self._resend_timeout)
             if time.monotonic() - sent > self._resend_timeout:
                 self.get_logger().warning(
-                    f'no /ufo/rotor_thrusts for t={stamp.sec + stamp.nanosec * 1e-9:.3f} s: '
-                    f'sending the tick again', throttle_duration_sec=5.0)
+                    f'no {self._command_sub.topic_name} for '
+                    f't={stamp.sec + stamp.nanosec * 1e-9:.3f} s: sending the tick again',
+                    throttle_duration_sec=5.0)
                 self._imu_pub.publish(self._attitude_msg)
                 sent = time.monotonic()
         return self._zero
@@ -301,7 +311,8 @@ class SimNode(Node):
         # /clock reaches t only now, once the controller has answered tick t: a mission script
         # acting on it finds every node's state at t, however loaded the machine.
         self._clock_pub.publish(Clock(clock=to_time(t)))
-        self.get_logger().info(f'paused at {t:.3f} s: waiting for /ufo/sim/resume')
+        self.get_logger().info(f'paused at {t:.3f} s: waiting for '
+                               f'{self.resolve_topic_name(SIM_RESUME.name)}')
         while rclpy.ok() and not self._resumed:
             executor.spin_once(timeout_sec=0.05)
 
@@ -332,8 +343,9 @@ class SimNode(Node):
                 thrust = self._zero       # a controller without an A-hat commands no rotor
             elif thrust.shape != self._zero.shape or not np.all(np.isfinite(thrust)):
                 self.get_logger().error(
-                    f'/ufo/rotor_thrusts with {thrust.size} values (need {self._zero.size}, '
-                    f'finite): motors off for this tick', throttle_duration_sec=1.0)
+                    f'{self._command_sub.topic_name} with {thrust.size} values (need '
+                    f'{self._zero.size}, finite): motors off for this tick',
+                    throttle_duration_sec=1.0)
                 thrust = self._zero
             out = self.engine.advance(thrust)
             self._ticks += 1

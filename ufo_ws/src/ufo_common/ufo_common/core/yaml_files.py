@@ -20,14 +20,16 @@ def load_yaml(path: Union[str, Path], error: Type[Exception] = ValueError):
 
 def load_node_parameters(path: Union[str, Path], node: str,
                          error: Type[Exception] = ValueError) -> dict:
-    """The ``node: ros__parameters:`` mapping of a ROS 2 parameters file (config/*.yaml), keys as
-    written ('gains.k_d', 'mission.hover_position', ...); ``error`` naming the path and the node
-    when the file has none."""
+    """The ``/**/node: ros__parameters:`` (or ``node:``) mapping of a ROS 2 parameters file
+    (config/*.yaml), keys as written ('gains.k_d', 'mission.hover_position', ...); ``error``
+    naming the path and the node when the file has none. ``/**/node`` applies to the node in
+    any namespace (``/ufo`` by default, or a remapped one); ``node`` only outside a namespace."""
     document = load_yaml(path, error)
     try:
-        parameters = document[node]['ros__parameters']
+        key = f'/**/{node}' if f'/**/{node}' in document else node
+        parameters = document[key]['ros__parameters']
     except (KeyError, TypeError):
-        raise error(f'{path}: no {node}: ros__parameters: section') from None
+        raise error(f'{path}: no /**/{node}: ros__parameters: section') from None
     if not isinstance(parameters, dict):
         raise error(f'{path}: {node}.ros__parameters is not a mapping')
     return dict(parameters)
