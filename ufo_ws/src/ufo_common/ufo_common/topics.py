@@ -10,6 +10,7 @@ the lockstep sim), 'reliable' (keep last, reliable, volatile), 'latched' (reliab
 transient local: a late subscriber gets the last message(s)).
 """
 import dataclasses
+import re
 from dataclasses import dataclass
 from typing import Optional
 
@@ -50,6 +51,18 @@ def absolute(name: str, namespace: str = DEFAULT_NAMESPACE) -> str:
 def module_imu_topic(module_id: int) -> str:
     """Module ``module_id``'s IMU topic, relative: 0 = control module, 1..N propelling."""
     return f'module_{module_id}/imu'
+
+
+_MODULE_IMU_NAME = re.compile(r'module_(\d+)/imu')
+
+
+def module_imu_id(name: str, namespace: str = DEFAULT_NAMESPACE) -> Optional[int]:
+    """The module index of a module IMU topic, relative or absolute under ``namespace``
+    ('/ufo/module_3/imu' -> 3); None for any other name."""
+    prefix = namespace.rstrip('/') + '/'
+    relative = name[len(prefix):] if name.startswith(prefix) else name
+    match = _MODULE_IMU_NAME.fullmatch(relative)
+    return int(match.group(1)) if match else None
 
 
 def module_imu(module_id: int) -> 'Topic':

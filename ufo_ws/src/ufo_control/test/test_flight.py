@@ -27,11 +27,11 @@ def run(stack, t0, duration, mocap=True):
 
 def test_arming_needs_an_a_hat_an_imu_sample_and_fresh_mocap():
     stack = FlightStack(FlightConfig())
-    assert stack.arm() == (False, 'refused: no A-hat on /ufo/config_matrix yet (run the '
+    assert stack.arm() == (False, 'refused: no A-hat on config_matrix yet (run the '
                                   'calibration first)')
     stack.set_config_matrix(A_CAD, MAX_THRUST)
     accepted, message = stack.arm()
-    assert not accepted and 'no /ufo/imu sample' in message
+    assert not accepted and 'no imu sample' in message
     run(stack, 0.0, 0.5, mocap=False)
     accepted, message = stack.arm()
     assert not accepted and 'mocap' in message

@@ -205,7 +205,7 @@ def test_a_nan_and_a_silent_module_are_named_with_what_became_of_their_samples()
     assert isinstance(error, ModuleFaultError) and error.module == 2
     assert str(error) == ('module 2: 0 of 300 samples usable (300 non-finite): no set can be '
                           'made without it; module 3: no sample received (a silent IMU or a '
-                          'wrong topic /ufo/module_3/imu?) (0 sets)')
+                          'wrong topic module_3/imu?) (0 sets)')
     error = missing_sets_error(module_counts_of(silent=(0,)))
     assert error.module == 0 and str(error).startswith('module 0 (control module): no sample')
 

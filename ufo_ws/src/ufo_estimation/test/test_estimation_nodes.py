@@ -216,7 +216,7 @@ def test_a_nan_and_a_silent_module_are_named_at_finish_and_a_retry_with_good_dat
     assert not refused.success and not output.exists()
     assert (f'module 2: 0 of {nan} samples usable ({nan} non-finite): no set can be made without '
             f'it; module 3: no sample received (a silent IMU or a wrong topic '
-            f'/ufo/module_3/imu?) (0 /ufo/imu_set received') in refused.message, refused.message
+            f'module_3/imu?) (0 /ufo/imu_set received') in refused.message, refused.message
     # the next window counts from its own start: good data calibrates
     good = simulate_recording(platform, np.random.default_rng(9), duration_s=8.0, still_s=0.5,
                               errors=ImuErrors(gyro_noise_std=MPU9250_GYRO_NOISE_STD,

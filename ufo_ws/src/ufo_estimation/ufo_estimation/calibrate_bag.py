@@ -23,7 +23,6 @@ file, topic and message index of undecodable bytes), exit code 2.
 
 import argparse
 import os
-import re
 import struct
 import sys
 import tempfile
@@ -44,6 +43,7 @@ from ufo_estimation.core.calibration import (AXES, MAX_FIT_RATIO, MIN_IMUS, Cali
 from ufo_estimation.core.calibration_io import (CalibrationFileError, CalibrationFileExistsError,
                                                 write_calibration)
 from ufo_common.core.modules import ModuleSpecError, load_modules, parse_spin
+from ufo_common.topics import MODULE_IMU, absolute, module_imu_id, module_imu_topic
 from ufo_estimation.core.recording import AlignedRecording, ModuleStream, align_streams
 
 IMU_TYPE = 'sensor_msgs/msg/Imu'
@@ -51,7 +51,6 @@ IMU_FLOATS = 37   # float64 after the header: orientation, rates, accelerations,
 # What a damaged storage file makes rosbags raise while reading records (garbage lengths give
 # OverflowError and struct.error besides its own ReaderError).
 STORAGE_ERRORS = (ReaderError, OSError, ValueError, KeyError, struct.error, OverflowError)
-MODULE_TOPIC = re.compile(r'^/ufo/module_(\d+)/imu$')
 EXIT_BAD_INPUT = 2
 
 
@@ -64,7 +63,7 @@ class ImuDecodeError(ValueError):
 
 
 def module_topic(module_id: int) -> str:
-    return f'/ufo/module_{module_id}/imu'
+    return absolute(module_imu_topic(module_id))
 
 
 def bag_storage(path: Path) -> str:
@@ -106,15 +105,15 @@ def module_topics(path: Path) -> List[str]:
         raise BagReadError(f'{path}: unreadable, truncated or corrupted bag: {err}') from None
     ids = {}
     for topic, (msgtype, count) in found.items():
-        match = MODULE_TOPIC.match(topic)
-        if match:
+        module_id = module_imu_id(topic)
+        if module_id is not None:
             if msgtype != IMU_TYPE:
                 raise BagContentError(f'{topic}: type {msgtype}, expected {IMU_TYPE}')
-            ids[int(match.group(1))] = count
+            ids[module_id] = count
     if not ids:
         listed = ', '.join(sorted(found)) or 'none'
-        raise BagContentError(f'{path}: no /ufo/module_<i>/imu topic ({IMU_TYPE}); topics in '
-                              f'the bag: {listed}')
+        raise BagContentError(f'{path}: no {absolute(MODULE_IMU.name)} topic ({IMU_TYPE}); '
+                              f'topics in the bag: {listed}')
     missing = sorted(set(range(max(ids) + 1)) - set(ids))
     if missing:
         raise BagContentError(f'{module_topic(missing[0])}: missing from the bag (module topics '
@@ -231,7 +230,8 @@ def _resolve_spin(modules, spin_argument: Optional[str], num_rotors: int,
                               f'propelling module) or pass --spin')
     if len(spin) != num_rotors:
         raise ModuleSpecError(f'{source}: {len(spin)} entries, but the bag has N = {num_rotors} '
-                              f'propelling modules (/ufo/module_1..{num_rotors}/imu)')
+                              f'propelling modules ({module_topic(1)} .. '
+                              f'{module_topic(num_rotors)})')
     return spin
 
 

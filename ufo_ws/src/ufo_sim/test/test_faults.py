@@ -266,7 +266,7 @@ def test_a_dead_module_imu_spoils_only_its_calibration_samples(mode):
 @pytest.mark.parametrize('mode, problem', [
     ('nan', 'module 2: 0 of 1201 samples usable (1201 non-finite): no set can be made without '
             'it (0 IMU sets in the 12.0 s calibration window)'),
-    ('missing', 'module 2: no sample received (a silent IMU or a wrong topic /ufo/module_2/imu?) '
+    ('missing', 'module 2: no sample received (a silent IMU or a wrong topic module_2/imu?) '
                 '(0 IMU sets in the 12.0 s calibration window)'),
     ('zeros', 'module 2: gyro and accelerometer read exactly zero in all'),
 ])
@@ -322,7 +322,7 @@ def test_imu_stale_beyond_the_watchdog_timeout_stops_the_motors():
     summary = run.fault_summary()
     limit = flight.supervisor.imu_timeout_s
     assert 8.0 + limit <= summary['motors_stopped_s'] <= 8.0 + limit + 0.02
-    assert any(e['kind'] == 'failsafe' and 'no /ufo/imu' in e['message']
+    assert any(e['kind'] == 'failsafe' and 'no imu for' in e['message']
                for e in summary['events'])
 
 

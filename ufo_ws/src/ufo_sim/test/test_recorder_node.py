@@ -85,7 +85,7 @@ def test_an_existing_bag_is_never_overwritten(ros, tmp_path):
 
 @pytest.mark.parametrize('topics, expected', [
     (['/ufo/mocap/pose'], "not 'NAME TYPE'"),
-    (['ufo/mocap/pose geometry_msgs/msg/PoseStamped'], "not 'NAME TYPE'"),
+    (['mocap/pose geometry_msgs/PoseStamped'], "not 'NAME TYPE'"),
     (['/ufo/x no_such_pkg/msg/Thing'], 'unknown message type'),
     ([''], 'no topic'),
 ])

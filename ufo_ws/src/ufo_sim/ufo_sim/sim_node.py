@@ -357,8 +357,7 @@ class SimNode(Node):
 def _subscriber_requirement(entry: str):
     """'TOPIC' or 'TOPIC COUNT' -> (TOPIC, COUNT); ValueError naming the parameter."""
     parts = entry.split()
-    if len(parts) not in (1, 2) or not parts[0].startswith('/') \
-            or (len(parts) == 2 and not parts[1].isdigit()):
+    if len(parts) not in (1, 2) or (len(parts) == 2 and not parts[1].isdigit()):
         raise ValueError(f"wait_for_subscribers: {entry!r} is not 'TOPIC' or 'TOPIC COUNT'")
     return parts[0], int(parts[1]) if len(parts) == 2 else 1
 

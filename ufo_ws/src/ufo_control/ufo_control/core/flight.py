@@ -36,6 +36,7 @@ from typing import Mapping, Optional
 
 import numpy as np
 from ufo_common.core.arrays import checked_array
+from ufo_common.topics import CONFIG_MATRIX, IMU, MOCAP_POSE
 
 from .controller import (
     ADAPTATION_BOUND,
@@ -110,11 +111,12 @@ SUPERVISOR_PARAMETERS = {
     'supervisor.landed_rotation': ('landed_rotation_deg_s', 'landed: rotation rate below this, '
                                    'deg/s', 0.0, 360.0),
     'supervisor.landed_time': ('landed_time_s', 'landed: for this long, s', 0.0, 10.0),
-    'supervisor.imu_watchdog': ('imu_watchdog', 'watch /ufo/imu in flight', None, None),
-    'supervisor.imu_stale': ('imu_stale_s', '/ufo/imu older than this in flight: reported (the '
-                             'hover trim is held from the first missed sample), s', 0.01, 10.0),
-    'supervisor.imu_timeout': ('imu_timeout_s', '/ufo/imu older than this in flight: motors '
-                               'stopped, s', 0.01, 10.0),
+    'supervisor.imu_watchdog': ('imu_watchdog', f'watch {IMU.name} in flight', None, None),
+    'supervisor.imu_stale': ('imu_stale_s', f'{IMU.name} older than this in flight: reported '
+                             f'(the hover trim is held from the first missed sample), s', 0.01,
+                             10.0),
+    'supervisor.imu_timeout': ('imu_timeout_s', f'{IMU.name} older than this in flight: motors '
+                               f'stopped, s', 0.01, 10.0),
 }
 FLYING_MODES = ('takeoff', 'hover', 'trajectory', 'landing', 'failsafe')
 POSITION_SOURCES = ('filter', 'mocap')
@@ -377,7 +379,7 @@ class FlightStack:
         all finite. Returns the thrusts for it (FlightOutput)."""
         events, self._pending_events = self._pending_events, []
         if self.imu_watchdog_active and self._watchdog_reported:
-            events.append(FlightEvent('watchdog', 'info', f'/ufo/imu back after '
+            events.append(FlightEvent('watchdog', 'info', f'{IMU.name} back after '
                                                           f'{t - self._last_imu_time:.2f} s'))
         self.imu_watchdog_active = self._watchdog_reported = self._holding_trim = False
         self._last_imu_time = t
@@ -444,10 +446,10 @@ class FlightStack:
             if not self._watchdog_reported:
                 self._watchdog_reported = True
                 events.append(FlightEvent('watchdog', 'warning', (
-                    f'/ufo/imu stale for {age:.2f} s in {self.mode}: holding the hover trim')))
+                    f'{IMU.name} stale for {age:.2f} s in {self.mode}: holding the hover trim')))
             if age > sup.imu_timeout_s:
                 events.append(FlightEvent('failsafe', 'error', (
-                    f'no /ufo/imu for {age:.2f} s: no attitude to land on, motors stopped, '
+                    f'no {IMU.name} for {age:.2f} s: no attitude to land on, motors stopped, '
                     f'disarmed')))
                 self.failsafe_count += 1
                 self.mode = 'disarmed'
@@ -492,14 +494,15 @@ class FlightStack:
     def arm(self) -> tuple:
         now = self._now()
         if self.controller is None:
-            return False, 'refused: no A-hat on /ufo/config_matrix yet (run the calibration first)'
+            return False, (f'refused: no A-hat on {CONFIG_MATRIX.name} yet (run the calibration '
+                           f'first)')
         if self.mode != 'disarmed':
             return False, f'refused: already {self.mode}'
         if not math.isfinite(now):
-            return False, 'refused: no /ufo/imu sample yet'
+            return False, f'refused: no {IMU.name} sample yet'
         if self._mocap_stale(now):
-            return False, ('refused: no fresh /ufo/mocap/pose (the controller needs position '
-                           'feedback)')
+            return False, (f'refused: no fresh {MOCAP_POSE.name} (the controller needs position '
+                           f'feedback)')
         self.mode = 'armed'
         self._crash.reset()
         self._landed.reset()

@@ -29,6 +29,7 @@ from typing import Mapping, Optional, Sequence
 import numpy as np
 
 from ufo_common.core.arrays import checked_array
+from ufo_common.topics import module_imu_topic
 from .calibration import CalibrationInputError, ModuleFaultError, module_name
 
 ACCEPTED = 'accepted'
@@ -404,7 +405,7 @@ def missing_sets_error(counts: Sequence[ModuleSampleCounts],
             f' ({drops})' if drops else '')
         if not module.received:
             problems.append((i, f'no sample received (a silent IMU or a wrong topic '
-                                f'/ufo/module_{i}/imu?)'))
+                                f'{module_imu_topic(i)}?)'))
         elif not module.accepted:
             problems.append((i, f'{of_received}: no set can be made without it'))
         elif module.accepted < FEW_SAMPLES_FRACTION * median:

@@ -37,6 +37,7 @@ from typing import Iterable, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from ufo_common.core.yaml_files import load_yaml
+from ufo_common.topics import MODULE_IMU
 
 from ufo_sim.core.sensors import MocapSample
 
@@ -115,7 +116,7 @@ def _module(entry: Mapping, where: str, low: int, num_rotors: int) -> int:
         raise FaultFileError(f'{where}.module: expected an integer module index, got {value!r}')
     if not low <= value <= num_rotors:
         what = ('0 (control module) or 1..' if low == 0 else '1..') + str(num_rotors)
-        raise FaultFileError(f'{where}.module: must be {what} (the /ufo/module_<i>/imu index on '
+        raise FaultFileError(f'{where}.module: must be {what} (the {MODULE_IMU.name} index on '
                              f'this {num_rotors}-rotor platform), got {value}')
     return value
 
