@@ -121,3 +121,19 @@ def test_flight_events_published_before_the_recorder_started_are_recorded(ros, t
     recorded = read_messages(bag, ['/ufo/flight_events'])['/ufo/flight_events']
     assert [(m.header.stamp.sec, m.kind, m.message) for _, m in recorded] == [
         (0, 'mode', 'event 0'), (1, 'failsafe', 'event 1'), (2, 'rejection', 'event 2')]
+
+
+@pytest.mark.parametrize('namespace', ['/ufo', '/uav1'])
+def test_by_default_it_records_the_contract_s_flight_topics_under_its_namespace(ros, tmp_path,
+                                                                              namespace):
+    recorder = RecorderNode(namespace=namespace,
+                            parameter_overrides=[Parameter('output', value=str(tmp_path / 'b'))])
+    recorded = set(recorder.bag.counts)
+    subscribed = {name for name, _ in recorder.get_subscriber_names_and_types_by_node(
+        'recorder', namespace)} - {'/parameter_events'}
+    recorder.destroy_node()
+    expected = {f'{namespace}/{name}' for name in (
+        'sim/ground_truth', 'mocap/pose', 'rotor_thrusts', 'controller/state', 'setpoint',
+        'config_matrix', 'flight_events')}
+    assert recorded == expected
+    assert subscribed == expected
