@@ -65,7 +65,7 @@ def module_imu_id(name: str, namespace: str = DEFAULT_NAMESPACE) -> Optional[int
     return int(match.group(1)) if match else None
 
 
-def module_imu(module_id: int) -> 'Topic':
+def module_imu(module_id: int) -> Topic:
     """Module ``module_id``'s IMU topic (MODULE_IMU with its name)."""
     return dataclasses.replace(MODULE_IMU, name=module_imu_topic(module_id))
 

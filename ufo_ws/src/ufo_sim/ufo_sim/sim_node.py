@@ -39,7 +39,7 @@ from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_common.core.modules import load_modules
 from ufo_common.node_support import float_range, int_range, run_node
 from ufo_common.qos import topic_qos
-from ufo_common.topics import (CLOCK, DEFAULT_NAMESPACE, GROUND_TRUTH, IMU, MOCAP_POSE,
+from ufo_common.topics import (CLOCK, DEFAULT_NAMESPACE, GROUND_TRUTH, IMU, MOCAP_POSE, MODULE_IMU,
                                ROTOR_THRUSTS, SIM_RESUME, module_imu)
 from ufo_msgs.msg import RotorThrusts
 
@@ -106,7 +106,7 @@ class SimNode(Node):
         self.declare_parameter('duration', 0.0, float_range(
             'stop after this many sim seconds (0: run until shut down)', 0.0, 1e6))
         self.declare_parameter('module_imus_in_flight', False, ParameterDescriptor(
-            description=f'keep streaming {module_imu("<i>").name} after calibration (nothing '
+            description=f'keep streaming {MODULE_IMU.name} after calibration (nothing '
                         f'in the flight path reads them; off saves the lockstep a third of its '
                         f'messages)'))
         self.declare_parameter('clock_divider', 3, int_range(
