@@ -15,7 +15,9 @@ from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix, ImuSet
 
-from ufo_estimation.calibration_node import IMU_SET_QOS, CalibrationNode
+from ufo_common.qos import topic_qos
+from ufo_common.topics import IMU_SET
+from ufo_estimation.calibration_node import CalibrationNode
 from ufo_estimation.core.calibration_io import read_calibration
 from ufo_estimation.imu_aggregator_node import ImuAggregatorNode
 
@@ -214,7 +216,7 @@ def test_a_nan_and_a_silent_module_are_named_at_finish_and_a_retry_with_good_dat
     assert not refused.success and not output.exists()
     assert (f'module 2: 0 of {nan} samples usable ({nan} non-finite): no set can be made without '
             f'it; module 3: no sample received (a silent IMU or a wrong topic '
-            f'/ufo/module_3/imu?) (0 /ufo/imu_set received') in refused.message, refused.message
+            f'module_3/imu?) (0 /ufo/imu_set received') in refused.message, refused.message
     # the next window counts from its own start: good data calibrates
     good = simulate_recording(platform, np.random.default_rng(9), duration_s=8.0, still_s=0.5,
                               errors=ImuErrors(gyro_noise_std=MPU9250_GYRO_NOISE_STD,
@@ -289,7 +291,7 @@ def test_accept_poor_fit_publishes_a_poor_fit_with_a_warning(tmp_path):
         Parameter('spin', value=SPIN), Parameter('output_file', value=str(output)),
         Parameter('accept_poor_fit', value=True)])
     harness = Harness()
-    set_pub = harness.create_publisher(ImuSet, '/ufo/imu_set', IMU_SET_QOS)
+    set_pub = harness.create_publisher(ImuSet, '/ufo/imu_set', topic_qos(IMU_SET))
     executor = SingleThreadedExecutor()
     for node in (calibration, harness):
         executor.add_node(node)
