@@ -97,6 +97,27 @@ def test_every_numeric_option_is_checked(capsys, option, value, reason):
     assert reason in lines[0]
 
 
+@pytest.mark.parametrize('value, reason', [
+    ('1uav', 'must not have a token that starts with a number'),
+    ('uav-1', 'must not contain characters other than alphanumerics'),
+    ('uav1/', "must not end with a '/'"), ('fleet//uav1', "must not contain repeated '/'"),
+    ('', 'empty'),
+])
+def test_a_bad_namespace_is_refused_in_one_line(capsys, value, reason):
+    with pytest.raises(SystemExit) as exit_:
+        _parse_args(['--namespace', value])
+    assert exit_.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('demo: argument --namespace'), lines
+    assert reason in lines[0] and repr(value) in lines[0]
+
+
+def test_a_namespace_is_made_absolute_and_defaults_to_today_s():
+    assert _parse_args([]).namespace == '/ufo'
+    assert _parse_args(['--namespace', 'uav1']).namespace == '/uav1'
+    assert _parse_args(['--namespace=/fleet/uav2']).namespace == '/fleet/uav2'
+
+
 def test_the_bounds_themselves_are_accepted():
     args = _parse_args(['--flight-seconds', '3600', '--calibration-seconds', '10',
                         '--seed', '2147483647'])

@@ -8,8 +8,9 @@ from ufo_control.core.flight import FlightConfig
 from ufo_common.core.modules import load_modules
 from ufo_common.core.yaml_files import load_node_parameters
 
-from ufo_sim.core.closed_loop import ClosedLoopError, Mission, fly_mission, message_time
+from ufo_sim.core.closed_loop import fly_mission, message_time
 from ufo_sim.core.engine import sim_config_from_parameters
+from ufo_sim.core.mission import Mission, MissionError
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
 
 SRC = Path(__file__).resolve().parents[2]
@@ -53,8 +54,8 @@ def test_the_same_seed_repeats_bit_for_bit_and_another_does_not(run, model):
 
 
 def test_bad_missions_and_stamps():
-    with pytest.raises(ClosedLoopError, match='calibration_s'):
+    with pytest.raises(MissionError, match='calibration_s'):
         Mission(calibration_s=0.0)
-    with pytest.raises(ClosedLoopError, match='flight_s'):
+    with pytest.raises(MissionError, match='flight_s'):
         Mission(flight_s=5.0)
     assert message_time(15.8) == 15 + 800_000_000 * 1e-9

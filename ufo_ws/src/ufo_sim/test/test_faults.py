@@ -305,7 +305,7 @@ def test_the_watchdog_holds_the_hover_trim_while_imu_is_briefly_stale_and_the_fi
     t = run.truth[:, 0] - mission.takeoff_s
     assert max_error_cm(t, run.truth[:, 1:4], run.setpoints[:, 0] - mission.takeoff_s,
                         run.setpoints[:, 1:], 8.0, 12.0) < 8.0
-    summary = run.fault_summary()
+    summary = run.summary()
     assert summary['faults'] == [{'type': 'imu_stale', 'start': 8.0, 'duration': 0.3}]
     assert {'t': 5.0, 'kind': 'mode', 'message': 'takeoff -> hover'} in summary['events']
     assert [e['kind'] for e in summary['events'] if 8.0 <= e['t'] < 8.35] == ['watchdog'] * 2
@@ -319,7 +319,7 @@ def test_imu_stale_beyond_the_watchdog_timeout_stops_the_motors():
     mission = Mission(calibration_s=12.0, flight_s=14.0)
     run = fly_mission(MODEL, MODULES, mission, np.random.default_rng(5), sim, flight,
                       faults=schedule({'type': 'imu_stale', 'start': 8.0, 'duration': 1.0}))
-    summary = run.fault_summary()
+    summary = run.summary()
     limit = flight.supervisor.imu_timeout_s
     assert 8.0 + limit <= summary['motors_stopped_s'] <= 8.0 + limit + 0.02
     assert any(e['kind'] == 'failsafe' and 'no /ufo/imu' in e['message']

@@ -48,7 +48,7 @@ def upset_s(run, after_s, contact=True):
 
 
 def crash_events(run):
-    return [e for e in run.fault_summary()['events'] if e['kind'] == 'crash']
+    return [e for e in run.summary()['events'] if e['kind'] == 'crash']
 
 
 @pytest.mark.parametrize('fault, rule', [
@@ -63,7 +63,7 @@ def crash_events(run):
 def test_an_upset_in_the_hover_stops_the_motors_within_a_second(fault, rule):
     run = fly(fault)
     upset = upset_s(run, FAULT_START_S)
-    stopped = run.fault_summary()['motors_stopped_s']
+    stopped = run.summary()['motors_stopped_s']
     assert upset is not None and stopped is not None
     assert upset < stopped <= upset + 1.0
     crashes = crash_events(run)
@@ -75,7 +75,7 @@ def test_a_take_off_that_tips_over_is_aborted_within_a_second():
     # module 1 at 10 % from the start (at 30 % the integral action flies it out)
     run = fly({'type': 'rotor_degradation', 'start': 0.0, 'module': 1, 'factor': 0.1})
     upset = upset_s(run, 0.0, contact=False)     # it starts on the ground
-    stopped = run.fault_summary()['motors_stopped_s']
+    stopped = run.summary()['motors_stopped_s']
     assert upset is not None and upset < 5.0             # tipped in the take-off
     assert stopped is not None and stopped <= upset + 1.0
     crashes = crash_events(run)
@@ -87,7 +87,7 @@ def test_an_outlier_burst_in_the_hover_cuts_nothing():
     fires on the raw samples at hover height."""
     run = fly({'type': 'mocap_outlier', 'start': FAULT_START_S, 'duration': 1.0, 'rate': 10.0,
                'offset': [0.5, 0.0, 0.0]})
-    summary = run.fault_summary()
+    summary = run.summary()
     assert any(e['kind'] == 'rejection' for e in summary['events'])
     assert not crash_events(run)
     assert summary['motors_stopped_s'] is None

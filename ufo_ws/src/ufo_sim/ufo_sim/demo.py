@@ -3,11 +3,13 @@
     ./scripts/demo.sh [--platform A..F|FILE.yaml] [--calibration-seconds 60] [--flight-seconds 120]
                       [--trajectory hover|helix] [--seed S] [--out DIR] [--real-time]
                       [--faults FILE.yaml] [--profile ideal|hardware|FILE.yaml]
+                      [--namespace NAME]
 
-Starts recorder, imu_aggregator, calibration, controller and sim as processes talking over DDS,
-then drives the run in sim time. The sim pauses at the mission's event times, so the service calls
-below land on exact ticks; it starts only once every consumer is subscribed, and the sensor
-subscriptions are reliable, so a run repeats for a seed (README, "Determinism"):
+Starts recorder, imu_aggregator, calibration, controller and sim as processes talking over DDS
+(ufo_sim.processes), then drives the run in sim time. The sim pauses at the mission's event times
+(ufo_sim.core.mission), so the service calls below land on exact ticks; it starts only once every
+consumer is subscribed, and the sensor subscriptions are reliable, so a run repeats for a seed
+(README, "Determinism"):
 
     0 s                 calibration window opens; the sim turns the platform as a hand would
     T_cal               calibration finished -> A-hat; the platform is put on the ground
@@ -20,7 +22,9 @@ Writes summary.json, flight.mcap/ (rosbag2, MCAP), calibration.yaml, the PNG plo
 the output directory; the figures are computed from the bag. --faults injects a fault file's
 faults in the sim (ufo_sim.core.faults; times from the take-off command); summary.json lists
 them beside the flight events and when the motors stopped. --profile picks the sim profile (the
-sim node's ``profile`` parameter; default ideal; docs/sim_profiles.md).
+sim node's ``profile`` parameter; default ideal; docs/sim_profiles.md). --namespace puts the whole
+graph under /NAME (default /ufo, today's names; every node gets ``-r __ns:=/NAME``), so several
+demos can fly in one ROS_DOMAIN_ID; the summary and the bags name its topics.
 """
 
 import argparse
@@ -28,7 +32,6 @@ import json
 import math
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -36,12 +39,14 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from ament_index_python.packages import get_package_share_directory
+from rclpy.exceptions import InvalidNamespaceException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.validate_namespace import validate_namespace
 from std_srvs.srv import Trigger
 from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix
 
@@ -49,34 +54,47 @@ from ufo_control.core.flight import FlightConfig
 from ufo_common.bag import BagReadError, read_messages
 from ufo_common.core.modules import ModuleSpecError, load_modules
 from ufo_common.core.yaml_files import load_node_parameters
+from ufo_common.topics import DEFAULT_NAMESPACE, absolute, module_imu_topic
 from ufo_sim.core.faults import FaultFileError, load_faults
 from ufo_sim.core.profiles import (DEFAULT_PROFILE, PROFILE_NAMES, SimProfileError,
                                    load_sim_profile)
-from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, LANDING_RESERVE_SECONDS,
-                                  SETTLE_SECONDS, airborne_until_s, calibration_errors,
-                                  crash_verdict, fault_fields, helix_stages_s, hover_errors_cm,
-                                  max_error_cm, missing_samples, stage_errors_cm, tilt_angles)
+from ufo_sim.core.metrics import calibration_errors, missing_samples
+from ufo_sim.core.mission import LANDING_RESERVE_SECONDS, Mission
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
+from ufo_sim.core.summary import flight_summary
 from ufo_sim.plots import plot_flight
+from ufo_sim.processes import NodeProcessError, NodeProcesses, StopSignal, raise_on_stop_signals
 
 
+# The names the demo uses, relative to the graph's namespace (the contract: ufo_common.topics);
+# resolved under --namespace with ufo_common.topics.absolute.
 RECORDED_TOPICS = {
-    '/ufo/sim/ground_truth': 'nav_msgs/msg/Odometry',
-    '/ufo/mocap/pose': 'geometry_msgs/msg/PoseStamped',
-    '/ufo/rotor_thrusts': 'ufo_msgs/msg/RotorThrusts',
-    '/ufo/controller/state': 'ufo_msgs/msg/ControllerState',
-    '/ufo/setpoint': 'ufo_msgs/msg/FlatSetpoint',
-    '/ufo/config_matrix': 'ufo_msgs/msg/ConfigurationMatrix',
-    '/ufo/flight_events': 'ufo_msgs/msg/FlightEvent',
+    'sim/ground_truth': 'nav_msgs/msg/Odometry',
+    'mocap/pose': 'geometry_msgs/msg/PoseStamped',
+    'rotor_thrusts': 'ufo_msgs/msg/RotorThrusts',
+    'controller/state': 'ufo_msgs/msg/ControllerState',
+    'setpoint': 'ufo_msgs/msg/FlatSetpoint',
+    'config_matrix': 'ufo_msgs/msg/ConfigurationMatrix',
+    'flight_events': 'ufo_msgs/msg/FlightEvent',
 }
+CONFIG_MATRIX = 'config_matrix'
+CALIBRATION_PROGRESS = 'calibration/progress'
+IMU = 'imu'
+CALIBRATION_START, CALIBRATION_FINISH = 'calibration/start', 'calibration/finish'
+ARM, TAKEOFF, LAND, SIM_RESUME = 'arm', 'takeoff', 'land', 'sim/resume'
+SERVICES = (CALIBRATION_START, CALIBRATION_FINISH, ARM, TAKEOFF, LAND, SIM_RESUME)
+# ROS-wide by convention; a graph away from the default namespace takes them along under its
+# own (two sims on one /clock would drive each other's nodes' time, and the calibration node
+# reads its aggregator's sample counts on /diagnostics).
+GRAPH_WIDE_TOPICS = ('clock', 'diagnostics')
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 PROGRESS_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 IMU_SET_PERIOD_S = 0.01
 # Fixed-rate streams of the flight bag: a gap in their stamps is a message the recorder lost.
 STREAM_RATE_HZ = 150.0           # the lockstep's control rate: one command per /ufo/imu
-STREAM_PERIODS_S = {'/ufo/rotor_thrusts': 1.0 / STREAM_RATE_HZ,
-                    '/ufo/sim/ground_truth': 1.0 / 50.0}
+STREAM_PERIODS_S = {'rotor_thrusts': 1.0 / STREAM_RATE_HZ,
+                    'sim/ground_truth': 1.0 / 50.0}
 
 
 # Bounds of the numeric options, checked before anything starts. The sim node's parameters
@@ -85,23 +103,10 @@ MIN_CALIBRATION_SECONDS = 10.0     # 3 s still + hand motion
 MAX_CALIBRATION_SECONDS = 3600.0
 MAX_FLIGHT_SECONDS = 3600.0        # a module's battery lasts minutes; an hour is a typo
 MAX_SEED = 2 ** 31 - 1
-# A CI cancel or `timeout` sends SIGTERM, a closed terminal SIGHUP: both end the run as Ctrl-C.
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
 
 class DemoError(Exception):
     """A failure the user should read as one line (no traceback)."""
-
-
-class DemoInterrupted(Exception):
-    """SIGTERM or SIGHUP arrived; the run stops as on Ctrl-C (KeyboardInterrupt)."""
-
-
-def _raise_interrupted(signum, _frame) -> None:
-    # Once: a second signal must not cut the shutdown of the nodes short.
-    for stop_signal in STOP_SIGNALS:
-        signal.signal(stop_signal, signal.SIG_IGN)
-    raise DemoInterrupted(signal.Signals(signum).name)
 
 
 def _stamp_s(stamp) -> float:
@@ -118,70 +123,39 @@ def resolve_platform(spec: str) -> Path:
     return path
 
 
-class NodeProcesses:
-    """The graph's nodes as child processes, logs in OUT/logs/."""
-
-    def __init__(self, log_dir: Path):
-        self._log_dir = log_dir
-        self._procs = {}
-
-    def start(self, package: str, executable: str, ros_args: list, name: str = '') -> None:
-        """Start ``executable``; ``name`` (default: the executable) keys its log and errors."""
-        name = name or executable
-        exe = Path(get_package_prefix(package)) / 'lib' / package / executable
-        if not exe.exists():
-            raise DemoError(f'{package} {executable}: not installed (run ./scripts/setup.sh)')
-        log = open(self._log_dir / f'{name}.log', 'w')
-        self._procs[name] = (subprocess.Popen(
-            [str(exe), '--ros-args', *ros_args], stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True), log)
-
-    def check_alive(self) -> None:
-        for name, (proc, _) in self._procs.items():
-            code = proc.poll()
-            if code is not None:
-                tail = (self._log_dir / f'{name}.log').read_text().strip().splitlines()[-3:]
-                raise DemoError(f'node {name} exited with code {code}: '
-                                f'{" | ".join(tail)} (log: {self._log_dir / (name + ".log")})')
-
-    def stop(self) -> None:
-        """SIGINT to every node's process group, SIGKILL to what is left after 10 s. Ctrl-C and
-        the stop signals are held until it is done (at most 10 s): an interrupted stop would
-        leave nodes running in their own sessions, where no terminal signal reaches them."""
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, *STOP_SIGNALS})
-        try:
-            for proc, _ in self._procs.values():
-                if proc.poll() is None:
-                    os.killpg(proc.pid, signal.SIGINT)
-            deadline = time.monotonic() + 10.0
-            for proc, log in self._procs.values():
-                try:
-                    proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                    proc.wait()
-                log.close()
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+def graph_ros_args(namespace: str) -> list:
+    """The ros args every node of the demo's graph gets, the demo's own node too: its namespace
+    and, away from the default one, the graph-wide topics (GRAPH_WIDE_TOPICS) moved under it."""
+    args = ['-r', f'__ns:={namespace}']
+    if namespace != DEFAULT_NAMESPACE:
+        for topic in GRAPH_WIDE_TOPICS:
+            args += ['-r', f'/{topic}:={absolute(topic, namespace)}']
+    return args
 
 
 class DemoNode(Node):
-    """Tracks sim time, keeps the latched A-hat, calls the graph's services."""
+    """Tracks sim time, keeps the latched A-hat, calls the graph's services; every name
+    resolved under ``namespace``."""
 
-    def __init__(self):
-        super().__init__('demo', parameter_overrides=[Parameter('use_sim_time', value=True)])
+    def __init__(self, namespace: str):
+        super().__init__('demo', cli_args=['--ros-args', *graph_ros_args(namespace)],
+                         parameter_overrides=[Parameter('use_sim_time', value=True)])
+        self._graph_namespace = namespace
         self.config_matrix = None
         self.newest_calibration_set_s = -1.0
-        self.create_subscription(ConfigurationMatrix, '/ufo/config_matrix',
+        self.create_subscription(ConfigurationMatrix, self.graph_name(CONFIG_MATRIX),
                                  self._on_config_matrix, LATCHED)
         # The aggregator and the calibration node can lag the paused sim under load: the window
         # is finished only once the calibration node has taken its last set, so every run of a
         # seed solves the same sets.
-        self.create_subscription(CalibrationProgress, '/ufo/calibration/progress',
+        self.create_subscription(CalibrationProgress, self.graph_name(CALIBRATION_PROGRESS),
                                  self._on_calibration_progress, PROGRESS_QOS)
-        self.clients_ = {name: self.create_client(Trigger, name) for name in (
-            '/ufo/calibration/start', '/ufo/calibration/finish', '/ufo/arm', '/ufo/takeoff',
-            '/ufo/land', '/ufo/sim/resume')}
+        self.clients_ = {name: self.create_client(Trigger, self.graph_name(name))
+                         for name in SERVICES}
+
+    def graph_name(self, relative: str) -> str:
+        """``relative`` (a topic or service of the graph) under the demo's namespace."""
+        return absolute(relative, self._graph_namespace)
 
     @property
     def sim_time(self) -> float:
@@ -194,18 +168,19 @@ class DemoNode(Node):
         self.newest_calibration_set_s = _stamp_s(msg.header.stamp)
 
     def call(self, name: str, timeout_s: float = 30.0) -> str:
-        """Call a Trigger service; DemoError with its message when it fails."""
-        client = self.clients_[name]
+        """Call the Trigger service ``name`` (one of SERVICES); DemoError with its message when
+        it fails."""
+        client, service = self.clients_[name], self.graph_name(name)
         if not client.wait_for_service(timeout_sec=timeout_s):
-            raise DemoError(f'service {name} not available after {timeout_s:.0f} s')
+            raise DemoError(f'service {service} not available after {timeout_s:.0f} s')
         done = threading.Event()
         future = client.call_async(Trigger.Request())
         future.add_done_callback(lambda _: done.set())
         if not done.wait(timeout_s):
-            raise DemoError(f'service {name} did not answer within {timeout_s:.0f} s')
+            raise DemoError(f'service {service} did not answer within {timeout_s:.0f} s')
         response = future.result()
         if not response.success:
-            raise DemoError(f'{name}: {response.message}')
+            raise DemoError(f'{service}: {response.message}')
         return response.message
 
 
@@ -248,6 +223,20 @@ def _seed(text: str) -> int:
     return value
 
 
+def _namespace(text: str) -> str:
+    """A ROS namespace, '/' prepended when missing ('uav1' -> '/uav1')."""
+    if not text:        # an unset shell variable, most likely: the root namespace is '/'
+        raise argparse.ArgumentTypeError("'' is empty: expected a ROS namespace such as 'uav1'")
+    namespace = text if text.startswith('/') else '/' + text
+    try:
+        validate_namespace(namespace)
+    except InvalidNamespaceException as err:
+        # rclpy's message is three lines (the reason, the name, a caret under the fault)
+        reason = str(err).splitlines()[0].removeprefix('Invalid namespace: ').rstrip(':')
+        raise argparse.ArgumentTypeError(f'{text!r} is not a ROS namespace: {reason}') from None
+    return namespace
+
+
 def _parse_args(argv):
     parser = _OneLineParser(prog='demo.sh', description=__doc__.split('\n\n')[0])
     parser.add_argument('--platform', default='A', help='A..F or a platform file (default A)')
@@ -268,11 +257,14 @@ def _parse_args(argv):
                         help='inject the faults of this fault file in the sim')
     parser.add_argument('--profile', default=DEFAULT_PROFILE, metavar='ideal|hardware|FILE',
                         help=f'the sim profile (default {DEFAULT_PROFILE}; docs/sim_profiles.md)')
+    parser.add_argument('--namespace', type=_namespace, default=DEFAULT_NAMESPACE,
+                        metavar='NAME', help=f'the ROS namespace of the whole graph (default '
+                                             f'{DEFAULT_NAMESPACE}); demos of different '
+                                             f'namespaces fly apart in one ROS_DOMAIN_ID')
     args = parser.parse_args(argv)
     if args.flight_seconds is None:
-        helix = _helix_plan() if args.trajectory == 'helix' else None
-        args.flight_seconds = (helix.start_after_s + helix.duration_s + 10.0
-                               + LANDING_RESERVE_SECONDS) if helix else 120.0
+        args.flight_seconds = Mission.default_flight_s(
+            _helix_plan() if args.trajectory == 'helix' else None)
     if not MIN_CALIBRATION_SECONDS <= args.calibration_seconds <= MAX_CALIBRATION_SECONDS:
         parser.error(f'--calibration-seconds: must be in [{MIN_CALIBRATION_SECONDS:g}, '
                      f'{MAX_CALIBRATION_SECONDS:g}] (3 s still + motion), got '
@@ -301,6 +293,7 @@ def _make_output_dir(out: Path) -> None:
 
 def _wait_for_subscriber(node: DemoNode, procs: NodeProcesses, topic: str,
                          timeout_s: float = 30.0) -> None:
+    """Until something subscribes to ``topic`` (absolute)."""
     deadline = time.monotonic() + timeout_s
     while node.count_subscribers(topic) == 0:
         procs.check_alive()
@@ -321,7 +314,7 @@ def _wait_for_last_calibration_set(node: DemoNode, procs: NodeProcesses, t_cal: 
         waited = time.monotonic() - start
         if waited > timeout_s or (node.newest_calibration_set_s < 0.0
                                   and waited > none_timeout_s):
-            print(f'[demo] /ufo/calibration/progress stopped at '
+            print(f'[demo] {node.graph_name(CALIBRATION_PROGRESS)} stopped at '
                   f'{max(node.newest_calibration_set_s, 0.0):.2f} s, before the end of the '
                   f'calibration window at {t_cal:.2f} s: finishing anyway', flush=True)
             return
@@ -347,8 +340,7 @@ def _wait_for_sim_time(node: DemoNode, procs: NodeProcesses, target: float, tota
 
 def run(args) -> int:
     platform_path = resolve_platform(args.platform)
-    modules_path = Path(get_package_share_directory('ufo_bringup')) / 'config' / \
-        'modules_paper.yaml'
+    modules_path = _controller_config('modules_paper.yaml')
     try:
         platform = load_platform(platform_path)
         model = build_model(platform, load_modules(modules_path))
@@ -358,101 +350,58 @@ def run(args) -> int:
         faults = load_faults(args.faults, model.num_rotors) if args.faults else None
     except FaultFileError as err:
         raise DemoError(f'--faults {err}') from None
-    fault_params = (['-p', f'faults_file:={args.faults.resolve()}'] if faults else [])
     try:
         load_sim_profile(args.profile)     # a bad file is refused before any node starts
     except SimProfileError as err:
         raise DemoError(f'--profile {err}') from None
-    profile = (args.profile if args.profile in PROFILE_NAMES
-               else str(Path(args.profile).resolve()))
     stamp = time.strftime('%Y%m%d-%H%M%S')
     out = args.out or Path('runs') / f'{platform.name}-seed{args.seed}-{stamp}'
     _make_output_dir(out)
 
-    t_cal = args.calibration_seconds
-    t_takeoff = t_cal + SETTLE_SECONDS
-    t_land = t_takeoff + args.flight_seconds - LANDING_RESERVE_SECONDS
-    t_end = t_takeoff + args.flight_seconds
-    configs = Path(get_package_share_directory('ufo_bringup')) / 'config'
-    sim_time = ['-p', 'use_sim_time:=true']
-    spin = '[' + ','.join(f"'{s}'" for s in platform.spins) + ']'
+    mission = Mission(calibration_s=args.calibration_seconds, flight_s=args.flight_seconds,
+                      helix=_helix_plan() if args.trajectory == 'helix' else None)
     n = len(platform.spins)
-
     print(f'[demo] platform {platform.name} ({n} propelling modules, {model.mass:.3f} kg), '
-          f'seed {args.seed}, ROS_DOMAIN_ID {os.environ.get("ROS_DOMAIN_ID", "0")}, '
-          f'output {out}', flush=True)
+          f'seed {args.seed}, namespace {args.namespace}, ROS_DOMAIN_ID '
+          f'{os.environ.get("ROS_DOMAIN_ID", "0")}, output {out}', flush=True)
     procs = NodeProcesses(out / 'logs')
     # rclpy's own SIGTERM handler only shuts its context down: the main thread would keep
     # waiting for sim time that no longer comes, with every node still running.
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    for stop_signal in STOP_SIGNALS:
-        signal.signal(stop_signal, _raise_interrupted)
-    node = DemoNode()
+    raise_on_stop_signals()
+    node = DemoNode(args.namespace)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     summary = {'platform': platform.name, 'seed': args.seed, 'profile': args.profile,
-               'crashed': False,
+               'namespace': args.namespace, 'crashed': False,
                'mode': 'real time' if args.real_time else 'lockstep',
                'num_rotors': n, 'mass_kg': round(model.mass, 4), 'trajectory': args.trajectory,
                'faults': list(faults.given) if faults else []}
-    helix = _helix_plan() if args.trajectory == 'helix' else None
+    t_end = mission.end_s
     try:
-        topics = '[' + ','.join(f"'{t} {m}'" for t, m in RECORDED_TOPICS.items()) + ']'
-        procs.start('ufo_sim', 'recorder', [
-            *sim_time, '-p', f'output:={(out / "flight.mcap").resolve()}', '-p',
-            f'topics:={topics}'])
-        _wait_for_subscriber(node, procs, '/ufo/sim/ground_truth')
-        # The module IMUs of the calibration window, for `calibrate_bag RUN/calibration.mcap`.
-        imu_topics = [f'/ufo/module_{i}/imu' for i in range(n + 1)]
-        procs.start('ufo_sim', 'recorder', [
-            *sim_time, '-r', '__node:=calibration_recorder', '-p',
-            f'output:={(out / "calibration.mcap").resolve()}', '-p', 'topics:=[' + ','.join(
-                f"'{topic} sensor_msgs/msg/Imu'" for topic in imu_topics) + ']'],
-            name='calibration_recorder')
-        for topic in imu_topics:
-            _wait_for_subscriber(node, procs, topic)
-        procs.start('ufo_estimation', 'imu_aggregator', [
-            '--params-file', str(configs / 'imu_aggregator.yaml'),
-            *sim_time, '-p', f'num_propelling_modules:={n}', '-p', 'reliability:=reliable'])
-        procs.start('ufo_estimation', 'calibration', [
-            '--params-file', str(configs / 'calibration.yaml'),
-            *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
-            '-p', f'output_file:={(out / "calibration.yaml").resolve()}'])
-        trajectory_params = (['--params-file',
-                              str(_controller_config('controller_trajectory.yaml'))]
-                             if args.trajectory == 'helix' else [])
-        procs.start('ufo_control', 'controller', [
-            '--params-file', str(configs / 'controller.yaml'),
-            *trajectory_params, *sim_time, '-p', 'sensor_reliability:=reliable'])
-        node.call('/ufo/calibration/start')
-        procs.start('ufo_sim', 'sim', [
-            '--params-file', str(configs / 'sim.yaml'),
-            '-p', f'platform:={platform_path.resolve()}', '-p', f'seed:={args.seed}',
-            '-p', f'calibration_seconds:={t_cal}', '-p', f'lockstep:={not args.real_time}',
-            '-p', f'pause_times:=[{t_cal}, {t_takeoff}, {t_land}, {t_end}]',
-            '-p', f'takeoff_time:={t_takeoff}', '-p', f'profile:={profile}', *fault_params,
-            '-p', "wait_for_subscribers:=['/ufo/imu', '/ufo/mocap/pose 2', "
-                  "'/ufo/sim/ground_truth']"])
-        print(f'[demo] calibrating: {t_cal:.0f} s of hand motion in the sim', flush=True)
+        _start_graph(procs, node, args, mission, platform, platform_path, modules_path, out)
+        print(f'[demo] calibrating: {mission.calibration_s:.0f} s of hand motion in the sim',
+              flush=True)
         while node.sim_time <= 0.0:        # the real-time factor counts from the first tick
             procs.check_alive()
             time.sleep(0.01)
         wall_start = time.monotonic()
-        _wait_for_sim_time(node, procs, t_cal, t_end, wall_start, 'calibration')
-        _wait_for_last_calibration_set(node, procs, t_cal)
+        _wait_for_sim_time(node, procs, mission.calibration_s, t_end, wall_start, 'calibration')
+        _wait_for_last_calibration_set(node, procs, mission.calibration_s)
         try:
-            node.call('/ufo/calibration/finish')
+            node.call(CALIBRATION_FINISH)
         except DemoError as err:
             summary.update(crashed=False, calibration=None, error=str(err))
             raise
-        node.call('/ufo/sim/resume')
+        node.call(SIM_RESUME)
         deadline = time.monotonic() + 10.0
         while node.config_matrix is None and time.monotonic() < deadline:
             time.sleep(0.05)
         if node.config_matrix is None:
-            raise DemoError('no A-hat on /ufo/config_matrix after the calibration finished')
+            raise DemoError(f'no A-hat on {node.graph_name(CONFIG_MATRIX)} after the '
+                            f'calibration finished')
         m = node.config_matrix
         summary['calibration'] = calibration_errors(
             np.reshape(m.module_positions, (-1, 3)), model.imu_positions_body,
@@ -462,23 +411,23 @@ def run(args) -> int:
               f' cm, rotation RMSE {summary["calibration"]["rotation_rmse_deg"]:.2f} deg, '
               f'mass {m.mass:.3f} kg (true {model.mass:.3f})', flush=True)
 
-        _wait_for_sim_time(node, procs, t_takeoff, t_end, wall_start, 'settling')
-        node.call('/ufo/arm')
-        node.call('/ufo/takeoff')
-        node.call('/ufo/sim/resume')
-        print(f'[demo] take-off at sim {t_takeoff:.1f} s', flush=True)
-        _wait_for_sim_time(node, procs, t_land, t_end, wall_start, 'flying')
+        _wait_for_sim_time(node, procs, mission.takeoff_s, t_end, wall_start, 'settling')
+        node.call(ARM)
+        node.call(TAKEOFF)
+        node.call(SIM_RESUME)
+        print(f'[demo] take-off at sim {mission.takeoff_s:.1f} s', flush=True)
+        _wait_for_sim_time(node, procs, mission.land_s, t_end, wall_start, 'flying')
         try:
-            node.call('/ufo/land')
+            node.call(LAND)
         except DemoError as err:
             print(f'[demo] {err}', flush=True)
-        node.call('/ufo/sim/resume')
+        node.call(SIM_RESUME)
         _wait_for_sim_time(node, procs, t_end, t_end, wall_start, 'landing')
         wall = time.monotonic() - wall_start
         summary['real_time_factor'] = round(t_end / wall, 2)
         summary['sim_seconds'] = t_end
         summary['wall_seconds'] = round(wall, 1)
-    except (KeyboardInterrupt, DemoInterrupted) as err:
+    except (KeyboardInterrupt, StopSignal) as err:
         if 'calibration' in summary:       # the summary of a flight cut short says so
             summary['error'] = (f'interrupted ({err or "SIGINT"}) at sim '
                                 f'{node.sim_time:.1f} s of {t_end:.1f} s')
@@ -492,94 +441,136 @@ def run(args) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
         if 'calibration' in summary or 'error' in summary:
-            _finish_summary(summary, out / 'flight.mcap', t_takeoff, t_land, out, helix,
-                            _withheld_commands(faults, t_takeoff, t_end))
+            _finish_summary(summary, out, mission, args.namespace,
+                            _withheld_commands(faults, mission))
     return 0 if not summary['crashed'] else 1
 
 
-def _flight_tracks(bag: Path):
-    """Ground truth (K, 8: t x y z qx qy qz qw), setpoints (L, 4: t x y z), V_s (J, 2: t v_s)
-    and the messages missing per fixed-rate stream from the flight bag, times in sim seconds from
-    the message stamps."""
-    messages = read_messages(bag, list(STREAM_PERIODS_S) + ['/ufo/setpoint',
-                                                            '/ufo/controller/state'])
+def _start_graph(procs: NodeProcesses, node: DemoNode, args, mission: Mission, platform,
+                 platform_path: Path, modules_path: Path, out: Path) -> None:
+    """Start the graph's nodes, every one under the demo's namespace (graph_ros_args), in the
+    order the run needs: the two recorders, subscribed before anything publishes; imu_aggregator,
+    calibration and controller; the calibration window opened; then the sim, which ticks once
+    its consumers are subscribed. The one place the demo starts nodes."""
+    namespace = args.namespace
+
+    def start(package: str, executable: str, ros_args: list, name: str = '') -> None:
+        procs.start(package, executable, [*graph_ros_args(namespace), *ros_args], name)
+
+    def topic(name: str) -> str:
+        return absolute(name, namespace)
+
+    sim_time = ['-p', 'use_sim_time:=true']
+    recorded = '[' + ','.join(f"'{topic(t)} {m}'" for t, m in RECORDED_TOPICS.items()) + ']'
+    start('ufo_sim', 'recorder', [
+        *sim_time, '-p', f'output:={(out / "flight.mcap").resolve()}', '-p',
+        f'topics:={recorded}'])
+    _wait_for_subscriber(node, procs, topic('sim/ground_truth'))
+    # The module IMUs of the calibration window, for `calibrate_bag RUN/calibration.mcap`.
+    imu_topics = [topic(module_imu_topic(i)) for i in range(len(platform.spins) + 1)]
+    start('ufo_sim', 'recorder', [
+        *sim_time, '-r', '__node:=calibration_recorder', '-p',
+        f'output:={(out / "calibration.mcap").resolve()}', '-p', 'topics:=[' + ','.join(
+            f"'{imu} sensor_msgs/msg/Imu'" for imu in imu_topics) + ']'],
+        name='calibration_recorder')
+    for imu in imu_topics:
+        _wait_for_subscriber(node, procs, imu)
+    start('ufo_estimation', 'imu_aggregator', [
+        '--params-file', str(_controller_config('imu_aggregator.yaml')), *sim_time,
+        '-p', f'num_propelling_modules:={len(platform.spins)}', '-p', 'reliability:=reliable'])
+    spin = '[' + ','.join(f"'{s}'" for s in platform.spins) + ']'
+    start('ufo_estimation', 'calibration', [
+        '--params-file', str(_controller_config('calibration.yaml')),
+        *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
+        '-p', f'output_file:={(out / "calibration.yaml").resolve()}'])
+    trajectory_params = (['--params-file', str(_controller_config('controller_trajectory.yaml'))]
+                         if mission.helix is not None else [])
+    start('ufo_control', 'controller', [
+        '--params-file', str(_controller_config('controller.yaml')),
+        *trajectory_params, *sim_time, '-p', 'sensor_reliability:=reliable'])
+    node.call(CALIBRATION_START)
+    profile = (args.profile if args.profile in PROFILE_NAMES
+               else str(Path(args.profile).resolve()))
+    fault_params = ['-p', f'faults_file:={args.faults.resolve()}'] if args.faults else []
+    pause_times = '[' + ', '.join(str(t) for t, _ in mission.timeline()) + ']'
+    start('ufo_sim', 'sim', [
+        '--params-file', str(_controller_config('sim.yaml')),
+        '-p', f'platform:={platform_path.resolve()}', '-p', f'seed:={args.seed}',
+        '-p', f'calibration_seconds:={mission.calibration_s}',
+        '-p', f'lockstep:={not args.real_time}', '-p', f'pause_times:={pause_times}',
+        '-p', f'takeoff_time:={mission.takeoff_s}', '-p', f'profile:={profile}', *fault_params,
+        '-p', f"wait_for_subscribers:=['{topic(IMU)}', '{topic('mocap/pose')} 2', "
+              f"'{topic('sim/ground_truth')}']"])
+
+
+def _flight_tracks(bag: Path, namespace: str):
+    """From the flight bag, times in sim seconds from the message stamps: ground truth (K, 8:
+    t x y z qx qy qz qw), setpoints (L, 4: t x y z), V_s (J, 2: t v_s), the rotor commands
+    (C, 1 + N: t and the thrusts, N), the flight events [(t, kind, message)] and the messages
+    missing per fixed-rate stream (absolute topic -> count)."""
+    def topic(name: str) -> str:
+        return absolute(name, namespace)
+
+    streams = {topic(name): period for name, period in STREAM_PERIODS_S.items()}
+    messages = read_messages(bag, [*streams, topic('setpoint'), topic('controller/state'),
+                                   topic('flight_events')])
     truth = np.array([(_stamp_s(m.header.stamp), m.pose.pose.position.x, m.pose.pose.position.y,
                        m.pose.pose.position.z, m.pose.pose.orientation.x,
                        m.pose.pose.orientation.y, m.pose.pose.orientation.z,
                        m.pose.pose.orientation.w)
-                      for _, m in messages['/ufo/sim/ground_truth']]).reshape(-1, 8)
+                      for _, m in messages[topic('sim/ground_truth')]]).reshape(-1, 8)
     setpoints = np.array([(_stamp_s(m.header.stamp), m.position.x, m.position.y, m.position.z)
-                          for _, m in messages['/ufo/setpoint']]).reshape(-1, 4)
+                          for _, m in messages[topic('setpoint')]]).reshape(-1, 4)
     lyapunov = np.array([(_stamp_s(m.header.stamp), m.v_s)
-                         for _, m in messages['/ufo/controller/state']]).reshape(-1, 2)
-    missing = {topic: missing_samples(np.array([_stamp_s(m.header.stamp)
-                                                for _, m in messages[topic]]), period)
-               for topic, period in STREAM_PERIODS_S.items()}
-    return truth, setpoints, lyapunov, missing
-
-
-def _fault_fields(bag: Path, faults: list, t_takeoff: float) -> dict:
-    """summary.json's faults, events and motors_stopped_s from the flight bag (the closed
-    loop's definition: metrics.fault_fields)."""
-    messages = read_messages(bag, ['/ufo/rotor_thrusts', '/ufo/flight_events'])
+                         for _, m in messages[topic('controller/state')]]).reshape(-1, 2)
     commands = [(_stamp_s(m.header.stamp), np.asarray(m.thrust, dtype=float))
-                for _, m in messages['/ufo/rotor_thrusts']]
+                for _, m in messages[topic('rotor_thrusts')]]
     # before an A-hat the controller commands no rotor: those commands are empty (all zero)
     width = max((len(thrust) for _, thrust in commands), default=0)
-    thrusts = np.zeros((len(commands), width))
-    for row, (_, thrust) in zip(thrusts, commands):
-        row[:len(thrust)] = thrust
+    thrust = np.zeros((len(commands), 1 + width))
+    for row, (t, command) in zip(thrust, commands):
+        row[0] = t
+        row[1:1 + len(command)] = command
     events = [(_stamp_s(m.header.stamp), m.kind, m.message)
-              for _, m in messages['/ufo/flight_events']]
-    return fault_fields(faults, events, np.array([t for t, _ in commands]), thrusts, t_takeoff)
+              for _, m in messages[topic('flight_events')]]
+    missing = {name: missing_samples(np.array([_stamp_s(m.header.stamp)
+                                               for _, m in messages[name]]), period)
+               for name, period in streams.items()}
+    return truth, setpoints, lyapunov, thrust, events, missing
 
 
-def _withheld_commands(faults, t_takeoff: float, t_end: float) -> int:
+def _withheld_commands(faults, mission: Mission) -> int:
     """Ticks of the run whose /ufo/imu an imu_stale fault withheld: no /ufo/rotor_thrusts
     answers them, and the bag's gap count must not call them lost."""
     if faults is None:
         return 0
-    ticks = np.arange(round(t_end * STREAM_RATE_HZ) + 1) / STREAM_RATE_HZ
-    return sum(faults.attitude_missing(t - t_takeoff) for t in ticks)
+    ticks = np.arange(round(mission.end_s * STREAM_RATE_HZ) + 1) / STREAM_RATE_HZ
+    return sum(faults.attitude_missing(t - mission.takeoff_s) for t in ticks)
 
 
-def _finish_summary(summary: dict, bag: Path, t_takeoff: float, t_land: float,
-                    out: Path, helix, withheld_commands: int = 0) -> None:
+def _finish_summary(summary: dict, out: Path, mission: Mission, namespace: str,
+                    withheld_commands: int = 0) -> None:
+    """The flight's figures from OUT/flight.mcap (ufo_sim.core.summary.flight_summary), the
+    plots, OUT/summary.json and the result table."""
     try:
-        truth, setpoints, lyapunov, missing = _flight_tracks(bag)
+        truth, setpoints, lyapunov, thrust, events, missing = _flight_tracks(
+            out / 'flight.mcap', namespace)
     except BagReadError as err:
         summary['error'] = f'flight bag: {err}'
-        truth, setpoints, lyapunov = np.zeros((0, 8)), np.zeros((0, 4)), np.zeros((0, 2))
     else:
-        missing['/ufo/rotor_thrusts'] = max(0, missing['/ufo/rotor_thrusts'] - withheld_commands)
+        commands = absolute('rotor_thrusts', namespace)
+        missing[commands] = max(0, missing[commands] - withheld_commands)
         summary['bag_missing_messages'] = missing
-        summary.update(_fault_fields(bag, summary['faults'], t_takeoff))
         for topic, count in missing.items():
             if count:
                 print(f'[demo] WARNING: flight.mcap is missing {count} {topic} messages '
                       f'(the recorder fell behind)', flush=True)
-    t = truth[:, 0] - t_takeoff
-    flight = t >= 0.0
-    if np.any(flight):
-        tilt = tilt_angles(truth[:, 4:8])
-        verdict = crash_verdict(t[flight], truth[flight, 1:4], tilt[flight],
-                                airborne_from_s=AIRBORNE_AFTER_TAKEOFF_S,
-                                airborne_until_s=airborne_until_s(summary.get('events', []),
-                                                                  t_land - t_takeoff))
-        summary['crashed'] = verdict.crashed
-        summary['crash_reason'] = verdict.reason
-        summary['hover_error_cm'] = hover_errors_cm(
-            t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
-            hover_until_s=t_land - t_takeoff)
-        summary['max_error_cm'] = max_error_cm(
-            t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
-            start_s=AIRBORNE_AFTER_TAKEOFF_S, end_s=t_land - t_takeoff)
-        if helix is not None:
-            summary['stage_error_cm'] = stage_errors_cm(
-                t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
-                helix_stages_s(helix.start_after_s, helix.duration_s))
-        plot_flight(out, t, truth[:, 1:4], setpoints[:, 0] - t_takeoff, setpoints[:, 1:4],
-                    lyapunov[:, 0] - t_takeoff, lyapunov[:, 1])
+        summary.update(flight_summary(mission, truth, setpoints, thrust, events,
+                                      summary['faults']))
+        if np.any(truth[:, 0] >= mission.takeoff_s):
+            plot_flight(out, truth[:, 0] - mission.takeoff_s, truth[:, 1:4],
+                        setpoints[:, 0] - mission.takeoff_s, setpoints[:, 1:4],
+                        lyapunov[:, 0] - mission.takeoff_s, lyapunov[:, 1])
     _write_json(out / 'summary.json', summary)
     print_result_table(summary, out)
 
@@ -635,13 +626,13 @@ def main(argv=None):
     args = _parse_args(sys.argv[1:] if argv is None else argv)
     try:
         sys.exit(run(args))
-    except DemoError as err:
+    except (DemoError, NodeProcessError) as err:
         print(f'demo: {err}', file=sys.stderr, flush=True)
         sys.exit(1)
     except KeyboardInterrupt:
         print('demo: interrupted', file=sys.stderr)
         sys.exit(130)
-    except DemoInterrupted as err:
+    except StopSignal as err:
         print(f'demo: stopped by {err}', file=sys.stderr, flush=True)
         sys.exit(128 + signal.Signals[str(err)].value)
 

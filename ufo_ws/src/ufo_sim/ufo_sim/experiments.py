@@ -38,12 +38,11 @@ from ufo_estimation.core.calibration import CalibrationInputError
 from ufo_common.core.modules import load_modules
 from ufo_common.core.yaml_files import load_node_parameters
 
-from ufo_sim.core.closed_loop import Mission, fly_mission
+from ufo_sim.core.closed_loop import fly_mission
 from ufo_sim.core.engine import sim_config_from_parameters
 from ufo_sim.core.faults import FaultFileError, load_faults
-from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, airborne_until_s,
-                                  calibration_errors, convergence_time_s, crash_verdict,
-                                  helix_stages_s, hover_errors_cm, stage_errors_cm, tilt_angles)
+from ufo_sim.core.metrics import calibration_errors
+from ufo_sim.core.mission import Mission
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
 from ufo_sim.core.profiles import (DEFAULT_PROFILE, PROFILE_NAMES, SimProfileError,
                                    load_sim_profile)
@@ -120,7 +119,8 @@ def fly(job: Job) -> dict:
         else:
             platform = load_platform(paper_platform_path(job.platform))
         model = build_model(platform, modules)
-        mission = Mission(calibration_s=job.calibration_s, flight_s=job.flight_s)
+        mission = Mission(calibration_s=job.calibration_s, flight_s=job.flight_s,
+                          helix=flight_config.helix)
         faults = load_faults(job.faults_file, model.num_rotors) if job.faults_file else None
         run = fly_mission(model, modules, mission, np.random.default_rng(job.seed), sim_config,
                           flight_config, aligner_period_s=aggregator['period'],
@@ -131,38 +131,20 @@ def fly(job: Job) -> dict:
         return result
     t = run.truth[:, 0] - mission.takeoff_s
     sp_t = run.setpoints[:, 0] - mission.takeoff_s
-    hover_until = mission.land_s - mission.takeoff_s
-    fault_summary = run.fault_summary()
-    verdict = crash_verdict(t, run.truth[:, 1:4], tilt_angles(run.truth[:, 4:8]),
-                            airborne_from_s=AIRBORNE_AFTER_TAKEOFF_S,
-                            airborne_until_s=airborne_until_s(fault_summary['events'],
-                                                              hover_until))
-    calibration = calibration_errors(run.calibration.positions, model.imu_positions_body,
-                                     run.calibration.rotations, model.imu_rotations)
+    hover_until = mission.landing_call_s
+    result.update(run.summary())
     result.update(
-        crashed=verdict.crashed, crash_reason=verdict.reason,
-        crash_time_s=verdict.time_s, calibration=calibration,
-        hover_error_cm=hover_errors_cm(t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:],
-                                       hover_until_s=hover_until),
-        convergence_s=(None if verdict.crashed else convergence_time_s(
-            t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:], start_s=AIRBORNE_AFTER_TAKEOFF_S,
-            end_s=hover_until)),
+        calibration=calibration_errors(run.calibration.positions, model.imu_positions_body,
+                                       run.calibration.rotations, model.imu_rotations),
         trace=_error_trace(t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:], hover_until),
         lyapunov=_resampled(run.lyapunov[:, 0] - mission.takeoff_s, run.lyapunov[:, 1],
                             hover_until))
-    if job.faults_file:
-        result.update(fault_summary)
     result['mass_kg'] = {'true': model.mass, 'calibrated': mass_from_a_hat(
         run.calibration.config_matrix), 'after_flight': mass_from_a_hat(run.a_hat_final)}
     result['cm_from_gc_m'] = {
         'true': (-model.gc_from_cm[:2]).tolist(),
         'after_flight': cm_from_a_hat(run.a_hat_final, run.calibration.inertia,
                                       run.calibration.positions[1:]).tolist()}
-    if flight_config.helix is not None:
-        helix = flight_config.helix
-        result['stage_error_cm'] = stage_errors_cm(
-            t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:],
-            helix_stages_s(helix.start_after_s, helix.duration_s))
     return result
 
 

@@ -39,17 +39,19 @@ from ufo_estimation.core.calibration import (CalibrationInputError,  # noqa: E40
 from ufo_common.core.modules import load_modules  # noqa: E402
 from ufo_common.core.yaml_files import load_node_parameters  # noqa: E402
 
-from ufo_sim.core.closed_loop import Mission, fly_mission  # noqa: E402
+from ufo_sim.core.closed_loop import fly_mission  # noqa: E402
 from ufo_sim.core.engine import sim_config_from_parameters  # noqa: E402
 from ufo_sim.core.faults import load_faults  # noqa: E402
 from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, calibration_errors,  # noqa: E402
-                                  airborne_until_s, crash_verdict, max_error_cm, tilt_angles)
+                                  max_error_cm, tilt_angles)
+from ufo_sim.core.mission import Mission  # noqa: E402
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path  # noqa: E402
 from ufo_sim.experiments import config_file, run_all  # noqa: E402
 
 CALIBRATION_S = 20.0
 FLIGHT_S = 70.0               # take-off command to the end of the run
-LAND_AFTER_S = 60.0           # the landing call, s of flight (FLIGHT_S - the landing reserve)
+MISSION = Mission(calibration_s=CALIBRATION_S, flight_s=FLIGHT_S)
+LAND_AFTER_S = MISSION.landing_call_s   # the landing call, s of flight
 FAULT_START_S = 20.0          # every platform hovers within 1.5 cm by 15 s (docs/experiments.md)
 RECOVERED_WINDOW_S = 5.0
 TRACE_STEP_S = 0.1
@@ -131,7 +133,7 @@ def fly(job: FaultJob) -> dict:
     model = build_model(load_platform(paper_platform_path(job.platform)), modules)
     entries = CASES[job.case][1]
     faults = load_faults({'faults': entries}, model.num_rotors)
-    mission = Mission(calibration_s=CALIBRATION_S, flight_s=FLIGHT_S)
+    mission = MISSION
     result = {'case': job.case, 'platform': job.platform, 'seed': job.seed, 'faults': entries}
     try:
         run = fly_mission(model, modules, mission, np.random.default_rng(job.seed), sim_config,
@@ -147,11 +149,9 @@ def fly(job: FaultJob) -> dict:
     flight_faults = [e for e in entries if 'start' in e]
     fault_start = min((e['start'] for e in flight_faults), default=AIRBORNE_AFTER_TAKEOFF_S)
     tilt = tilt_angles(run.truth[:, 4:8])
-    result.update(run.fault_summary())
-    verdict = crash_verdict(t, positions, tilt, airborne_from_s=AIRBORNE_AFTER_TAKEOFF_S,
-                            airborne_until_s=airborne_until_s(result['events'], LAND_AFTER_S))
+    result.update(run.summary())
     after = t >= fault_start
-    result.update(
+    result.update(             # the campaign's distances count from the fault on
         calibration=calibration_errors(run.calibration.positions, model.imu_positions_body,
                                        run.calibration.rotations, model.imu_rotations),
         fault_start_s=fault_start,
@@ -159,7 +159,6 @@ def fly(job: FaultJob) -> dict:
         recovered_error_cm=_mean_distance_cm(t, positions, sp_t, setpoints,
                                              LAND_AFTER_S - RECOVERED_WINDOW_S, LAND_AFTER_S),
         max_tilt_deg=round(float(np.degrees(tilt[after].max())), 1) if after.any() else None,
-        crashed=verdict.crashed, crash_reason=verdict.reason, crash_time_s=verdict.time_s,
         trace=_error_trace(t, positions, sp_t, setpoints))
     return result
 

@@ -5,11 +5,9 @@ It drives the very objects the nodes wrap, in the order the lockstep graph deliv
 (docs/architecture.md, "Lockstep"): per control tick the module IMU samples go to the
 ImuAligner (imu_aggregator), the mocap deliveries and then the tick's attitude sample to the
 FlightStack (controller), whose thrusts drive the next tick. The operator's calls come at the
-demo's pause ticks, after the flight stack has answered the tick, as the demo makes them:
-
-    0 .. T_cal            hand-held calibration; the sets of the window are solved at T_cal
-    T_cal + settle        arm and take off to the hover point (or fly the trajectory)
-    T_land                land (the last ``landing_reserve_s`` of the flight)
+demo's pause ticks (the Mission's timeline, ufo_sim.core.mission), after the flight stack has
+answered the tick, as the demo makes them: the sets of the calibration window are solved at its
+end, then arm and take off, then land.
 
 Only the transport is left out, so a run is exactly repeatable for a seed. Units: s, m, N; world
 ENU, body FLU.
@@ -28,46 +26,12 @@ from ufo_common.core.modules import ModuleSpec
 
 from .engine import SimConfig, SimulationEngine
 from .faults import FaultSchedule
-from .metrics import LANDING_RESERVE_SECONDS, SETTLE_SECONDS, fault_fields
+from .mission import CALIBRATE, LAND, TAKEOFF, Mission, MissionError
 from .platform import RigidBodyModel
+from .summary import flight_summary
 
 TRUTH_DIVIDER = 3               # ground truth kept at 50 Hz, as the sim publishes it
 STATE_DIVIDER = 3               # setpoint and V_s kept every 3rd control step, as the controller
-
-
-class ClosedLoopError(ValueError):
-    """A mission setting is out of range; the message names it."""
-
-
-@dataclass(frozen=True)
-class Mission:
-    """calibration_s: hand-held calibration window, s (> 0); flight_s: from the take-off call to
-    the end of the run, s, landing included (> landing_reserve_s); landing_reserve_s: the land
-    call comes this long before the end, s; settle_s: on the ground between calibration and
-    take-off, s."""
-    calibration_s: float = 60.0
-    flight_s: float = 120.0
-    landing_reserve_s: float = LANDING_RESERVE_SECONDS
-    settle_s: float = SETTLE_SECONDS
-
-    def __post_init__(self):
-        if not self.calibration_s > 0:
-            raise ClosedLoopError(f'calibration_s: must be > 0, got {self.calibration_s}')
-        if not self.flight_s > self.landing_reserve_s >= 0:
-            raise ClosedLoopError(f'flight_s: must exceed landing_reserve_s '
-                                  f'({self.landing_reserve_s} s), got {self.flight_s}')
-
-    @property
-    def takeoff_s(self) -> float:
-        return self.calibration_s + self.settle_s
-
-    @property
-    def land_s(self) -> float:
-        return self.takeoff_s + self.flight_s - self.landing_reserve_s
-
-    @property
-    def end_s(self) -> float:
-        return self.takeoff_s + self.flight_s
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,9 +41,9 @@ class ClosedLoopRun:
     (L, 2): t, V_s of eqn.lyapunov; thrust (J, 1 + N): t and the commanded thrusts, N, every
     tick; calibration: the CalibrationResult flown; a_hat_final (4, N): A-hat at the end;
     events: (t, FlightEvent) of the flight stack; commands: (t, name, accepted, message);
-    takeoff_s: sim time of the take-off command, s (flight time 0); faults: the fault file's
-    entries as given (empty without faults); attitude_missing: sim times, s, of the ticks
-    without an /ufo/imu sample (imu_stale), on which the stack did not step."""
+    mission: the Mission flown; faults: the fault file's entries as given (empty without
+    faults); attitude_missing: sim times, s, of the ticks without an /ufo/imu sample
+    (imu_stale), on which the stack did not step."""
     truth: np.ndarray
     setpoints: np.ndarray
     lyapunov: np.ndarray
@@ -88,21 +52,31 @@ class ClosedLoopRun:
     a_hat_final: np.ndarray
     events: tuple
     commands: tuple
-    takeoff_s: float = 0.0
+    mission: Mission
     faults: tuple = ()
     attitude_missing: tuple = ()
 
-    def fault_summary(self) -> dict:
-        """summary.json's ``faults``, ``events`` and ``motors_stopped_s`` of this run (the
-        demo's definition: metrics.fault_fields). The operator's commands count as the
-        controller node reports them: 'command' (accepted) or 'refusal', '<name>: <message>',
-        after the flight stack's events of the same tick."""
+    @property
+    def takeoff_s(self) -> float:
+        """Sim time of the take-off command, s (flight time 0)."""
+        return self.mission.takeoff_s
+
+    def flight_events(self) -> list:
+        """(t, kind, message) of the run as the controller node reports them on
+        /ufo/flight_events: the flight stack's events, and the operator's commands as 'command'
+        (accepted) or 'refusal', '<name>: <message>', after the stack's events of the same
+        tick."""
         stack_events = [(t, 0, e.kind, e.message) for t, e in self.events]
         commands = [(t, 1, 'command' if accepted else 'refusal', f'{name}: {message}')
                     for t, name, accepted, message in self.commands]
         merged = sorted(stack_events + commands, key=lambda event: event[:2])
-        return fault_fields(self.faults, ((t, kind, message) for t, _, kind, message in merged),
-                            self.thrust[:, 0], self.thrust[:, 1:], self.takeoff_s)
+        return [(t, kind, message) for t, _, kind, message in merged]
+
+    def summary(self) -> dict:
+        """The run's flight summary, as the demo's summary.json gives it
+        (ufo_sim.core.summary.flight_summary)."""
+        return flight_summary(self.mission, self.truth, self.setpoints, self.thrust,
+                              self.flight_events(), self.faults)
 
 
 def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
@@ -120,19 +94,23 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
     ConfigMatrixRejected when the flight stack refuses the A-hat. As the calibration node, it
     refuses a calibration the rigid-body model does not fit (PoorFitError) unless
     ``accept_poor_fit``. ``faults``: a FaultSchedule for ``model`` (times from
-    mission.takeoff_s), injected by the sim engine."""
+    mission.takeoff_s), injected by the sim engine. ``mission.helix`` must be the flight
+    config's (MissionError otherwise): the summary's stages are those the stack flies."""
+    flight_config = flight_config or FlightConfig()
+    if mission.helix != flight_config.helix:
+        raise MissionError(f'mission.helix: {mission.helix} differs from the flight config\'s '
+                           f'{flight_config.helix}')
     base = sim_config or SimConfig()
     sim_config = replace(base, calibration_seconds=mission.calibration_s)
     engine = SimulationEngine(model, sim_config, rng, faults=faults,
                               takeoff_s=mission.takeoff_s)
-    stack = FlightStack(flight_config or FlightConfig())
+    stack = FlightStack(flight_config)
     aligner = ImuAligner(model.num_rotors + 1, period_s=aligner_period_s,
                          tolerance_s=aligner_tolerance_s, max_age_s=aligner_max_age_s)
     sets, events, commands, attitude_missing = [], [], [], []
     truth, setpoints, lyapunov, thrusts = [], [], [], []
     calibration = None
-    pauses = [(mission.calibration_s, 'calibrate'), (mission.takeoff_s, 'takeoff'),
-              (mission.land_s, 'land')]
+    pauses = list(mission.timeline())
     out = engine.start()
     tick = 0
     while True:
@@ -162,18 +140,18 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
             setpoints.append(np.concatenate([[t], flown.setpoint.position]))
             lyapunov.append([t, flown.step.v_s])
         while pauses and t >= pauses[0][0] - 1e-9:
-            action = pauses.pop(0)[1]
-            if action == 'calibrate':
+            step = pauses.pop(0)[1]
+            if step == CALIBRATE:
                 calibration = _solve(sets, t, modules, model, calibration_options,
                                      aligner.module_counts())
                 if not accept_poor_fit:
                     check_fit(calibration)
                 stack.set_config_matrix(calibration.config_matrix, calibration.max_thrust)
-            else:
-                for name in (('arm', 'takeoff') if action == 'takeoff' else ('land',)):
+            elif step in (TAKEOFF, LAND):
+                for name in (('arm', 'takeoff') if step == TAKEOFF else ('land',)):
                     accepted, message = getattr(stack, name)()
                     commands.append((t, name, accepted, message))
-        if t >= mission.end_s - 1e-9:
+        if not pauses:                  # END was the last step of the timeline
             break
         out = engine.advance(thrust)
         tick += 1
@@ -181,7 +159,7 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
         truth=np.array(truth), setpoints=np.array(setpoints).reshape(-1, 4),
         lyapunov=np.array(lyapunov).reshape(-1, 2), thrust=np.array(thrusts),
         calibration=calibration, a_hat_final=stack.controller.a_hat.copy(),
-        events=tuple(events), commands=tuple(commands), takeoff_s=mission.takeoff_s,
+        events=tuple(events), commands=tuple(commands), mission=mission,
         faults=faults.given if faults is not None else (),
         attitude_missing=tuple(attitude_missing))
 

@@ -15,9 +15,6 @@ GROUND_HIT_HEIGHT_M = 0.12   # the reference point below this while it should fl
 
 HOVER_WINDOWS_S = {'t20_50': (20.0, 50.0), 't50_110': (50.0, 110.0)}
 AIRBORNE_AFTER_TAKEOFF_S = 8.0  # take-off takes 5 s: from here on, touching the ground is a crash
-# The demo's mission timeline (the demo and the ROS-free closed loop share it)
-SETTLE_SECONDS = 2.0            # on the ground after calibration, so mocap is fresh to arm
-LANDING_RESERVE_SECONDS = 10.0  # the paper's last 10 s of a flight are for landing
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,122 @@
+"""Two demos under different namespaces in one ROS_DOMAIN_ID, at the same time: both fly, and
+neither sees the other's topics (every node under --namespace; the demo's bags hold only its
+own namespace's topics and its commands are those of a lone run of its seed)."""
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+from rosbags.rosbag2 import Reader
+
+from ufo_common.bag import read_messages
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / 'ufo_ws' / 'src' / 'ufo_bringup' / 'config'
+CALIBRATION_S, FLIGHT_S = 10.0, 20.0      # the shortest demo flight
+# namespace -> (platform, seed): different rotor counts, so a crossed topic would show
+RUNS = {'uav1': ('A', 1), 'uav2': ('B', 2)}
+NODES = 6             # 2 recorders, aggregator, calibration, controller, sim
+RECORDED = {'sim/ground_truth', 'mocap/pose', 'rotor_thrusts', 'controller/state', 'setpoint',
+            'config_matrix', 'flight_events'}
+
+
+def child_command_lines(pid):
+    """The command lines (lists) of the live direct children of ``pid``."""
+    lines = []
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            fields = stat.read_text().rsplit(')', 1)[1].split()
+            cmdline = (stat.parent / 'cmdline').read_bytes()
+        except OSError:             # exited while listed
+            continue
+        if int(fields[1]) == pid and fields[0] != 'Z':
+            lines.append(cmdline.decode().split('\0'))
+    return lines
+
+
+def lone_run_commands(platform, seed):
+    """The rotor commands (J, 1 + N) of the demo's mission for ``seed`` in the ROS-free closed
+    loop, which repeats a lone lockstep demo within 0.05 N (tests/test_end_to_end.py)."""
+    from ufo_control.core.flight import FlightConfig
+    from ufo_common.core.modules import load_modules
+    from ufo_common.core.yaml_files import load_node_parameters
+    from ufo_sim.core.closed_loop import fly_mission
+    from ufo_sim.core.engine import sim_config_from_parameters
+    from ufo_sim.core.mission import Mission
+    from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
+    modules = load_modules(CONFIG / 'modules_paper.yaml')
+    aggregator = load_node_parameters(CONFIG / 'imu_aggregator.yaml', 'imu_aggregator')
+    run = fly_mission(
+        build_model(load_platform(paper_platform_path(platform)), modules), modules,
+        Mission(calibration_s=CALIBRATION_S, flight_s=FLIGHT_S), np.random.default_rng(seed),
+        sim_config_from_parameters(load_node_parameters(CONFIG / 'sim.yaml', 'sim')),
+        FlightConfig.from_parameters(load_node_parameters(CONFIG / 'controller.yaml',
+                                                          'controller')),
+        aligner_period_s=aggregator['period'], aligner_tolerance_s=aggregator['tolerance'],
+        aligner_max_age_s=aggregator['max_age'])
+    return run.thrust
+
+
+def bag_commands(bag, topic):
+    """Stamps (K,) ns and thrusts (K, N) of ``topic``, one row per tick, the commands of the
+    flight (no empty command from before the A-hat)."""
+    rows = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m.thrust
+            for _, m in read_messages(bag, [topic])[topic] if len(m.thrust)}
+    stamps = sorted(rows)
+    return np.array(stamps), np.array([rows[k] for k in stamps])
+
+
+def test_two_namespaced_demos_in_one_domain_fly_apart(tmp_path):
+    demos = {}
+    try:
+        for namespace, (platform, seed) in RUNS.items():
+            demos[namespace] = subprocess.Popen(
+                [str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', '--namespace', namespace,
+                 '--platform', platform, '--seed', str(seed),
+                 '--calibration-seconds', str(CALIBRATION_S), '--flight-seconds', str(FLIGHT_S),
+                 '--out', str(tmp_path / namespace)],
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                env=dict(os.environ))          # one ROS_DOMAIN_ID for both
+        command_lines = {}
+        for namespace, demo in demos.items():
+            for line in demo.stdout:          # printed once the sim, the last node, is up
+                if line.startswith('[demo] calibrating'):
+                    break
+            command_lines[namespace] = child_command_lines(demo.pid)
+        results = {namespace: demo.communicate(timeout=600) for namespace, demo in demos.items()}
+    finally:
+        for demo in demos.values():
+            if demo.poll() is None:
+                demo.kill()
+                demo.wait()
+    for namespace, (platform, seed) in RUNS.items():
+        demo, (_, stderr) = demos[namespace], results[namespace]
+        assert demo.returncode == 0, stderr[-2000:]
+        # every node of the graph was started in the demo's namespace
+        assert len(command_lines[namespace]) == NODES, command_lines[namespace]
+        for command in command_lines[namespace]:
+            assert f'__ns:=/{namespace}' in command, command
+        out = tmp_path / namespace
+        summary = json.loads((out / 'summary.json').read_text())
+        assert summary['crashed'] is False and summary['namespace'] == f'/{namespace}'
+        assert summary['calibration']['position_rmse_cm'] < 1.0
+        assert summary['bag_missing_messages'] == {f'/{namespace}/rotor_thrusts': 0,
+                                                   f'/{namespace}/sim/ground_truth': 0}
+        # the bags hold this graph's topics only, every one of them
+        with Reader(out / 'flight.mcap') as reader:
+            counts = {c.topic: c.msgcount for c in reader.connections}
+        assert set(counts) == {f'/{namespace}/{topic}' for topic in RECORDED}, counts
+        with Reader(out / 'calibration.mcap') as reader:
+            imus = {c.topic for c in reader.connections}
+        lone = lone_run_commands(platform, seed)
+        num_rotors = lone.shape[1] - 1
+        assert imus == {f'/{namespace}/module_{i}/imu' for i in range(num_rotors + 1)}
+        # the commands of a lone run of this seed: nothing of the other graph reached it
+        stamps, thrusts = bag_commands(out / 'flight.mcap', f'/{namespace}/rotor_thrusts')
+        assert thrusts.shape[1] == num_rotors
+        lone_stamps = np.round(lone[:, 0] * 1e9).astype(np.int64)
+        common, lone_rows, bag_rows = np.intersect1d(lone_stamps, stamps, return_indices=True)
+        assert common.size > 0.95 * stamps.size
+        assert np.max(np.abs(lone[lone_rows, 1:] - thrusts[bag_rows])) < 0.05
