@@ -8,9 +8,13 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
+import pytest
+import rclpy
+from rclpy.node import Node
 from rosbags.rosbag2 import Reader
 
 from ufo_common.bag import read_messages
+from ufo_common.core.yaml_files import load_node_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'ufo_ws' / 'src' / 'ufo_bringup' / 'config'
@@ -20,6 +24,33 @@ RUNS = {'uav1': ('A', 1), 'uav2': ('B', 2)}
 NODES = 6             # 2 recorders, aggregator, calibration, controller, sim
 RECORDED = {'sim/ground_truth', 'mocap/pose', 'rotor_thrusts', 'controller/state', 'setpoint',
             'config_matrix', 'flight_events'}
+
+
+PARAMETER_FILES = {'calibration.yaml': 'calibration', 'controller.yaml': 'controller',
+                   'controller_trajectory.yaml': 'controller',
+                   'imu_aggregator.yaml': 'imu_aggregator', 'imu_driver.yaml': 'imu_driver',
+                   'mavlink_bridge.yaml': 'mavlink_bridge', 'sim.yaml': 'sim'}
+
+
+@pytest.mark.parametrize('file, node_name', PARAMETER_FILES.items())
+@pytest.mark.parametrize('namespace', ['/ufo', '/uav1', '/fleet/uav2'])
+def test_every_shipped_parameter_file_reaches_its_node_in_any_namespace(file, node_name,
+                                                                        namespace):
+    """A plain ``controller:`` key would match /controller only: under __ns the node would run
+    on its declared defaults, silently."""
+    expected = load_node_parameters(CONFIG / file, node_name)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = Node(node_name, context=context, cli_args=[
+            '--ros-args', '-r', f'__ns:={namespace}', '--params-file', str(CONFIG / file)],
+            automatically_declare_parameters_from_overrides=True)
+        got = {name: node.get_parameter(name).value for name in expected}
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    for name, value in expected.items():
+        assert (list(got[name]) if isinstance(value, list) else got[name]) == value, name
 
 
 def child_command_lines(pid):

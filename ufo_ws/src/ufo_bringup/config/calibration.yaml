@@ -1,4 +1,4 @@
-calibration:
+/**/calibration:
   ros__parameters:
     modules_file: ""            # empty: the paper's modules (share/ufo_bringup/config/modules_paper.yaml)
     spin: [""]                  # cw/ccw per propelling module; empty: the modules file's list

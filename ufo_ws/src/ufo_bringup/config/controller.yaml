@@ -1,5 +1,5 @@
 # Parameters of the controller node (ufo_control/controller_node.py), ROS 2 params file.
-controller:
+/**/controller:
   ros__parameters:
     # Paper Table "Controller gains" (tab.parameters_tuning), hovering flights, as
     # ControllerGains.hover(), but for the adaptation gains (below). For the trajectory-tracking

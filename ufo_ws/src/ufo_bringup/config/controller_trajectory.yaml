@@ -2,7 +2,7 @@
 #   --params-file controller.yaml --params-file controller_trajectory.yaml
 # S1 take-off (0-10 s), S2 hover (10-20 s), S3 helix of 0.5 m radius (20-50 s), S4 hover
 # (50-60 s), times from the take-off command; then the land call.
-controller:
+/**/controller:
   ros__parameters:
     # Paper Table "Controller gains", trajectory-tracking flights (ControllerGains.trajectory())
     gains.k_phi: 10.0

@@ -1,4 +1,4 @@
-imu_aggregator:
+/**/imu_aggregator:
   ros__parameters:
     num_propelling_modules: 4   # N; module IMUs /ufo/module_0/imu .. /ufo/module_N/imu
     period: 0.01                # s, one set per module IMU sample (100 Hz)

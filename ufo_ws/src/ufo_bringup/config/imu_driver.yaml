@@ -1,4 +1,4 @@
-imu_driver:
+/**/imu_driver:
   ros__parameters:
     num_propelling_modules: 4     # N; chips of modules 0..N (0 = control module)
     bus: i2c                      # i2c: behind a TCA9548A; spi: one chip select per module

@@ -1,6 +1,6 @@
 # Parameters of the mavlink_bridge node (ufo_control/mavlink_bridge_node.py), ROS 2 params file.
 # docs/mavlink_bridge.md: wiring, the PX4 v1.13 parameters, the failsafe, tlog record and replay.
-mavlink_bridge:
+/**/mavlink_bridge:
   ros__parameters:
     # The link. On the Pi: fcu_url /dev/serial0 with baud 921600 (PX4 TELEM2, MAV_1_CONFIG).
     # Tests and SITL: udpout:127.0.0.1:PORT (the bridge sends first), or udpin:0.0.0.0:PORT.

@@ -1,4 +1,4 @@
-sim:
+/**/sim:
   ros__parameters:
     platform: A                 # A..F (ufo_sim/platforms) or a platform file path
     modules_file: ""            # empty: the paper's modules (ufo_bringup/config/modules_paper.yaml)

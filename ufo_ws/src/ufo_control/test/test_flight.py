@@ -89,7 +89,7 @@ def test_the_controller_parameters_file_builds_the_stack():
     from ufo_control.core.flight import (GAIN_NAMES, HELIX_PARAMETERS, PARAMETER_FIELDS,
                                          SUPERVISOR_PARAMETERS)
     config_dir = Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config'
-    values = yaml.safe_load((config_dir / 'controller.yaml').read_text())['controller'][
+    values = yaml.safe_load((config_dir / 'controller.yaml').read_text())['/**/controller'][
         'ros__parameters']
     node_settings = {'sensor_reliability', 'state_divider'}
     known = (set(PARAMETER_FIELDS) | {f'gains.{g}' for g in GAIN_NAMES} | set(HELIX_PARAMETERS)
@@ -97,7 +97,7 @@ def test_the_controller_parameters_file_builds_the_stack():
              | node_settings)
     assert set(values) <= known, set(values) - known
     trajectory = yaml.safe_load((config_dir / 'controller_trajectory.yaml').read_text())[
-        'controller']['ros__parameters']
+        '/**/controller']['ros__parameters']
     assert set(trajectory) <= known, set(trajectory) - known
     helix_flight = FlightConfig.from_parameters({**values, **trajectory})
     assert helix_flight.helix.radius_m == 0.5 and helix_flight.helix.duration_s == 30.0

@@ -22,12 +22,14 @@ def load_node_parameters(path: Union[str, Path], node: str,
                          error: Type[Exception] = ValueError) -> dict:
     """The ``node: ros__parameters:`` mapping of a ROS 2 parameters file (config/*.yaml), keys as
     written ('gains.k_d', 'mission.hover_position', ...); ``error`` naming the path and the node
-    when the file has none."""
+    when the file has none. The section may be keyed ``/**/node`` (the node in any namespace:
+    the shipped files, which a plain ``node:`` key would give only to a node in ``/``)."""
     document = load_yaml(path, error)
+    key = f'/**/{node}' if isinstance(document, dict) and f'/**/{node}' in document else node
     try:
-        parameters = document[node]['ros__parameters']
+        parameters = document[key]['ros__parameters']
     except (KeyError, TypeError):
         raise error(f'{path}: no {node}: ros__parameters: section') from None
     if not isinstance(parameters, dict):
-        raise error(f'{path}: {node}.ros__parameters is not a mapping')
+        raise error(f'{path}: {key}.ros__parameters is not a mapping')
     return dict(parameters)
