@@ -68,18 +68,19 @@ from ufo_sim.processes import NodeProcessError, NodeProcesses, StopSignal, raise
 
 # The names the demo uses, relative to the graph's namespace (the contract: ufo_common.topics);
 # resolved under --namespace with ufo_common.topics.absolute.
-RECORDED_TOPICS = {
-    'sim/ground_truth': 'nav_msgs/msg/Odometry',
-    'mocap/pose': 'geometry_msgs/msg/PoseStamped',
-    'rotor_thrusts': 'ufo_msgs/msg/RotorThrusts',
-    'controller/state': 'ufo_msgs/msg/ControllerState',
-    'setpoint': 'ufo_msgs/msg/FlatSetpoint',
-    'config_matrix': 'ufo_msgs/msg/ConfigurationMatrix',
-    'flight_events': 'ufo_msgs/msg/FlightEvent',
-}
-CONFIG_MATRIX = 'config_matrix'
+GROUND_TRUTH, MOCAP_POSE, IMU = 'sim/ground_truth', 'mocap/pose', 'imu'
+ROTOR_THRUSTS, CONTROLLER_STATE, SETPOINT = 'rotor_thrusts', 'controller/state', 'setpoint'
+CONFIG_MATRIX, FLIGHT_EVENTS = 'config_matrix', 'flight_events'
 CALIBRATION_PROGRESS = 'calibration/progress'
-IMU = 'imu'
+RECORDED_TOPICS = {
+    GROUND_TRUTH: 'nav_msgs/msg/Odometry',
+    MOCAP_POSE: 'geometry_msgs/msg/PoseStamped',
+    ROTOR_THRUSTS: 'ufo_msgs/msg/RotorThrusts',
+    CONTROLLER_STATE: 'ufo_msgs/msg/ControllerState',
+    SETPOINT: 'ufo_msgs/msg/FlatSetpoint',
+    CONFIG_MATRIX: 'ufo_msgs/msg/ConfigurationMatrix',
+    FLIGHT_EVENTS: 'ufo_msgs/msg/FlightEvent',
+}
 CALIBRATION_START, CALIBRATION_FINISH = 'calibration/start', 'calibration/finish'
 ARM, TAKEOFF, LAND, SIM_RESUME = 'arm', 'takeoff', 'land', 'sim/resume'
 SERVICES = (CALIBRATION_START, CALIBRATION_FINISH, ARM, TAKEOFF, LAND, SIM_RESUME)
@@ -93,8 +94,8 @@ PROGRESS_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 IMU_SET_PERIOD_S = 0.01
 # Fixed-rate streams of the flight bag: a gap in their stamps is a message the recorder lost.
 STREAM_RATE_HZ = 150.0           # the lockstep's control rate: one command per /ufo/imu
-STREAM_PERIODS_S = {'rotor_thrusts': 1.0 / STREAM_RATE_HZ,
-                    'sim/ground_truth': 1.0 / 50.0}
+STREAM_PERIODS_S = {ROTOR_THRUSTS: 1.0 / STREAM_RATE_HZ,
+                    GROUND_TRUTH: 1.0 / 50.0}
 
 
 # Bounds of the numeric options, checked before anything starts. The sim node's parameters
@@ -184,14 +185,15 @@ class DemoNode(Node):
         return response.message
 
 
-def _controller_config(name: str) -> Path:
+def _bringup_config(name: str) -> Path:
+    """A shipped config file (ufo_bringup/config/NAME)."""
     return Path(get_package_share_directory('ufo_bringup')) / 'config' / name
 
 
 def _helix_plan():
     """The HelixPlan the controller flies with controller.yaml + controller_trajectory.yaml."""
-    values = {**load_node_parameters(_controller_config('controller.yaml'), 'controller'),
-              **load_node_parameters(_controller_config('controller_trajectory.yaml'),
+    values = {**load_node_parameters(_bringup_config('controller.yaml'), 'controller'),
+              **load_node_parameters(_bringup_config('controller_trajectory.yaml'),
                                      'controller')}
     return FlightConfig.from_parameters(values).helix
 
@@ -340,7 +342,7 @@ def _wait_for_sim_time(node: DemoNode, procs: NodeProcesses, target: float, tota
 
 def run(args) -> int:
     platform_path = resolve_platform(args.platform)
-    modules_path = _controller_config('modules_paper.yaml')
+    modules_path = _bringup_config('modules_paper.yaml')
     try:
         platform = load_platform(platform_path)
         model = build_model(platform, load_modules(modules_path))
@@ -465,7 +467,7 @@ def _start_graph(procs: NodeProcesses, node: DemoNode, args, mission: Mission, p
     start('ufo_sim', 'recorder', [
         *sim_time, '-p', f'output:={(out / "flight.mcap").resolve()}', '-p',
         f'topics:={recorded}'])
-    _wait_for_subscriber(node, procs, topic('sim/ground_truth'))
+    _wait_for_subscriber(node, procs, topic(GROUND_TRUTH))
     # The module IMUs of the calibration window, for `calibrate_bag RUN/calibration.mcap`.
     imu_topics = [topic(module_imu_topic(i)) for i in range(len(platform.spins) + 1)]
     start('ufo_sim', 'recorder', [
@@ -476,17 +478,17 @@ def _start_graph(procs: NodeProcesses, node: DemoNode, args, mission: Mission, p
     for imu in imu_topics:
         _wait_for_subscriber(node, procs, imu)
     start('ufo_estimation', 'imu_aggregator', [
-        '--params-file', str(_controller_config('imu_aggregator.yaml')), *sim_time,
+        '--params-file', str(_bringup_config('imu_aggregator.yaml')), *sim_time,
         '-p', f'num_propelling_modules:={len(platform.spins)}', '-p', 'reliability:=reliable'])
     spin = '[' + ','.join(f"'{s}'" for s in platform.spins) + ']'
     start('ufo_estimation', 'calibration', [
-        '--params-file', str(_controller_config('calibration.yaml')),
+        '--params-file', str(_bringup_config('calibration.yaml')),
         *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
         '-p', f'output_file:={(out / "calibration.yaml").resolve()}'])
-    trajectory_params = (['--params-file', str(_controller_config('controller_trajectory.yaml'))]
+    trajectory_params = (['--params-file', str(_bringup_config('controller_trajectory.yaml'))]
                          if mission.helix is not None else [])
     start('ufo_control', 'controller', [
-        '--params-file', str(_controller_config('controller.yaml')),
+        '--params-file', str(_bringup_config('controller.yaml')),
         *trajectory_params, *sim_time, '-p', 'sensor_reliability:=reliable'])
     node.call(CALIBRATION_START)
     profile = (args.profile if args.profile in PROFILE_NAMES
@@ -494,13 +496,13 @@ def _start_graph(procs: NodeProcesses, node: DemoNode, args, mission: Mission, p
     fault_params = ['-p', f'faults_file:={args.faults.resolve()}'] if args.faults else []
     pause_times = '[' + ', '.join(str(t) for t, _ in mission.timeline()) + ']'
     start('ufo_sim', 'sim', [
-        '--params-file', str(_controller_config('sim.yaml')),
+        '--params-file', str(_bringup_config('sim.yaml')),
         '-p', f'platform:={platform_path.resolve()}', '-p', f'seed:={args.seed}',
         '-p', f'calibration_seconds:={mission.calibration_s}',
         '-p', f'lockstep:={not args.real_time}', '-p', f'pause_times:={pause_times}',
         '-p', f'takeoff_time:={mission.takeoff_s}', '-p', f'profile:={profile}', *fault_params,
-        '-p', f"wait_for_subscribers:=['{topic(IMU)}', '{topic('mocap/pose')} 2', "
-              f"'{topic('sim/ground_truth')}']"])
+        '-p', f"wait_for_subscribers:=['{topic(IMU)}', '{topic(MOCAP_POSE)} 2', "
+              f"'{topic(GROUND_TRUTH)}']"])
 
 
 def _flight_tracks(bag: Path, namespace: str):
@@ -512,19 +514,19 @@ def _flight_tracks(bag: Path, namespace: str):
         return absolute(name, namespace)
 
     streams = {topic(name): period for name, period in STREAM_PERIODS_S.items()}
-    messages = read_messages(bag, [*streams, topic('setpoint'), topic('controller/state'),
-                                   topic('flight_events')])
+    messages = read_messages(bag, [*streams, topic(SETPOINT), topic(CONTROLLER_STATE),
+                                   topic(FLIGHT_EVENTS)])
     truth = np.array([(_stamp_s(m.header.stamp), m.pose.pose.position.x, m.pose.pose.position.y,
                        m.pose.pose.position.z, m.pose.pose.orientation.x,
                        m.pose.pose.orientation.y, m.pose.pose.orientation.z,
                        m.pose.pose.orientation.w)
-                      for _, m in messages[topic('sim/ground_truth')]]).reshape(-1, 8)
+                      for _, m in messages[topic(GROUND_TRUTH)]]).reshape(-1, 8)
     setpoints = np.array([(_stamp_s(m.header.stamp), m.position.x, m.position.y, m.position.z)
-                          for _, m in messages[topic('setpoint')]]).reshape(-1, 4)
+                          for _, m in messages[topic(SETPOINT)]]).reshape(-1, 4)
     lyapunov = np.array([(_stamp_s(m.header.stamp), m.v_s)
-                         for _, m in messages[topic('controller/state')]]).reshape(-1, 2)
+                         for _, m in messages[topic(CONTROLLER_STATE)]]).reshape(-1, 2)
     commands = [(_stamp_s(m.header.stamp), np.asarray(m.thrust, dtype=float))
-                for _, m in messages[topic('rotor_thrusts')]]
+                for _, m in messages[topic(ROTOR_THRUSTS)]]
     # before an A-hat the controller commands no rotor: those commands are empty (all zero)
     width = max((len(thrust) for _, thrust in commands), default=0)
     thrust = np.zeros((len(commands), 1 + width))
@@ -532,7 +534,7 @@ def _flight_tracks(bag: Path, namespace: str):
         row[0] = t
         row[1:1 + len(command)] = command
     events = [(_stamp_s(m.header.stamp), m.kind, m.message)
-              for _, m in messages[topic('flight_events')]]
+              for _, m in messages[topic(FLIGHT_EVENTS)]]
     missing = {name: missing_samples(np.array([_stamp_s(m.header.stamp)
                                                for _, m in messages[name]]), period)
                for name, period in streams.items()}
@@ -558,7 +560,7 @@ def _finish_summary(summary: dict, out: Path, mission: Mission, namespace: str,
     except BagReadError as err:
         summary['error'] = f'flight bag: {err}'
     else:
-        commands = absolute('rotor_thrusts', namespace)
+        commands = absolute(ROTOR_THRUSTS, namespace)
         missing[commands] = max(0, missing[commands] - withheld_commands)
         summary['bag_missing_messages'] = missing
         for topic, count in missing.items():
