@@ -25,11 +25,11 @@ def load_node_parameters(path: Union[str, Path], node: str,
     naming the path and the node when the file has none. ``/**/node`` applies to the node in
     any namespace (``/ufo`` by default, or a remapped one); ``node`` only outside a namespace."""
     document = load_yaml(path, error)
+    key = f'/**/{node}' if isinstance(document, dict) and f'/**/{node}' in document else node
     try:
-        key = f'/**/{node}' if f'/**/{node}' in document else node
         parameters = document[key]['ros__parameters']
     except (KeyError, TypeError):
         raise error(f'{path}: no /**/{node}: ros__parameters: section') from None
     if not isinstance(parameters, dict):
-        raise error(f'{path}: {node}.ros__parameters is not a mapping')
+        raise error(f'{path}: {key}.ros__parameters is not a mapping')
     return dict(parameters)
