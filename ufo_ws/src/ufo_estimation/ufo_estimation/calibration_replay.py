@@ -37,7 +37,7 @@ from rosbags.rosbag2 import Reader, ReaderError
 from std_srvs.srv import Trigger
 from ufo_msgs.msg import CalibrationProgress
 
-from ufo_common.topics import absolute
+from ufo_common.topics import absolute, module_imu_topic
 from ufo_estimation.calibrate_bag import module_topics
 from ufo_estimation.core.aggregator import (AGGREGATOR_STATUS_NAME, ImuAlignerError,
                                             module_counts_from_pairs)
@@ -76,7 +76,7 @@ def undelivered(bag_counts: Sequence[int], aggregator_counts, sets_emitted: Opti
     for i, (recorded, counts) in enumerate(zip(bag_counts, aggregator_counts)):
         if counts.received < recorded:
             return (f'the imu_aggregator took {counts.received} of the {recorded} samples of '
-                    f'/ufo/module_{i}/imu')
+                    f'{absolute(module_imu_topic(i))}')
     if sets_taken < sets_emitted:
         return f'the calibration node took {sets_taken} of the {sets_emitted} sets'
     return None
