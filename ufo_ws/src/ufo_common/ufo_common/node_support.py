@@ -1,5 +1,10 @@
 """What every ufo node's main() does, and the parameter descriptors they share.
 
+A node's parameters come from its config dataclass (ufo_common.core.parameters): declare_config
+declares each with its default, description, range and read-only flag and builds the config back
+from the node's values; watch_config answers a runtime change (``ros2 param set``): applied, or
+refused with the reason, never ignored.
+
 Nodes spin rclpy's EventsExecutor (C++, several times cheaper per message than the
 SingleThreadedExecutor at the 150 Hz lockstep) in a spin_once loop: in this rclpy its spin() does
 not serve services.
@@ -9,16 +14,19 @@ import os
 import re
 import sys
 import tempfile
-from typing import Callable, Optional
+from typing import Callable, Iterable, Optional
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterUninitializedException)
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.qos import DurabilityPolicy, QoSHistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ufo_common.core.parameters import Parameter, config_from_parameters, parameter_table
 
 RELIABILITY = {'best_effort': ReliabilityPolicy.BEST_EFFORT, 'reliable': ReliabilityPolicy.RELIABLE}
 DURABILITY = {'volatile': DurabilityPolicy.VOLATILE,
@@ -49,6 +57,79 @@ def int_range(description: str, low: int, high: int) -> ParameterDescriptor:
     """Descriptor of an integer parameter limited to [low, high]."""
     return ParameterDescriptor(description=description, integer_range=[
         IntegerRange(from_value=low, to_value=high, step=1)])
+
+
+def parameter_descriptor(row: Parameter) -> ParameterDescriptor:
+    """The descriptor of one config parameter: its description (with unit and choices), its
+    range as a FloatingPointRange or IntegerRange (by the default's type), read_only."""
+    spec = row.spec
+    descriptor = ParameterDescriptor(description=spec.text, read_only=spec.read_only)
+    if spec.low is not None:
+        if isinstance(row.default, int) and not isinstance(row.default, bool):
+            descriptor.integer_range = [IntegerRange(from_value=int(spec.low),
+                                                     to_value=int(spec.high), step=1)]
+        else:
+            descriptor.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
+                                                                  to_value=float(spec.high))]
+    return descriptor
+
+
+def _ros_value(value):
+    """A parameter value as a config field holds it: arrays as lists (rclpy gives array.array)."""
+    return list(value) if not isinstance(value, (str, bytes)) and hasattr(value, '__len__') \
+        else value
+
+
+def _ros_default(value):
+    """A config default as rclpy declares it (tuples as lists)."""
+    return list(value) if isinstance(value, tuple) else value
+
+
+def declare_config(node, config_class, prefix: str = ''):
+    """Declare every parameter of ``config_class`` on ``node`` (its default, a descriptor from
+    its spec) and return the config built from the node's values (the defaults overridden by a
+    params file or ``-p``). A refused value raises what rclpy or the config raises: run_node
+    turns either into one line."""
+    for row in parameter_table(config_class, prefix):
+        node.declare_parameter(row.name, _ros_default(row.default), parameter_descriptor(row))
+    return config_from_node(node, config_class, prefix)
+
+
+def node_values(node, config_class, prefix: str = '') -> dict:
+    """The node's current values of ``config_class``'s parameters, by full name."""
+    return {row.name: _ros_value(node.get_parameter(row.name).value)
+            for row in parameter_table(config_class, prefix)}
+
+
+def config_from_node(node, config_class, prefix: str = ''):
+    """``config_class`` from the node's current parameter values (declare_config first)."""
+    return config_from_parameters(config_class, node_values(node, config_class, prefix), prefix)
+
+
+def watch_config(node, config_class, apply: Callable, prefix: str = '') -> None:
+    """Answer runtime changes of ``config_class``'s parameters on ``node``: the config the
+    change would give is built (a value the config refuses is refused with its error), then
+    ``apply(config, names)`` takes it and returns None (applied) or the reason it is refused
+    (e.g. 'armed'). read_only parameters rclpy refuses itself, with its reason. Parameters of
+    other configs on the node pass through."""
+    names = {row.name for row in parameter_table(config_class, prefix)}
+
+    def on_set(parameters: Iterable) -> SetParametersResult:
+        changed = {p.name: _ros_value(p.value) for p in parameters if p.name in names}
+        if not changed:
+            return SetParametersResult(successful=True)
+        try:
+            config = config_from_parameters(
+                config_class, {**node_values(node, config_class, prefix), **changed}, prefix)
+        except ValueError as err:
+            return SetParametersResult(successful=False, reason=f'refused: {err}')
+        refusal = apply(config, tuple(sorted(changed)))
+        if refusal:
+            return SetParametersResult(successful=False,
+                                       reason=f'refused: {", ".join(sorted(changed))}: {refusal}')
+        return SetParametersResult(successful=True, reason='applied')
+
+    node.add_on_set_parameters_callback(on_set)
 
 
 LOG_LEVELS = ('info', 'warning', 'error')

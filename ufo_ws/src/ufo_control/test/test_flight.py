@@ -86,15 +86,12 @@ def test_the_controller_parameters_file_builds_the_stack():
     from pathlib import Path
 
     import yaml
-    from ufo_control.core.flight import (GAIN_NAMES, HELIX_PARAMETERS, PARAMETER_FIELDS,
-                                         SUPERVISOR_PARAMETERS)
+    from ufo_common.core.parameters import parameter_table
+    from ufo_control.controller_node import ControllerNodeConfig
     config_dir = Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config'
     values = yaml.safe_load((config_dir / 'controller.yaml').read_text())['controller'][
         'ros__parameters']
-    node_settings = {'sensor_reliability', 'state_divider'}
-    known = (set(PARAMETER_FIELDS) | {f'gains.{g}' for g in GAIN_NAMES} | set(HELIX_PARAMETERS)
-             | {'mission.trajectory', 'supervisor.enabled'} | set(SUPERVISOR_PARAMETERS)
-             | node_settings)
+    known = {row.name for row in parameter_table(ControllerNodeConfig)}
     assert set(values) <= known, set(values) - known
     trajectory = yaml.safe_load((config_dir / 'controller_trajectory.yaml').read_text())[
         'controller']['ros__parameters']
@@ -102,10 +99,11 @@ def test_the_controller_parameters_file_builds_the_stack():
     helix_flight = FlightConfig.from_parameters({**values, **trajectory})
     assert helix_flight.helix.radius_m == 0.5 and helix_flight.helix.duration_s == 30.0
     assert helix_flight.gains.lambda_phi == 0.11
-    config = FlightConfig.from_parameters(values)
-    assert config.gains.k_phi == values['gains.k_phi']
-    assert config.hover_position == tuple(values['mission.hover_position'])
-    assert config.control_rate_hz == values['control_rate']
+    config = FlightConfig.from_parameters({**values, 'gains.k_phi': 9.5, 'control_rate': 200.0,
+                                           'mission.hover_position': [0.1, 0.2, 1.0]})
+    assert config.gains.k_phi == 9.5
+    assert config.hover_position == (0.1, 0.2, 1.0)
+    assert config.control_rate_hz == 200.0
     assert FlightConfig.from_parameters({}) == FlightConfig()
     with pytest.raises(FlightConfigError, match='position_source'):
         FlightConfig.from_parameters({'position_source': 'radar'})

@@ -22,16 +22,18 @@ paper's way, kept for comparison.
 """
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
-from ufo_common.node_support import float_range, int_range, log_at, run_node, sensor_qos
+from ufo_common.core.parameters import nested, parameter
+from ufo_common.node_support import (RELIABILITY, declare_config, log_at, run_node, sensor_qos,
+                                     watch_config)
 from ufo_msgs.msg import (
     ConfigurationMatrix,
     ControllerState,
@@ -40,15 +42,9 @@ from ufo_msgs.msg import (
     RotorThrusts,
 )
 
-from ufo_control.core.controller import ADAPTATION_BOUND, ControllerGains
-from ufo_control.core.flight import (GAIN_NAMES, HELIX_PARAMETERS, SUPERVISOR_PARAMETERS,
-                                     ConfigMatrixRejected, FlightConfig, FlightEvent as Event,
+from ufo_control.core.flight import (ConfigMatrixRejected, FlightConfig, FlightEvent as Event,
                                      FlightStack)
-from ufo_control.core.supervisor import SupervisorConfig
 from ufo_common.core.rotation import quaternion_to_matrix
-from ufo_control.core.trajectory import HelixPlan
-
-
 
 CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -64,6 +60,22 @@ LATE_PERIODS = 3                # IMU periods without a sample before the node s
 DIAGNOSTICS_PERIOD_S = 1.0
 
 
+@dataclass(frozen=True)
+class ControllerNodeConfig:
+    """The controller node's parameters: the flight stack's (FlightConfig, same names) and the
+    node's own. Runtime changes (``ros2 param set``): the flight stack's while disarmed
+    (FlightStack.reconfigure says when not), state_divider at any time; control_rate and
+    sensor_reliability are read-only (the IMU rate and the subscriptions' QoS are fixed)."""
+    flight: FlightConfig = nested(FlightConfig, prefix='')
+    sensor_reliability: str = parameter(
+        'best_effort', choices=tuple(RELIABILITY), read_only=True,
+        description='QoS reliability of the /ufo/imu and /ufo/mocap/pose subscriptions: '
+                    'best_effort matches every driver; reliable loses nothing from the sim (a '
+                    'lockstep run repeats exactly)')
+    state_divider: int = parameter(
+        3, low=1, high=1000,
+        description='publish /ufo/controller/state and /ufo/setpoint every n-th step (3: 50 Hz)')
+
 
 def stamp_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
@@ -73,62 +85,10 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
-        gain_defaults = ControllerGains.hover()
-        for name in GAIN_NAMES:
-            self.declare_parameter(f'gains.{name}', float(getattr(gain_defaults, name)),
-                                   float_range(f'controller gain {name} (paper Table '
-                                               f'"Controller gains")', 0.0, 1000.0))
-        self.declare_parameter('control_rate', 150.0, float_range(
-            'rate of /ufo/imu that clocks the control step, Hz', 10.0, 1000.0))
-        self.declare_parameter('adaptation_rate', 25.0, float_range(
-            'rate of the A-hat update (eqn.adaptivelaw), Hz; 0 disables adaptation', 0.0, 1000.0))
-        self.declare_parameter('adaptation_bound', ADAPTATION_BOUND, float_range(
-            'A-hat stays within this fraction of each row\'s largest calibrated magnitude of '
-            'the calibrated value (projection of eqn.adaptivelaw)', 0.01, 10.0))
-        self.declare_parameter('mocap_velocity_window', 5, int_range(
-            'position_source mocap: samples in the velocity line fit', 2, 100))
-        self.declare_parameter('mocap_latency_compensation', False, ParameterDescriptor(
-            description='position_source mocap: extrapolate the line fit to the IMU time'))
-        self.declare_parameter('sensor_reliability', 'best_effort', ParameterDescriptor(
-            description='QoS reliability of the /ufo/imu and /ufo/mocap/pose subscriptions: '
-                        'best_effort (matches every driver) or reliable (nothing lost from the '
-                        'sim: a lockstep run repeats exactly)'))
-        self.declare_parameter('position_source', 'filter', ParameterDescriptor(
-            description='filter: mocap fused with the IMU over the latency; mocap: the paper '
-                        '(line fit through the delayed mocap)'))
-        self.declare_parameter('mission.takeoff_duration', 5.0, float_range(
-            'take-off segment duration, s', 0.5, 60.0))
-        self.declare_parameter('mission.landing_duration', 6.0, float_range(
-            'landing segment duration, s', 0.5, 60.0))
-        self.declare_parameter('mission.hover_position', [0.0, 0.0, 0.8], ParameterDescriptor(
-            description='hover setpoint after take-off, world ENU, m'))
-        self.declare_parameter('mission.trajectory', 'hover', ParameterDescriptor(
-            description="hover: take off, hover, land on call; helix: the paper's trajectory "
-                        'flight (hover, then the helix below, then hover)'))
-        helix = HelixPlan()
-        for name, (field_name, description, low, high) in HELIX_PARAMETERS.items():
-            self.declare_parameter(name, float(getattr(helix, field_name)),
-                                   float_range(description, low, high))
-        self.declare_parameter('failsafe.disarm_after', 1.0, float_range(
-            'motors stop this long after the failsafe landing segment ends, s', 0.0, 30.0))
-        self.declare_parameter('supervisor.enabled', True, ParameterDescriptor(
-            description='false: the flight stack without its supervisor (no mocap gate, no '
-                        'freeze, crash or landed check, no IMU watchdog, failsafe at 0.5 s); '
-                        'the other supervisor.* are then ignored'))
-        supervisor = SupervisorConfig()
-        for name, (field_name, description, low, high) in SUPERVISOR_PARAMETERS.items():
-            default = getattr(supervisor, field_name)
-            self.declare_parameter(name, default, ParameterDescriptor(description=description)
-                                   if isinstance(default, bool)
-                                   else float_range(description, low, high))
-        self.declare_parameter('state_divider', 3, int_range(
-            'publish /ufo/controller/state and /ufo/setpoint every n-th step', 1, 1000))
-
-        self._state_divider = max(1, self.get_parameter('state_divider').value)
-        # A FlightConfigError (a ValueError) is a user's mistake: run_node prints one line.
-        self._flight = FlightStack(FlightConfig.from_parameters(
-            {name: parameter.value
-             for name, parameter in self.get_parameters_by_prefix('').items()}))
+        config = declare_config(self, ControllerNodeConfig)
+        self._state_divider = config.state_divider
+        self._flight = FlightStack(config.flight)
+        watch_config(self, ControllerNodeConfig, self._reconfigure)
         self._last_command = None        # RotorThrusts answering the newest /ufo/imu sample
         self._imu_arrival_ns = None      # node clock when the newest /ufo/imu sample was taken
 
@@ -137,7 +97,7 @@ class ControllerNode(Node):
                                                  OUTPUT_QOS)
         self._setpoint_pub = self.create_publisher(FlatSetpoint, '/ufo/setpoint', OUTPUT_QOS)
         self._event_pub = self.create_publisher(FlightEvent, '/ufo/flight_events', EVENT_QOS)
-        sensors = sensor_qos(self.get_parameter('sensor_reliability').value, depth=10)
+        sensors = sensor_qos(config.sensor_reliability, depth=10)
         self.create_subscription(Imu, '/ufo/imu', self._on_imu, sensors)
         self.create_subscription(PoseStamped, '/ufo/mocap/pose', self._on_mocap, sensors)
         self.create_subscription(ConfigurationMatrix, '/ufo/config_matrix', self._on_config,
@@ -148,6 +108,16 @@ class ControllerNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self.create_timer(WATCHDOG_PERIOD_S, self._watch_imu)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+    def _reconfigure(self, config: ControllerNodeConfig, names: tuple):
+        """A runtime parameter change: None when applied, else the reason it is refused."""
+        if config.flight != self._flight.config:
+            refusal = self._flight.reconfigure(config.flight)
+            if refusal:
+                return refusal
+        self._state_divider = config.state_divider
+        self.get_logger().info(f'parameters changed: {", ".join(names)}')
+        return None
 
     @property
     def failsafe_count(self) -> int:

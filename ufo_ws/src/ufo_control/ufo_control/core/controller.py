@@ -63,6 +63,7 @@ from typing import Mapping, Union
 
 import numpy as np
 from ufo_common.core.arrays import checked_array, read_only_copy
+from ufo_common.core.parameters import parameter
 
 from ufo_control.core.allocation import allocate
 from ufo_control.core.trajectory import FlatOutput
@@ -76,6 +77,13 @@ GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
               'integral_xy', 'observer_xy', 'disturbance_limit_xy')
 # Our extension (module docstring, item 5): gains that may be 0 (0 switches the term off).
 DISTURBANCE_GAIN_NAMES = GAIN_NAMES[11:]
+EXTENSION_OFF = {name: 0.0 for name in DISTURBANCE_GAIN_NAMES}   # the paper's law
+GAIN_LIMIT = 1000.0     # upper bound of every gain parameter (a typo guard, not a stability one)
+
+
+def _gain(default: float, description: str, unit: str = ''):
+    """A ControllerGains field: the node parameter gains.<name>, in [0, GAIN_LIMIT]."""
+    return parameter(default, description=description, unit=unit, low=0.0, high=GAIN_LIMIT)
 
 # cond(A_hat A_hat^T) above this: the pseudo-inverse of eqn.controlinput amplifies rounding and
 # model error into useless thrusts (a healthy platform of the paper is at ~1e3).
@@ -107,7 +115,11 @@ class SingularConfigurationError(ValueError):
 
 @dataclass(frozen=True)
 class ControllerGains:
-    """Gains of the paper's Table "Controller gains" (tab.parameters_tuning).
+    """Gains of the paper's Table "Controller gains" (tab.parameters_tuning), and ours.
+
+    The defaults are the gains we fly (the controller node's parameters ``gains.*``): the
+    paper's hover gains with 3x its adaptation rates and the disturbance rejection below on;
+    :meth:`hover` and :meth:`trajectory` are the paper's own (extension off).
 
     k_d, k_p, k: horizontal error dynamics of eqn.variablee (K1 = k k_d, K0 = k k_p), 1/s-ish;
     Routh-Hurwitz (e -> 0 implies P -> P_d) needs k > k_p / k_d.
@@ -117,35 +129,52 @@ class ControllerGains:
     All finite; the k's > 0; the lambdas >= 0 (0 switches adaptation off on that row, as in the
     paper's no-adaptation flights). Invalid gains raise ControllerInputError naming them.
 
-    Our extension (module docstring, item 5), each finite and >= 0, 0 = off (the default, the
-    paper's law): integral_z, integral_attitude: integral rates C, 1/s (altitude row; roll, pitch
-    and yaw rows); observer_z, observer_attitude: disturbance-observer bandwidths L, rad/s;
+    Our extension (module docstring, item 5), each finite and >= 0, 0 = off (the paper's law):
+    integral_z, integral_attitude: integral rates C, 1/s (altitude row; roll, pitch and yaw rows); observer_z, observer_attitude: disturbance-observer bandwidths L, rad/s;
     disturbance_limit_z (m/s^2), disturbance_limit_attitude (rad/s^2): the bound of each row's
     correction, > 0 where a rate or bandwidth of that row is. Horizontal: integral_xy, 1/s, the
     rate c_xy of an integral of the position error in K0 (K0 (P - P_d) + c_xy int (P - P_d)),
     below k_d - k_p / k (Routh-Hurwitz); observer_xy, rad/s, the bandwidth of an observer of the
     horizontal acceleration that eqn.ddP_proj misses (a push, wind); disturbance_limit_xy, m/s^2.
     """
-    k_d: float
-    k_p: float
-    k: float
-    k_z: float
-    k_phi: float
-    k_theta: float
-    k_psi: float
-    lambda_z: float
-    lambda_phi: float
-    lambda_theta: float
-    lambda_psi: float
-    integral_z: float = 0.0
-    integral_attitude: float = 0.0
-    observer_z: float = 0.0
-    observer_attitude: float = 0.0
-    disturbance_limit_z: float = 0.0
-    disturbance_limit_attitude: float = 0.0
-    integral_xy: float = 0.0
-    observer_xy: float = 0.0
-    disturbance_limit_xy: float = 0.0
+    k_d: float = _gain(4.0, 'k_d: horizontal error dynamics, K1 = k k_d (eqn.variablee)')
+    k_p: float = _gain(8.0, 'k_p: horizontal error dynamics, K0 = k k_p (eqn.variablee)')
+    k: float = _gain(4.0, 'k: horizontal error dynamics, K2 = k; Routh-Hurwitz needs k > k_p / '
+                     'k_d')
+    k_z: float = _gain(2.0, 'k_z: altitude gain, in K0 and in K = diag(k_z, k_phi, ...)', '1/s')
+    k_phi: float = _gain(9.0, 'k_phi: roll row of K', '1/s')
+    k_theta: float = _gain(9.0, 'k_theta: pitch row of K', '1/s')
+    k_psi: float = _gain(9.0, 'k_psi: yaw row of K, also the yaw-error gain of eqn.variables',
+                         '1/s')
+    # Adaptation (eqn.adaptivelaw): 3x the paper's hover values (hover(): 1.2e-2, 3.5e-2, 3.5e-2,
+    # 3.5e-3); with them A-F converge within 15 s instead of 16-41 s at the same hover error
+    # (docs/experiments.md flies both). 0 on every lambda: the paper's no-adaptation flights.
+    lambda_z: float = _gain(3.6e-2, 'lambda_z: adaptation rate of A-hat\'s altitude row '
+                            '(eqn.adaptivelaw; 0: none)')
+    lambda_phi: float = _gain(1.05e-1, 'lambda_phi: adaptation rate of the roll row')
+    lambda_theta: float = _gain(1.05e-1, 'lambda_theta: adaptation rate of the pitch row')
+    lambda_psi: float = _gain(1.05e-2, 'lambda_psi: adaptation rate of the yaw row')
+    # Fast disturbance rejection (module docstring, item 5; docs/actuator_faults.md); 0: off.
+    integral_z: float = _gain(10.0, 'integral_z: integral rate C of the altitude row (0: off)',
+                              '1/s')
+    integral_attitude: float = _gain(25.0, 'integral_attitude: integral rate C of the roll, '
+                                     'pitch and yaw rows (0: off)', '1/s')
+    observer_z: float = _gain(0.0, 'observer_z: disturbance-observer bandwidth, altitude row '
+                              '(0: off)', 'rad/s')
+    observer_attitude: float = _gain(0.0, 'observer_attitude: disturbance-observer bandwidth, '
+                                     'attitude rows (0: off)', 'rad/s')
+    disturbance_limit_z: float = _gain(4.0, 'disturbance_limit_z: anti-windup bound of the '
+                                       'altitude correction (a +30 % payload needs 2.3)',
+                                       'm/s^2')
+    disturbance_limit_attitude: float = _gain(40.0, 'disturbance_limit_attitude: anti-windup '
+                                              'bound of the attitude corrections (one module '
+                                              'of A at 70 %: about 20)', 'rad/s^2')
+    integral_xy: float = _gain(0.0, 'integral_xy: horizontal position-error integral rate, '
+                               '< k_d - k_p / k (removes offsets only; 0: off)', '1/s')
+    observer_xy: float = _gain(40.0, 'observer_xy: bandwidth of the horizontal acceleration '
+                               'observer (0: off)', 'rad/s')
+    disturbance_limit_xy: float = _gain(4.0, 'disturbance_limit_xy: bound of the horizontal '
+                                        'corrections (a 2 N push on A: 2)', 'm/s^2')
 
     def __post_init__(self):
         for name in GAIN_NAMES:
@@ -184,15 +213,17 @@ class ControllerGains:
 
     @classmethod
     def hover(cls) -> 'ControllerGains':
-        """The paper's gains for the hovering flights."""
+        """The paper's gains for the hovering flights (the paper's law: our extension off)."""
         return cls(k_d=4.0, k_p=8.0, k=4.0, k_z=2.0, k_phi=9.0, k_theta=9.0, k_psi=9.0,
-                   lambda_z=1.2e-2, lambda_phi=3.5e-2, lambda_theta=3.5e-2, lambda_psi=3.5e-3)
+                   lambda_z=1.2e-2, lambda_phi=3.5e-2, lambda_theta=3.5e-2, lambda_psi=3.5e-3,
+                   **EXTENSION_OFF)
 
     @classmethod
     def trajectory(cls) -> 'ControllerGains':
-        """The paper's gains for the trajectory-tracking flights."""
+        """The paper's gains for the trajectory-tracking flights (our extension off)."""
         return cls(k_d=4.0, k_p=8.0, k=4.0, k_z=2.0, k_phi=10.0, k_theta=10.0, k_psi=10.0,
-                   lambda_z=3.5e-2, lambda_phi=1.1e-1, lambda_theta=1.3e-1, lambda_psi=1.0e-2)
+                   lambda_z=3.5e-2, lambda_phi=1.1e-1, lambda_theta=1.3e-1, lambda_psi=1.0e-2,
+                   **EXTENSION_OFF)
 
     @classmethod
     def from_mapping(cls, values: Mapping) -> 'ControllerGains':

@@ -31,11 +31,12 @@ Units: s, m, rad, N; world ENU, body FLU (the control module's IMU frame).
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping, Optional
 
 import numpy as np
 from ufo_common.core.arrays import checked_array
+from ufo_common.core.parameters import Switch, config_from_parameters, nested, parameter
 
 from .controller import (
     ADAPTATION_BOUND,
@@ -49,84 +50,11 @@ from .controller import (
 from .position_filter import InertialMocapFilter, NoMocapError
 from .state_estimation import MocapTracker
 from .supervisor import (CrashDetector, FrozenPoseDetector, LandedDetector, SupervisorConfig,
-                         SupervisorConfigError, tilt_rad)
+                         tilt_rad)
 from .trajectory import FlatOutput, HelixPlan, HoverMission
 
-GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
-              'lambda_z', 'lambda_phi', 'lambda_theta', 'lambda_psi',
-              'integral_z', 'integral_attitude', 'observer_z', 'observer_attitude',
-              'disturbance_limit_z', 'disturbance_limit_attitude',
-              'integral_xy', 'observer_xy', 'disturbance_limit_xy')
-PARAMETER_FIELDS = {     # controller node parameter -> FlightConfig field
-    'control_rate': 'control_rate_hz', 'adaptation_rate': 'adaptation_rate_hz',
-    'mocap_velocity_window': 'mocap_velocity_window',
-    'mocap_latency_compensation': 'mocap_latency_compensation',
-    'position_source': 'position_source', 'mission.takeoff_duration': 'takeoff_duration_s',
-    'mission.landing_duration': 'landing_duration_s',
-    'mission.hover_position': 'hover_position', 'failsafe.disarm_after': 'failsafe_disarm_after_s',
-    'adaptation_bound': 'adaptation_bound',
-}
-# controller node parameter -> (SupervisorConfig field, description, range); bools have no range
-SUPERVISOR_PARAMETERS = {
-    'supervisor.mocap_timeout': ('mocap_timeout_s', 'no accepted mocap for this long (s, since '
-                                 'capture) while flying -> failsafe landing', 0.05, 10.0),
-    'supervisor.gate_sigma': ('gate_sigma', 'mocap innovation gate, SD of the filter\'s '
-                              'innovation (0: no gate)', 0.0, 100.0),
-    'supervisor.gate_floor': ('gate_floor_m', 'mocap innovations up to this length always pass, '
-                              'm', 0.0, 5.0),
-    'supervisor.gate_reset': ('gate_reset_s', 'gate rejections lasting this long reset the '
-                              'filter to the mocap, s (0: never)', 0.0, 10.0),
-    'supervisor.freeze_detection': ('freeze_detection', 'reject bit-identical mocap poses '
-                                    'while the IMU shows motion', None, None),
-    'supervisor.freeze_gyro': ('freeze_gyro_rad_s', 'IMU motion for the freeze check: |omega| '
-                               'above this, rad/s', 0.0, 10.0),
-    'supervisor.freeze_accel': ('freeze_accel_m_s2', 'IMU motion for the freeze check: specific '
-                                'force change above this, m/s^2', 0.0, 50.0),
-    'supervisor.crash_check': ('crash_check', 'stop the motors on an upset or a crash', None,
-                               None),
-    'supervisor.upset_tilt': ('upset_tilt_deg', 'upset: tilt above this, deg', 5.0, 180.0),
-    'supervisor.upset_time': ('upset_time_s', 'upset: for this long in all within '
-                              'upset_window, s', 0.0, 10.0),
-    'supervisor.upset_window': ('upset_window_s', 'upset: the window the tilted time is '
-                                'counted in, s (>= upset_time)', 0.0, 10.0),
-    'supervisor.crash_angle': ('crash_angle_deg', 'crash: attitude error above this near the '
-                               'ground, deg', 5.0, 180.0),
-    'supervisor.crash_position': ('crash_position_m', 'crash: position error above this near '
-                                  'the ground, m', 0.01, 10.0),
-    'supervisor.crash_height': ('crash_height_m', 'crash: near the ground is below this height '
-                                'above the take-off point, m', 0.0, 10.0),
-    'supervisor.crash_time': ('crash_time_s', 'crash: for this long, s', 0.0, 10.0),
-    'supervisor.crash_raw_mocap': ('crash_raw_mocap', 'crash: the newest raw mocap sample '
-                                   '(gate-rejected too) counts for the height and position '
-                                   'error (crash evidence only)', None, None),
-    'supervisor.landed_check': ('landed_check', 'disarm once landed, before the landing timer',
-                                None, None),
-    'supervisor.landed_height': ('landed_height_m', 'landed: within this of the landing\'s end '
-                                 'height, m', 0.0, 1.0),
-    'supervisor.landed_speed_z': ('landed_speed_z', 'landed: vertical speed below this, m/s',
-                                  0.0, 5.0),
-    'supervisor.landed_speed_xy': ('landed_speed_xy', 'landed: horizontal speed below this, m/s',
-                                   0.0, 10.0),
-    'supervisor.landed_rotation': ('landed_rotation_deg_s', 'landed: rotation rate below this, '
-                                   'deg/s', 0.0, 360.0),
-    'supervisor.landed_time': ('landed_time_s', 'landed: for this long, s', 0.0, 10.0),
-    'supervisor.imu_watchdog': ('imu_watchdog', 'watch /ufo/imu in flight', None, None),
-    'supervisor.imu_stale': ('imu_stale_s', '/ufo/imu older than this in flight: reported (the '
-                             'hover trim is held from the first missed sample), s', 0.01, 10.0),
-    'supervisor.imu_timeout': ('imu_timeout_s', '/ufo/imu older than this in flight: motors '
-                               'stopped, s', 0.01, 10.0),
-}
 FLYING_MODES = ('takeoff', 'hover', 'trajectory', 'landing', 'failsafe')
 POSITION_SOURCES = ('filter', 'mocap')
-TRAJECTORIES = ('hover', 'helix')
-HELIX_PARAMETERS = {     # controller node parameter -> (HelixPlan field, description, range)
-    'mission.helix.start_after': ('start_after_s', 'helix start after the take-off command, s',
-                                  0.5, 600.0),
-    'mission.helix.duration': ('duration_s', 'helix duration, s', 1.0, 600.0),
-    'mission.helix.radius': ('radius_m', 'helix radius, m', 0.01, 1.5),
-    'mission.helix.turns': ('turns', 'helix turns', 0.05, 50.0),
-    'mission.helix.climb': ('climb_m', 'height gained over the helix, m', -1.5, 1.5),
-}
 # Gate rejections are reported at most this often, with a count.
 REJECTION_REPORT_INTERVAL_S = 1.0
 # A take-off is refused when its setpoints ask for more than this share of the modules' full
@@ -159,19 +87,48 @@ class FlightConfig:
     adaptation_bound: the adaptation's projection box, a fraction of each A-hat row's largest
     calibrated magnitude (AdaptiveGeometricController); supervisor: the SupervisorConfig
     (its off() is the stack before the supervisor)."""
-    gains: ControllerGains = field(default_factory=ControllerGains.hover)
-    control_rate_hz: float = 150.0
-    adaptation_rate_hz: float = 25.0
-    mocap_velocity_window: int = 5
-    mocap_latency_compensation: bool = False
-    position_source: str = 'filter'
-    takeoff_duration_s: float = 5.0
-    landing_duration_s: float = 6.0
-    hover_position: tuple = (0.0, 0.0, 0.8)
-    failsafe_disarm_after_s: float = 1.0
-    helix: Optional[HelixPlan] = None
-    adaptation_bound: float = ADAPTATION_BOUND
-    supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    gains: ControllerGains = nested(ControllerGains, prefix='gains.')
+    control_rate_hz: float = parameter(
+        150.0, name='control_rate', unit='Hz', low=10.0, high=1000.0, read_only=True,
+        description='rate of /ufo/imu that clocks the control step (one step per sample)')
+    adaptation_rate_hz: float = parameter(
+        25.0, name='adaptation_rate', unit='Hz', low=0.0, high=1000.0,
+        description='rate of the A-hat update (eqn.adaptivelaw), in sample time; 0 disables '
+                    'adaptation')
+    mocap_velocity_window: int = parameter(
+        5, low=2, high=100, description='position_source mocap: samples in the velocity line fit')
+    mocap_latency_compensation: bool = parameter(
+        False, description='position_source mocap: extrapolate the line fit to the IMU time')
+    position_source: str = parameter(
+        'filter', choices=POSITION_SOURCES,
+        description='filter: mocap fused with the IMU over the latency; mocap: the paper (line '
+                    'fit through the delayed mocap)')
+    takeoff_duration_s: float = parameter(
+        5.0, name='mission.takeoff_duration', unit='s', low=0.5, high=60.0,
+        description='take-off segment duration')
+    landing_duration_s: float = parameter(
+        6.0, name='mission.landing_duration', unit='s', low=0.5, high=60.0,
+        description='landing segment duration')
+    hover_position: tuple = parameter(
+        (0.0, 0.0, 0.8), name='mission.hover_position', unit='m, world ENU',
+        description='hover setpoint after take-off (the paper hovers at 0.8 m)')
+    failsafe_disarm_after_s: float = parameter(
+        1.0, name='failsafe.disarm_after', unit='s', low=0.0, high=30.0,
+        description='motors stop this long after the failsafe landing segment ends')
+    helix: Optional[HelixPlan] = nested(HelixPlan, prefix='mission.helix.', default=None,
+                                        switch=Switch(
+        name='mission.trajectory', on='helix', off='hover', off_value=lambda: None,
+        description="hover: take off, hover, land on call; helix: the paper's trajectory flight "
+                    "(hover, then the helix of mission.helix.*, then hover)"))
+    adaptation_bound: float = parameter(
+        ADAPTATION_BOUND, low=0.01, high=10.0,
+        description="A-hat stays within this fraction of each row's largest calibrated magnitude "
+                    "of the calibrated value (projection of eqn.adaptivelaw)")
+    supervisor: SupervisorConfig = nested(SupervisorConfig, prefix='supervisor.', switch=Switch(
+        name='supervisor.enabled', on=True, off=False, off_value=SupervisorConfig.off,
+        description='false: the flight stack without its supervisor (no mocap gate, no freeze, '
+                    'crash or landed check, no IMU watchdog, failsafe at 0.5 s); the other '
+                    'supervisor.* are then ignored'))
 
     def __post_init__(self):
         if self.position_source not in POSITION_SOURCES:
@@ -187,35 +144,17 @@ class FlightConfig:
 
     @classmethod
     def from_parameters(cls, values: Mapping) -> 'FlightConfig':
-        """From the controller node's parameters by name (config/controller.yaml: 'gains.k_d',
-        'control_rate', 'mission.hover_position', ...); keys it does not name are node settings
-        and ignored, missing ones keep their defaults. The node and the ROS-free closed loop
-        both build their stack this way."""
-        defaults = cls()
-        gains = ControllerGains.from_mapping({
-            name: values.get(f'gains.{name}', getattr(defaults.gains, name))
-            for name in GAIN_NAMES})
-        settings = {field_name: values[key] for key, field_name in PARAMETER_FIELDS.items()
-                    if key in values}
-        if 'hover_position' in settings:
-            settings['hover_position'] = tuple(settings['hover_position'])
-        trajectory = values.get('mission.trajectory', 'hover')
-        if trajectory not in TRAJECTORIES:
-            raise FlightConfigError(f'mission.trajectory: one of {TRAJECTORIES}, got '
-                                    f'{trajectory!r}')
-        if trajectory == 'helix':
-            settings['helix'] = HelixPlan(**{spec[0]: values[key] for key, spec
-                                             in HELIX_PARAMETERS.items() if key in values})
-        if values.get('supervisor.enabled', True):
-            try:
-                settings['supervisor'] = SupervisorConfig(**{
-                    spec[0]: values[key] for key, spec in SUPERVISOR_PARAMETERS.items()
-                    if key in values})
-            except SupervisorConfigError as err:
-                raise FlightConfigError(f'supervisor: {err}') from None
-        else:   # the before/after comparison: the stack without its supervisor
-            settings['supervisor'] = SupervisorConfig.off()
-        return cls(gains=gains, **settings)
+        """From the controller node's parameters by name (the fields' ``parameter`` specs:
+        'gains.k_d', 'control_rate', 'mission.hover_position', ...; a ROS 2 parameters file
+        holds only what differs from the defaults); keys it does not name are node settings and
+        ignored, missing ones keep their defaults. The node and the ROS-free closed loop both
+        build their stack this way. A refused value raises FlightConfigError naming it."""
+        try:
+            return config_from_parameters(cls, values)
+        except FlightConfigError:
+            raise
+        except ValueError as err:
+            raise FlightConfigError(str(err)) from None
 
 
 EVENT_LEVELS = ('info', 'warning', 'error')
@@ -259,21 +198,10 @@ class FlightStack:
     :meth:`takeoff`, :meth:`land`, :meth:`disarm`, each returning (accepted, message)."""
 
     def __init__(self, config: FlightConfig):
-        self.config = config
-        rate = config.control_rate_hz
-        self._adapt_every = (max(1, round(rate / config.adaptation_rate_hz))
-                             if config.adaptation_rate_hz > 0 else 0)
-        self._adapt_dt = self._adapt_every / rate if self._adapt_every else 0.0
         self.filter = InertialMocapFilter()
-        self._supervisor = config.supervisor
-        self._tracker = MocapTracker(window=config.mocap_velocity_window,
-                                     max_age_s=config.supervisor.mocap_timeout_s,
-                                     latency_compensation=config.mocap_latency_compensation)
-        self._mission = HoverMission(takeoff_duration_s=config.takeoff_duration_s,
-                                     landing_duration_s=config.landing_duration_s,
-                                     hover_position=np.asarray(config.hover_position),
-                                     helix=config.helix)
         self.controller: Optional[AdaptiveGeometricController] = None
+        self._calibration = None           # (A-hat (4, N), max thrust (N,) N) as calibrated
+        self._configure(config)
         self.mode = 'disarmed'
         self.steps = 0                    # control steps flown
         self.failsafe_count = 0
@@ -281,11 +209,7 @@ class FlightStack:
         self._failsafe_end: Optional[float] = None
         self._adaptation_skipped = 0
         self._adaptation_reported_at = -math.inf
-        sup = config.supervisor
-        self._frozen = FrozenPoseDetector(sup.freeze_gyro_rad_s, sup.freeze_accel_m_s2)
         self._frozen_reported = 0          # frozen samples the last 'moving again' counted
-        self._crash = CrashDetector(sup)
-        self._landed = LandedDetector(sup)
         self._pending_events = []          # decided between steps (mocap), reported by the next
         self._first_rejected_capture = None    # s, of the current run of gate rejections
         self._rejections_unreported = 0
@@ -301,6 +225,50 @@ class FlightStack:
         self._holding_trim = False         # the watchdog holds the hover trim (IMU late)
         self.imu_watchdog_active = False   # the newest answer was the watchdog's, not a step's
         self.last_decision = 'none'        # message of the newest event, for /diagnostics
+
+    def _configure(self, config: FlightConfig) -> None:
+        """Build what the config decides (a tracker or freeze detector only when its own
+        settings change: they hold mocap history and counts)."""
+        old, self.config = getattr(self, 'config', None), config
+        rate = config.control_rate_hz
+        self._adapt_every = (max(1, round(rate / config.adaptation_rate_hz))
+                             if config.adaptation_rate_hz > 0 else 0)
+        self._adapt_dt = self._adapt_every / rate if self._adapt_every else 0.0
+        sup = self._supervisor = config.supervisor
+        tracking = (config.mocap_velocity_window, sup.mocap_timeout_s,
+                    config.mocap_latency_compensation)
+        if old is None or tracking != (old.mocap_velocity_window, old.supervisor.mocap_timeout_s,
+                                       old.mocap_latency_compensation):
+            self._tracker = MocapTracker(window=tracking[0], max_age_s=tracking[1],
+                                         latency_compensation=tracking[2])
+        if old is None or (sup.freeze_gyro_rad_s, sup.freeze_accel_m_s2) != (
+                old.supervisor.freeze_gyro_rad_s, old.supervisor.freeze_accel_m_s2):
+            self._frozen = FrozenPoseDetector(sup.freeze_gyro_rad_s, sup.freeze_accel_m_s2)
+        self._mission = HoverMission(takeoff_duration_s=config.takeoff_duration_s,
+                                     landing_duration_s=config.landing_duration_s,
+                                     hover_position=np.asarray(config.hover_position),
+                                     helix=config.helix)
+        self._crash = CrashDetector(sup)
+        self._landed = LandedDetector(sup)
+        if self._calibration is not None and (config.gains, config.adaptation_bound) != (
+                old.gains, old.adaptation_bound):
+            self._build_controller(*self._calibration)
+
+    def reconfigure(self, config: FlightConfig) -> Optional[str]:
+        """Take new settings between flights; None when taken, else why not (one line). Only
+        while disarmed with the last landing segment over (a new mission, new detectors), and
+        with the same control_rate_hz (the node's clock and the IMU rate fix it). New gains or
+        adaptation_bound rebuild the controller from the calibrated A-hat: what the adaptation
+        learned in earlier flights is dropped, as with a new calibration."""
+        if self.mode != 'disarmed':
+            return f'{self.mode}: settings change only while disarmed'
+        now = self._now()
+        if math.isfinite(now) and self._mission.phase(now) not in ('idle', 'landed'):
+            return "the last flight's landing segment has not ended yet"
+        if config.control_rate_hz != self.config.control_rate_hz:
+            return 'control_rate_hz: fixed while the stack runs'
+        self._configure(config)
+        return None
 
     @property
     def num_rotors(self) -> int:
@@ -326,12 +294,16 @@ class FlightStack:
         if self.mode not in ('disarmed', 'armed'):
             raise ConfigMatrixRejected('a new A-hat is taken only on the ground')
         try:
-            self.controller = AdaptiveGeometricController(
-                self.config.gains, a_hat, max_thrust,
-                adaptation_bound=self.config.adaptation_bound,
-                control_period_s=1.0 / self.config.control_rate_hz)
+            self._build_controller(a_hat, max_thrust)
         except SingularConfigurationError as err:
             raise ConfigMatrixRejected(str(err)) from None
+        self._calibration = (a_hat, max_thrust)
+
+    def _build_controller(self, a_hat: np.ndarray, max_thrust: np.ndarray) -> None:
+        self.controller = AdaptiveGeometricController(
+            self.config.gains, a_hat, max_thrust,
+            adaptation_bound=self.config.adaptation_bound,
+            control_period_s=1.0 / self.config.control_rate_hz)
 
     def add_mocap(self, capture_stamp_s: float, position, quaternion) -> None:
         """One mocap sample: capture time s, position (3,) m world ENU, quaternion (4,)

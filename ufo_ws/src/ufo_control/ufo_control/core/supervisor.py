@@ -35,6 +35,7 @@ from dataclasses import dataclass, fields
 from typing import Optional
 
 import numpy as np
+from ufo_common.core.parameters import parameter
 
 GRAVITY = 9.81  # m/s^2
 
@@ -61,34 +62,84 @@ class SupervisorConfig:
     landed_check: disarm once landed: within landed_height_m of the landing's end height, |v_z| <
     landed_speed_z, |v_xy| < landed_speed_xy (m/s), |omega| < landed_rotation_deg_s (deg/s), for
     landed_time_s. imu_watchdog: hold the hover trim from the first late /ufo/imu sample, report
-    it older than imu_stale_s (s); stop the motors beyond imu_timeout_s (s). Defaults: on;
-    :meth:`off`: the stack before the supervisor.
+    it older than imu_stale_s (s); stop the motors beyond imu_timeout_s (s). Defaults: on, the
+    values we fly (the controller node's parameters ``supervisor.*``); :meth:`off`: the stack
+    before the supervisor.
     """
-    mocap_timeout_s: float = 1.0
-    gate_sigma: float = 5.0
-    gate_floor_m: float = 0.05
-    gate_reset_s: float = 0.5
-    freeze_detection: bool = True
-    freeze_gyro_rad_s: float = 0.02
-    freeze_accel_m_s2: float = 0.3
-    crash_check: bool = True
-    upset_tilt_deg: float = 60.0
-    upset_time_s: float = 0.3
-    upset_window_s: float = 1.0
-    crash_angle_deg: float = 30.0
-    crash_position_m: float = 0.3
-    crash_height_m: float = 0.15
-    crash_time_s: float = 0.5
-    crash_raw_mocap: bool = True
-    landed_check: bool = True
-    landed_height_m: float = 0.05
-    landed_speed_z: float = 0.25
-    landed_speed_xy: float = 1.5
-    landed_rotation_deg_s: float = 20.0
-    landed_time_s: float = 1.0
-    imu_watchdog: bool = True
-    imu_stale_s: float = 0.1
-    imu_timeout_s: float = 0.5
+    mocap_timeout_s: float = parameter(
+        1.0, name='mocap_timeout', unit='s', low=0.05, high=10.0,
+        description='no accepted mocap for this long (since capture) while flying -> failsafe '
+                    'landing')
+    gate_sigma: float = parameter(
+        5.0, name='gate_sigma', unit='SD', low=0.0, high=100.0,
+        description="mocap innovation gate, of the filter's innovation (PX4 EKF2_EV_GATE 5; "
+                    "0: no gate)")
+    gate_floor_m: float = parameter(
+        0.05, name='gate_floor', unit='m', low=0.0, high=5.0,
+        description='mocap innovations up to this length always pass')
+    gate_reset_s: float = parameter(
+        0.5, name='gate_reset', unit='s', low=0.0, high=10.0,
+        description='gate rejections lasting this long reset the filter to the mocap (0: never)')
+    freeze_detection: bool = parameter(
+        True, description='reject bit-identical mocap poses while the IMU shows motion')
+    freeze_gyro_rad_s: float = parameter(
+        0.02, name='freeze_gyro', unit='rad/s', low=0.0, high=10.0,
+        description='IMU motion for the freeze check: |omega| above this')
+    freeze_accel_m_s2: float = parameter(
+        0.3, name='freeze_accel', unit='m/s^2', low=0.0, high=50.0,
+        description='IMU motion for the freeze check: specific force change above this')
+    crash_check: bool = parameter(True, description='stop the motors on an upset or a crash')
+    upset_tilt_deg: float = parameter(
+        60.0, name='upset_tilt', unit='deg', low=5.0, high=180.0,
+        description='upset: tilt above this (PX4 FD_FAIL_R / FD_FAIL_P)')
+    upset_time_s: float = parameter(
+        0.3, name='upset_time', unit='s', low=0.0, high=10.0,
+        description='upset: for this long in all within upset_window (PX4 FD_FAIL_R_TTRI)')
+    upset_window_s: float = parameter(
+        1.0, name='upset_window', unit='s', low=0.0, high=10.0,
+        description='upset: the window the tilted time is counted in, >= upset_time (a tumble '
+                    'passes 60 deg for < 0.3 s on each turn)')
+    crash_angle_deg: float = parameter(
+        30.0, name='crash_angle', unit='deg', low=5.0, high=180.0,
+        description='crash: attitude error above this near the ground (ArduCopter crash check)')
+    crash_position_m: float = parameter(
+        0.3, name='crash_position', unit='m', low=0.01, high=10.0,
+        description='crash: position error above this near the ground')
+    crash_height_m: float = parameter(
+        0.15, name='crash_height', unit='m', low=0.0, high=10.0,
+        description='crash: near the ground is below this height above the take-off point')
+    crash_time_s: float = parameter(
+        0.5, name='crash_time', unit='s', low=0.0, high=10.0,
+        description='crash: for this long (ArduCopter: 2 s; here motors stop within 1 s)')
+    crash_raw_mocap: bool = parameter(
+        True, description='crash: the newest raw mocap sample (gate-rejected too) counts for the '
+                          'height and position error (crash evidence only)')
+    landed_check: bool = parameter(
+        True, description='disarm once landed, before the landing timer')
+    landed_height_m: float = parameter(
+        0.05, name='landed_height', unit='m', low=0.0, high=1.0,
+        description="landed: within this of the landing's end height")
+    landed_speed_z: float = parameter(
+        0.25, unit='m/s', low=0.0, high=5.0,
+        description='landed: vertical speed below this (PX4 LNDMC_Z_VEL_MAX)')
+    landed_speed_xy: float = parameter(
+        1.5, unit='m/s', low=0.0, high=10.0,
+        description='landed: horizontal speed below this (PX4 LNDMC_XY_VEL_MAX)')
+    landed_rotation_deg_s: float = parameter(
+        20.0, name='landed_rotation', unit='deg/s', low=0.0, high=360.0,
+        description='landed: rotation rate below this (PX4 LNDMC_ROT_MAX)')
+    landed_time_s: float = parameter(
+        1.0, name='landed_time', unit='s', low=0.0, high=10.0,
+        description='landed: for this long (PX4 LNDMC_TRIG_TIME)')
+    imu_watchdog: bool = parameter(True, description='watch /ufo/imu in flight')
+    imu_stale_s: float = parameter(
+        0.1, name='imu_stale', unit='s', low=0.01, high=10.0,
+        description='/ufo/imu older than this in flight: reported (the hover trim is held from '
+                    'the first missed sample)')
+    imu_timeout_s: float = parameter(
+        0.5, name='imu_timeout', unit='s', low=0.01, high=10.0,
+        description='/ufo/imu older than this in flight: motors stopped (Crazyflie: 0.5 s level, '
+                    '2 s stop)')
 
     def __post_init__(self):
         for spec in fields(self):

@@ -11,6 +11,7 @@ from typing import Optional
 
 import numpy as np
 from ufo_common.core.arrays import checked_array
+from ufo_common.core.parameters import parameter
 
 
 class TrajectoryInputError(ValueError):
@@ -139,11 +140,16 @@ class HelixPlan:
     take-off command, s (the paper: 20, after S1 take-off and S2 hover); duration_s: its length,
     s (30); radius_m: m (0.5); turns: full turns (> 0); climb_m: height gained over it, m (may be
     negative). Config keys ``mission.helix.*`` in controller_trajectory.yaml."""
-    start_after_s: float = 20.0
-    duration_s: float = 30.0
-    radius_m: float = 0.5
-    turns: float = 2.0
-    climb_m: float = 0.4
+    start_after_s: float = parameter(20.0, name='start_after', unit='s', low=0.5, high=600.0,
+                                     description='helix start after the take-off command')
+    duration_s: float = parameter(30.0, name='duration', unit='s', low=1.0, high=600.0,
+                                  description='helix duration')
+    radius_m: float = parameter(0.5, name='radius', unit='m', low=0.01, high=1.5,
+                                description='helix radius')
+    turns: float = parameter(2.0, low=0.05, high=50.0, description='helix turns')
+    # The paper gives neither its turns nor its climb: two turns rising 0.4 m, 0.21 m/s on average.
+    climb_m: float = parameter(0.4, name='climb', unit='m', low=-1.5, high=1.5,
+                               description='height gained over the helix')
 
     def __post_init__(self):
         for name in ('start_after_s', 'duration_s', 'radius_m', 'turns', 'climb_m'):
