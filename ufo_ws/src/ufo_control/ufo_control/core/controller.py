@@ -130,7 +130,8 @@ class ControllerGains:
     paper's no-adaptation flights). Invalid gains raise ControllerInputError naming them.
 
     Our extension (module docstring, item 5), each finite and >= 0, 0 = off (the paper's law):
-    integral_z, integral_attitude: integral rates C, 1/s (altitude row; roll, pitch and yaw rows); observer_z, observer_attitude: disturbance-observer bandwidths L, rad/s;
+    integral_z, integral_attitude: integral rates C, 1/s (altitude row; roll, pitch and yaw rows);
+    observer_z, observer_attitude: disturbance-observer bandwidths L, rad/s;
     disturbance_limit_z (m/s^2), disturbance_limit_attitude (rad/s^2): the bound of each row's
     correction, > 0 where a rate or bandwidth of that row is. Horizontal: integral_xy, 1/s, the
     rate c_xy of an integral of the position error in K0 (K0 (P - P_d) + c_xy int (P - P_d)),
