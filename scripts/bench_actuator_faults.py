@@ -39,9 +39,10 @@ import numpy as np
 import pybullet
 from ufo_control.core.flight import FlightConfig, FlightStack
 from ufo_common.core.rotation import quaternion_to_matrix
-from ufo_estimation.core.aggregator import ImuAligner
+from ufo_estimation.core.aggregator import AlignerConfig, ImuAligner
 from ufo_estimation.core.calibration import CalibrationOptions, solve_calibration
 from ufo_common.core.modules import load_modules
+from ufo_common.core.parameters import parameter_values
 from ufo_common.core.yaml_files import load_node_parameters
 from ufo_sim.core.closed_loop import message_time
 from ufo_sim.core.engine import SimulationEngine, sim_config_from_parameters
@@ -82,8 +83,8 @@ def configs():
     controller = load_node_parameters(SRC / 'ufo_bringup/config/controller.yaml', 'controller')
     sim = sim_config_from_parameters(
         load_node_parameters(SRC / 'ufo_bringup/config/sim.yaml', 'sim'))
-    aggregator = load_node_parameters(SRC / 'ufo_bringup/config/imu_aggregator.yaml',
-                                      'imu_aggregator')
+    aggregator = parameter_values(AlignerConfig, load_node_parameters(
+        SRC / 'ufo_bringup/config/imu_aggregator.yaml', 'imu_aggregator'))
     modules = load_modules(SRC / 'ufo_bringup/config/modules_paper.yaml')
     return controller, sim, aggregator, modules
 

@@ -107,15 +107,17 @@ def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
     files, same seed, the same commands as the graph within 0.05 N."""
     from ufo_control.core.flight import FlightConfig
     from ufo_common.core.modules import load_modules
+    from ufo_common.core.parameters import parameter_values
     from ufo_common.core.yaml_files import load_node_parameters
+    from ufo_estimation.core.aggregator import AlignerConfig
     from ufo_sim.core.closed_loop import Mission, fly_mission
     from ufo_sim.core.engine import sim_config_from_parameters
     from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
     out, _ = short_demo
     src = ROOT / 'ufo_ws' / 'src'
     modules = load_modules(src / 'ufo_bringup' / 'config' / 'modules_paper.yaml')
-    aggregator = load_node_parameters(src / 'ufo_bringup' / 'config' / 'imu_aggregator.yaml',
-                                      'imu_aggregator')
+    aggregator = parameter_values(AlignerConfig, load_node_parameters(
+        src / 'ufo_bringup' / 'config' / 'imu_aggregator.yaml', 'imu_aggregator'))
     run = fly_mission(
         build_model(load_platform(paper_platform_path('A')), modules), modules,
         Mission(calibration_s=20.0, flight_s=30.0), np.random.default_rng(3),

@@ -1,8 +1,6 @@
+# Parameters of the imu_aggregator node (ufo_estimation/imu_aggregator_node.py), ROS 2 params
+# file. The defaults (ImuAggregatorConfig, core.aggregator.AlignerConfig: N = 4, a 10 ms tick,
+# 5 ms tolerance, 10 s max_age, best_effort / volatile QoS) are what we run; this file holds only
+# what a deployment changes (the demo: -p reliability:=reliable -p durability:=transient_local).
 imu_aggregator:
-  ros__parameters:
-    num_propelling_modules: 4   # N; module IMUs /ufo/module_0/imu .. /ufo/module_N/imu
-    period: 0.01                # s, one set per module IMU sample (100 Hz)
-    tolerance: 0.005            # s
-    max_age: 10.0               # s: module streams arrive in bursts, seconds apart, when the CPU is busy
-    reliability: best_effort    # QoS of the module IMU subscriptions (the demo uses reliable)
-    durability: volatile        # transient_local (the demo): also what the sim sent before the match
+  ros__parameters: {}

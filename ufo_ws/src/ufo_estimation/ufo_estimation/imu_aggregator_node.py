@@ -7,18 +7,20 @@ once a second, in total and per module (module_<i>_accepted, module_<i>_dropped_
 module_<i>_newest_stamp: the calibration node reads them to name a module that stops the sets).
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from ufo_msgs.msg import ImuSet
 
-from ufo_estimation.core.aggregator import (AGGREGATOR_STATUS_NAME, ImuAligner,
+from ufo_estimation.core.aggregator import (AGGREGATOR_STATUS_NAME, AlignerConfig, ImuAligner,
                                            module_counts_to_pairs)
-from ufo_common.node_support import float_range, int_range, run_node, sensor_qos
+from ufo_common.core.parameters import nested, parameter
+from ufo_common.node_support import DURABILITY, RELIABILITY, declare_config, run_node, sensor_qos
 from ufo_common.topics import absolute, module_imu_topic
 
 # Reliable and transient local with 60 s of history: a calibration node matched late (discovery
@@ -30,35 +32,38 @@ IMU_SET_QOS = QoSProfile(depth=6000, reliability=ReliabilityPolicy.RELIABLE,
 MODULE_IMU_DEPTH = 1000   # 10 s of samples per module: the aggregator may fall behind as long
 
 
+@dataclass(frozen=True)
+class ImuAggregatorConfig:
+    """The imu_aggregator node's parameters, all read-only (the subscriptions, their QoS and the
+    aligner's tick grid are made once; a runtime change is refused by name)."""
+    num_propelling_modules: int = parameter(4, low=4, high=32, read_only=True,
+                                            description='N: propelling modules (module IMUs are '
+                                                        '0..N)')
+    aligner: AlignerConfig = nested(AlignerConfig, prefix='')
+    reliability: str = parameter(
+        'best_effort', choices=tuple(RELIABILITY), read_only=True,
+        description='QoS reliability of the module IMU subscriptions: best_effort matches every '
+                    'driver; reliable: no loss from a reliable publisher')
+    durability: str = parameter(
+        'volatile', choices=tuple(DURABILITY), read_only=True,
+        description='QoS durability of the module IMU subscriptions: volatile matches every '
+                    'driver; transient_local also gets the samples a transient-local publisher '
+                    '(the sim) sent before the subscription matched (the demo)')
+
+
 class ImuAggregatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('imu_aggregator', **kwargs)
-        self.declare_parameter('num_propelling_modules', 4, int_range(
-            'N: propelling modules (module IMUs are 0..N)', 4, 32))
-        self.declare_parameter('period', 0.01, float_range(
-            'aggregation tick, s (the module IMU sample period)', 0.001, 1.0))
-        self.declare_parameter('tolerance', 0.005, float_range(
-            'a sample belongs to a tick when within this of it, s', 0.0001, 1.0))
-        self.declare_parameter('max_age', 10.0, float_range(
-            'samples older than this behind the newest tick are stale, s', 0.001, 10.0))
-        self.declare_parameter('durability', 'volatile', ParameterDescriptor(
-            description='QoS durability of the module IMU subscriptions: volatile (matches '
-                        'every driver) or transient_local (also the samples a transient-local '
-                        'publisher, the sim, sent before the subscription matched: the demo)'))
-        self.declare_parameter('reliability', 'best_effort', ParameterDescriptor(
-            description='QoS reliability of the module IMU subscriptions: best_effort (matches '
-                        'every driver) or reliable (no loss from a reliable publisher)'))
+        config = declare_config(self, ImuAggregatorConfig)
         # N+1 streams arrive in bursts when the CPU is busy, and a sample lost from one module
         # costs the whole set of its tick: a deep queue.
-        module_qos = sensor_qos(self.get_parameter('reliability').value,
-                                depth=MODULE_IMU_DEPTH,
-                                durability=self.get_parameter('durability').value)
-        self._num_modules = self.get_parameter('num_propelling_modules').value + 1
-        self._aligner = ImuAligner(
-            self._num_modules, period_s=self.get_parameter('period').value,
-            tolerance_s=self.get_parameter('tolerance').value,
-            max_age_s=self.get_parameter('max_age').value)
+        module_qos = sensor_qos(config.reliability, depth=MODULE_IMU_DEPTH,
+                                durability=config.durability)
+        self._num_modules = config.num_propelling_modules + 1
+        aligner = config.aligner
+        self._aligner = ImuAligner(self._num_modules, period_s=aligner.period_s,
+                                   tolerance_s=aligner.tolerance_s, max_age_s=aligner.max_age_s)
         self._set_pub = self.create_publisher(ImuSet, '/ufo/imu_set', IMU_SET_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for module_id in range(self._num_modules):

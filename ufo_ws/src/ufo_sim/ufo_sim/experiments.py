@@ -36,7 +36,9 @@ from ufo_control.core.controller import ControllerGains
 from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig
 from ufo_estimation.core.calibration import CalibrationInputError
 from ufo_common.core.modules import load_modules
+from ufo_common.core.parameters import parameter_values
 from ufo_common.core.yaml_files import load_node_parameters
+from ufo_estimation.core.aggregator import AlignerConfig
 
 from ufo_sim.core.closed_loop import Mission, fly_mission
 from ufo_sim.core.engine import sim_config_from_parameters
@@ -107,8 +109,8 @@ def fly(job: Job) -> dict:
         gains = replace(flight_config.gains, lambda_z=0.0, lambda_phi=0.0, lambda_theta=0.0,
                         lambda_psi=0.0)
         flight_config = replace(flight_config, gains=gains)
-    aggregator = load_node_parameters(config_file('imu_aggregator.yaml'),
-                                      'imu_aggregator')
+    aggregator = parameter_values(AlignerConfig, load_node_parameters(
+        config_file('imu_aggregator.yaml'), 'imu_aggregator'))
     sim_config = sim_config_from_parameters(
         {**load_node_parameters(config_file('sim.yaml'), 'sim'),
          'profile': job.profile})

@@ -37,7 +37,9 @@ from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig  # noqa: 
 from ufo_estimation.core.calibration import (CalibrationInputError,  # noqa: E402
                                              InsufficientExcitationError)
 from ufo_common.core.modules import load_modules  # noqa: E402
+from ufo_common.core.parameters import parameter_values  # noqa: E402
 from ufo_common.core.yaml_files import load_node_parameters  # noqa: E402
+from ufo_estimation.core.aggregator import AlignerConfig  # noqa: E402
 
 from ufo_sim.core.closed_loop import Mission, fly_mission  # noqa: E402
 from ufo_sim.core.engine import sim_config_from_parameters  # noqa: E402
@@ -124,8 +126,8 @@ def fly(job: FaultJob) -> dict:
     modules = load_modules(config_file('modules_paper.yaml'))
     flight_config = FlightConfig.from_parameters(load_node_parameters(
         config_file('controller.yaml'), 'controller'))
-    aggregator = load_node_parameters(config_file('imu_aggregator.yaml'),
-                                      'imu_aggregator')
+    aggregator = parameter_values(AlignerConfig, load_node_parameters(
+        config_file('imu_aggregator.yaml'), 'imu_aggregator'))
     sim_config = sim_config_from_parameters(
         load_node_parameters(config_file('sim.yaml'), 'sim'))
     model = build_model(load_platform(paper_platform_path(job.platform)), modules)

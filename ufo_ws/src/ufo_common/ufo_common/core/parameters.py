@@ -190,3 +190,11 @@ def _build(instance, values: Mapping, prefix: str):
             changes[spec_field.name] = _build_nested(_base(value, meta), values,
                                                      prefix + meta.prefix)
     return dataclasses.replace(instance, **changes) if changes else instance
+
+
+def parameter_values(config_class: Type, values: Mapping, prefix: str = '') -> dict:
+    """Every parameter of ``config_class`` by full name: the value ``values`` gives (checked as
+    config_from_parameters checks it), else the default. What a node with these parameters
+    runs with, for code that reads a parameters file by key (a closed loop mirroring a node)."""
+    config = config_from_parameters(config_class, values, prefix)
+    return {row.name: row.default for row in parameter_table(config, prefix)}

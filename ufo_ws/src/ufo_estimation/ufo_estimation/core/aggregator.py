@@ -29,6 +29,7 @@ from typing import Mapping, Optional, Sequence
 import numpy as np
 
 from ufo_common.core.arrays import checked_array
+from ufo_common.core.parameters import parameter
 from .calibration import CalibrationInputError, ModuleFaultError, module_name
 
 ACCEPTED = 'accepted'
@@ -105,6 +106,31 @@ def grid_offset(phases_s, period_s: float) -> float:
     return float(np.mod(start + 0.5 * (period_s - gaps[widest]), period_s))
 
 
+@dataclass(frozen=True)
+class AlignerConfig:
+    """The ImuAligner's settings and their defaults (the imu_aggregator node's parameters
+    period, tolerance, max_age; ImuAligner and the closed loop take these defaults).
+
+    max_age_s is 10 s, not one period's worth: in the multi-process graph on a loaded machine
+    the N+1 module streams arrive in bursts seconds apart (the scheduler runs one publisher
+    after another), and a sample more than max_age_s behind the newest of any module is dropped
+    as stale, losing the set of its tick. 10 s rides out any burst seen; the cost is memory,
+    4 * (max_age_s / period_s) + 4 samples per module (about 4000 at 100 Hz). Streams that arrive
+    in order (the closed loop, a bag) never come near it, so it does not change their sets."""
+    period_s: float = parameter(0.01, name='period', unit='s', low=0.001, high=1.0, read_only=True,
+                                description='aggregation tick (the module IMU sample period)')
+    tolerance_s: float = parameter(0.005, name='tolerance', unit='s', low=0.0001, high=1.0,
+                                   read_only=True,
+                                   description='a sample belongs to a tick when within this of it')
+    max_age_s: float = parameter(10.0, name='max_age', unit='s', low=0.001, high=60.0,
+                                 read_only=True,
+                                 description='samples older than this behind the newest are '
+                                             'stale')
+
+
+ALIGNER_DEFAULTS = AlignerConfig()
+
+
 class ImuAligner:
     """Aligns samples of ``num_modules`` IMUs onto the tick grid k * period_s + offset.
 
@@ -128,8 +154,10 @@ class ImuAligner:
     ``max_pending_sets`` discard the oldest (counted in ``discarded_sets``).
     """
 
-    def __init__(self, num_modules: int, period_s: float = 0.01, tolerance_s: float = 0.005,
-                 max_age_s: float = 0.1, max_pending_sets: int = 1000, phase_window: int = 100):
+    def __init__(self, num_modules: int, period_s: float = ALIGNER_DEFAULTS.period_s,
+                 tolerance_s: float = ALIGNER_DEFAULTS.tolerance_s,
+                 max_age_s: float = ALIGNER_DEFAULTS.max_age_s, max_pending_sets: int = 1000,
+                 phase_window: int = 100):
         if not isinstance(num_modules, (int, np.integer)) or num_modules < 1:
             raise ImuAlignerError(f'num_modules: must be a positive integer, got {num_modules!r}')
         if not (np.isfinite(period_s) and period_s > 0.0):

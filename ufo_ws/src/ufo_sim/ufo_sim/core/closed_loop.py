@@ -21,7 +21,7 @@ from typing import Optional
 import numpy as np
 from ufo_control.core.flight import FlightConfig, FlightStack
 from ufo_common.core.rotation import quaternion_to_matrix
-from ufo_estimation.core.aggregator import ImuAligner, missing_sets_error
+from ufo_estimation.core.aggregator import ALIGNER_DEFAULTS, ImuAligner, missing_sets_error
 from ufo_estimation.core.calibration import (CalibrationInputError, CalibrationOptions,
                                              CalibrationResult, check_fit, solve_calibration)
 from ufo_common.core.modules import ModuleSpec
@@ -109,8 +109,9 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
                 rng: np.random.Generator, sim_config: Optional[SimConfig] = None,
                 flight_config: Optional[FlightConfig] = None,
                 calibration_options: Optional[CalibrationOptions] = None,
-                aligner_period_s: float = 0.01, aligner_tolerance_s: float = 0.005,
-                aligner_max_age_s: float = 1.0,
+                aligner_period_s: float = ALIGNER_DEFAULTS.period_s,
+                aligner_tolerance_s: float = ALIGNER_DEFAULTS.tolerance_s,
+                aligner_max_age_s: float = ALIGNER_DEFAULTS.max_age_s,
                 faults: Optional[FaultSchedule] = None,
                 accept_poor_fit: bool = False) -> ClosedLoopRun:
     """Calibrate ``model`` by hand motion, then fly ``mission`` with the flight stack, seeded by
