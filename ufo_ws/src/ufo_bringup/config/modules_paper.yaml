@@ -24,5 +24,7 @@ propelling_module:
   mount_offset: [-0.115, 0.0, -0.02]  # m: where the module meets the payload (payload polygon vertex)
   drag_torque_ratio: 0.016         # |c_i|, m; the sign comes from the spin direction
   max_thrust: 6.5                  # N
-payload:
+payload:                           # the user's guess of the payload mass (the sim's truth is the
+                                   # platform file's payload.mass): mass_guess (kg, e.g. weighed)
+                                   # or, as the paper, the rule below
   mass_per_module: 0.050           # kg, m_n of eqn.mass_estimation: m_p = m_n N

@@ -150,7 +150,7 @@ def test_mass_follows_the_payload_per_module_rule(modules, num_rotors, paper_est
 def test_weighed_payload_mass_replaces_the_rule(modules):
     weighed = load_modules({'control_module': vars(modules.control),
                             'propelling_module': vars(modules.propelling),
-                            'payload': {'mass': 0.208}})
+                            'payload': {'mass_guess': 0.208}})
     platform = synthetic.random_platform(np.random.default_rng(2), 4)
     recording = synthetic.simulate_recording(platform, np.random.default_rng(2), duration_s=20.0)
     assert solve(recording, weighed).mass == pytest.approx(0.25 + 4 * 0.13 + 0.208)

@@ -4,6 +4,11 @@ The calibration (ufo_estimation) and the simulation (ufo_sim) both read module h
 :func:`load_modules`, so the two can never disagree on a mass or an inertia.
 
 Frames: a module's frame is its IMU frame. Offsets are from the IMU, in the module frame, metres.
+
+The payload section is the user's guess of the payload mass: ``mass_guess`` (kg, weighed or
+estimated) or ``mass_per_module`` (kg, m_n of eqn.mass_estimation: m_p = m_n N, the paper's
+rule). The key is not ``mass``: in a platform file (ufo_sim/platforms) ``payload.mass`` is the
+truth the sim flies; the calibration only ever sees the guess.
 """
 
 from dataclasses import dataclass
@@ -43,14 +48,14 @@ class PropellingModuleSpec:
 class ModuleSpec:
     control: ControlModuleSpec
     propelling: PropellingModuleSpec
-    payload_mass: Optional[float]             # kg, when the user weighed the payload
+    payload_mass_guess: Optional[float]       # kg, payload.mass_guess (e.g. weighed)
     payload_mass_per_module: Optional[float]  # kg, m_n of eqn.mass_estimation otherwise
     spin: Optional[tuple]                     # ('cw' | 'ccw', ...) per propelling module, or None
 
     def estimated_payload_mass(self, num_rotors: int) -> float:
-        """Payload mass m_p in kg: weighed, or m_n N (eqn.mass_estimation)."""
-        if self.payload_mass is not None:
-            return self.payload_mass
+        """Payload mass m_p in kg: the guess, or m_n N (eqn.mass_estimation)."""
+        if self.payload_mass_guess is not None:
+            return self.payload_mass_guess
         return self.payload_mass_per_module * num_rotors
 
     def drag_torque_ratios(self, spin: Optional[Sequence[str]] = None) -> np.ndarray:
@@ -122,9 +127,13 @@ def load_modules(source: Union[str, Path, Mapping]) -> ModuleSpec:
         mount_offset=_array(prop, 'mount_offset', 'propelling_module', (3,)),
         drag_torque_ratio=_positive(prop, 'drag_torque_ratio', 'propelling_module'),
         max_thrust=_positive(prop, 'max_thrust', 'propelling_module'))
-    if ('mass' in payload) == ('mass_per_module' in payload):
-        raise ModuleSpecError('payload: give exactly one of mass or mass_per_module')
-    payload_mass = _positive(payload, 'mass', 'payload') if 'mass' in payload else None
+    if 'mass' in payload:
+        raise ModuleSpecError('payload.mass: renamed payload.mass_guess in MODULES.yaml (the '
+                              "user's guess; payload.mass is a platform file's true mass)")
+    if ('mass_guess' in payload) == ('mass_per_module' in payload):
+        raise ModuleSpecError('payload: give exactly one of mass_guess or mass_per_module')
+    payload_mass = (_positive(payload, 'mass_guess', 'payload') if 'mass_guess' in payload
+                    else None)
     per_module = (_positive(payload, 'mass_per_module', 'payload')
                   if 'mass_per_module' in payload else None)
     spin = data.get('spin')
