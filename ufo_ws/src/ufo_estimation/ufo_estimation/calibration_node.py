@@ -19,11 +19,11 @@ With ``calibration_file`` set, a stored calibration is published at start-up ins
 without re-calibrating).
 """
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from ament_index_python.packages import get_package_share_directory
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -46,7 +46,8 @@ from ufo_estimation.core.calibration_io import (
     write_calibration,
 )
 from ufo_common.core.modules import ModuleSpecError, load_modules, parse_spin
-from ufo_common.node_support import float_range, log_at, run_node
+from ufo_common.core.parameters import parameter
+from ufo_common.node_support import declare_config, log_at, run_node, watch_config
 
 CONFIG_MATRIX_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -75,58 +76,67 @@ def config_matrix_msg(result, stamp) -> ConfigurationMatrix:
     return msg
 
 
+_OPTIONS = CalibrationOptions()
+
+
+@dataclass(frozen=True)
+class CalibrationNodeConfig:
+    """The calibration node's parameters. Runtime changes: the solver settings and the output
+    are taken while no calibration is being collected (refused between /start and /finish);
+    modules_file, spin and calibration_file are read-only (read and checked at start-up)."""
+    modules_file: str = parameter(
+        '', read_only=True,
+        description="MODULES.yaml: module masses, inertias, offsets, payload mass guess "
+                    "(empty: the paper's modules, ufo_bringup/config/modules_paper.yaml)")
+    spin: tuple = parameter(('',), read_only=True,
+                            description="cw/ccw per propelling module 1..N (empty: the modules "
+                                        "file's list)")
+    output_file: str = parameter('calibration.yaml',
+                                 description='where the calibration is written (YAML)')
+    overwrite: bool = parameter(False, description='replace an existing output_file')
+    calibration_file: str = parameter(
+        '', read_only=True,
+        description='publish this stored calibration at start-up instead of calibrating')
+    gyro_lowpass_hz: float = parameter(
+        _OPTIONS.gyro_lowpass_hz, unit='Hz', low=0.5, high=50.0,
+        description='low-pass cut-off of gyros and accelerometers (the paper: 4)')
+    min_excitation: float = parameter(
+        _OPTIONS.min_excitation_rad_s, unit='rad/s', low=0.0, high=10.0,
+        description='minimum RMS body rate about each axis, else the motion is refused')
+    estimate_biases: bool = parameter(
+        True, description="estimate IMU biases, accelerometer scale factors and time offsets "
+                          "jointly (our extension; false = the paper's plain equations)")
+    max_duration: float = parameter(600.0, unit='s', low=10.0, high=3600.0,
+                                    description='longest calibration window kept (bounds memory)')
+    accept_poor_fit: bool = parameter(
+        False, description="publish and write a calibration the rigid-body model does not fit "
+                           "(a module's accelerometer residual far above its noise floor), with "
+                           "a warning; false: refuse it")
+
+
 class CalibrationNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('calibration', **kwargs)
         default_modules = str(Path(get_package_share_directory('ufo_bringup'))
                               / 'config' / 'modules_paper.yaml')
-        self.declare_parameter('modules_file', '', ParameterDescriptor(
-            description='MODULES.yaml: module masses, inertias, offsets, payload mass rule '
-                        '(empty: the paper\'s modules)'))
-        self.declare_parameter('spin', [''], ParameterDescriptor(
-            description="cw/ccw per propelling module 1..N (empty: the modules file's list)"))
-        self.declare_parameter('output_file', 'calibration.yaml', ParameterDescriptor(
-            description='where the calibration is written (YAML)'))
-        self.declare_parameter('overwrite', False, ParameterDescriptor(
-            description='replace an existing output_file'))
-        self.declare_parameter('calibration_file', '', ParameterDescriptor(
-            description='publish this stored calibration at start-up instead of calibrating'))
-        self.declare_parameter('gyro_lowpass_hz', 4.0, float_range(
-            'low-pass cut-off of gyros and accelerometers, Hz (the paper: 4)', 0.5, 50.0))
-        self.declare_parameter('min_excitation', 0.3, float_range(
-            'minimum RMS body rate about each axis, rad/s, else the motion is refused', 0.0, 10.0))
-        self.declare_parameter('estimate_biases', True, ParameterDescriptor(
-            description='estimate IMU biases, accelerometer scale factors and time offsets '
-                        'jointly (our extension; false = the paper\'s plain equations)'))
-        self.declare_parameter('max_duration', 600.0, float_range(
-            'longest calibration window kept, s (bounds memory)', 10.0, 3600.0))
-        self.declare_parameter('accept_poor_fit', False, ParameterDescriptor(
-            description='publish and write a calibration the rigid-body model does not fit '
-                        '(a module\'s accelerometer residual far above its noise floor), with a '
-                        'warning; false: refuse it'))
-        stored = self.get_parameter('calibration_file').value
-        self._modules_file = self.get_parameter('modules_file').value or default_modules
+        config = declare_config(self, CalibrationNodeConfig)
+        stored = config.calibration_file
+        self._modules_file = config.modules_file or default_modules
         # Checked now, not at /finish: a typo must not cost a minute of hand motion.
         try:
             self._modules = load_modules(self._modules_file)
         except ModuleSpecError as err:
             raise ModuleSpecError(f'modules_file {self._modules_file}: {err}') from None
-        spin = [s for s in self.get_parameter('spin').value if s]
+        spin = [s for s in config.spin if s]
         for k, value in enumerate(spin):
             parse_spin(value, f'spin[{k}]')
         self._spin = [s.lower() for s in spin] or self._modules.spin
         if self._spin is None and not stored:
             raise ModuleSpecError(f'spin: not given and modules_file {self._modules_file} has '
                                   f'no spin list (one cw/ccw per propelling module 1..N)')
-        self._accept_poor_fit = self.get_parameter('accept_poor_fit').value
-        self._output = Path(self.get_parameter('output_file').value)
-        self._overwrite = self.get_parameter('overwrite').value
-        extended = self.get_parameter('estimate_biases').value
-        self._options = (CalibrationOptions if extended else CalibrationOptions.paper)(
-            gyro_lowpass_hz=self.get_parameter('gyro_lowpass_hz').value,
-            min_excitation_rad_s=self.get_parameter('min_excitation').value)
-        self._max_duration = self.get_parameter('max_duration').value
+        self._take_settings(config)
+        watch_config(self, CalibrationNodeConfig, self._reconfigure)
 
         self._collecting = False
         self._stamps, self._gyro, self._accel, self._module_stamps = [], [], [], []
@@ -147,6 +157,24 @@ class CalibrationNode(Node):
         self.create_service(Trigger, '/ufo/calibration/finish', self._on_finish)
         if stored:
             self._publish_stored(Path(stored))
+
+    def _take_settings(self, config: CalibrationNodeConfig) -> None:
+        self._accept_poor_fit = config.accept_poor_fit
+        self._output = Path(config.output_file)
+        self._overwrite = config.overwrite
+        self._options = (CalibrationOptions if config.estimate_biases
+                         else CalibrationOptions.paper)(
+            gyro_lowpass_hz=config.gyro_lowpass_hz,
+            min_excitation_rad_s=config.min_excitation)
+        self._max_duration = config.max_duration
+
+    def _reconfigure(self, config: CalibrationNodeConfig, names: tuple):
+        """A runtime parameter change: None when taken, else why not."""
+        if self._collecting:
+            return 'a calibration is being collected (change it before /start or after /finish)'
+        self._take_settings(config)
+        self.get_logger().info(f'parameters changed: {", ".join(names)}')
+        return None
 
     def _publish_stored(self, path: Path) -> None:
         try:

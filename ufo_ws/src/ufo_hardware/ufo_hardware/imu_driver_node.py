@@ -19,10 +19,10 @@ Buses: ``bus:=i2c``: a TCA9548A on /dev/i2c-<i2c_bus> at ``mux_address``; module
 """
 
 import time
+from dataclasses import dataclass
 from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
@@ -30,9 +30,66 @@ from ufo_hardware.core.mpu9250 import (I2cMuxBus, Mpu9250, Mpu9250Config, Mpu925
                                          SpiBus, Tca9548a, open_smbus, open_spidev,
                                          parse_axis_map, parse_spi_device, per_module)
 from ufo_common.topics import absolute, module_imu_topic
-from ufo_common.node_support import float_range, int_range, run_node, sensor_qos
+from ufo_common.core.parameters import parameter
+from ufo_common.node_support import RELIABILITY, declare_config, run_node, sensor_qos
 
 COUNTERS = ('read_errors', 'repeated', 'skipped', 'saturated')
+
+
+_CHIP = Mpu9250Config()
+
+
+@dataclass(frozen=True)
+class ImuDriverConfig:
+    """The imu_driver's parameters, read-only: the chips are probed and configured once at
+    start-up (a runtime change is refused by name; restart the driver). The chip defaults are
+    Mpu9250Config's."""
+    num_propelling_modules: int = parameter(
+        4, low=0, high=32, read_only=True,
+        description='N: propelling modules; the driver reads N+1 chips (module 0 = control '
+                    'module)')
+    bus: str = parameter('i2c', read_only=True,
+                         description='i2c (chips behind a TCA9548A multiplexer) or spi (one chip '
+                                     'select each)')
+    i2c_bus: int = parameter(1, low=0, high=31, read_only=True,
+                             description="I2C bus number: /dev/i2c-<n> (the Pi's GPIO 2 / 3: 1)")
+    mux_address: int = parameter(0x70, low=0x70, high=0x77, read_only=True,
+                                 description='TCA9548A address (0x70..0x77 = 112..119; A2..A0 '
+                                             'low: 112)')
+    i2c_channels: tuple = parameter((0, 1, 2, 3, 4), read_only=True,
+                                    description='mux channel 0..7 of module 0..N, one per module')
+    i2c_addresses: tuple = parameter(
+        (0x68,), read_only=True,
+        description='I2C address of each module chip, 104 (0x68, AD0 low) or 105 (0x69, AD0 '
+                    'high, two chips on one channel); one entry applies to all')
+    spi_devices: tuple = parameter(('0.0', '0.1', '1.0', '1.1', '1.2'), read_only=True,
+                                   description="'BUS.CS' of /dev/spidevBUS.CS for module 0..N, "
+                                               "one per module")
+    spi_speed_hz: int = parameter(
+        1_000_000, unit='Hz', low=100_000, high=1_000_000, read_only=True,
+        description='SPI clock (the MPU-9250 takes at most 1 MHz for its configuration '
+                    'registers)')
+    gyro_range_dps: int = parameter(_CHIP.gyro_range_dps, read_only=True,
+                                    description='gyro full scale: 250, 500, 1000 or 2000 deg/s')
+    accel_range_g: int = parameter(_CHIP.accel_range_g, read_only=True,
+                                   description='accelerometer full scale: 2, 4, 8 or 16 g')
+    dlpf_hz: int = parameter(
+        _CHIP.dlpf_hz, read_only=True,
+        description='gyro low-pass bandwidth: 184, 92, 41, 20, 10 or 5 Hz (the accelerometer '
+                    'gets the matching 218.1, 99, 44.8, 21.2, 10.2 or 5.05 Hz)')
+    sample_rate_hz: float = parameter(
+        _CHIP.sample_rate_hz, unit='Hz', low=10.0, high=1000.0, read_only=True,
+        description="sample and publish rate: 1000 / (1 + d) Hz, d integer, at least 2 x "
+                    "dlpf_hz (the imu_aggregator's 10 ms tick)")
+    axis_maps: tuple = parameter(
+        ('+x+y+z',), read_only=True,
+        description="chip axes that the module's x, y, z are, e.g. '-y+x+z' (a signed "
+                    "permutation, det +1); one entry applies to all")
+    max_repeated_polls: int = parameter(
+        1, low=0, high=10, read_only=True,
+        description='polls in a row a chip without a new sample republishes its newest one')
+    reliability: str = parameter('best_effort', choices=tuple(RELIABILITY), read_only=True,
+                                 description='QoS reliability of the publishers')
 
 
 class ImuDriverNode(Node):
@@ -42,42 +99,7 @@ class ImuDriverNode(Node):
     def __init__(self, open_smbus: Callable = open_smbus, open_spidev: Callable = open_spidev,
                  sleep: Callable = time.sleep, **kwargs):
         super().__init__('imu_driver', **kwargs)
-        self.declare_parameter('num_propelling_modules', 4, int_range(
-            'N: propelling modules; the driver reads N+1 chips (module 0 = control module)',
-            0, 32))
-        self.declare_parameter('bus', 'i2c', ParameterDescriptor(
-            description='i2c (chips behind a TCA9548A multiplexer) or spi (one chip select each)'))
-        self.declare_parameter('i2c_bus', 1, int_range('I2C bus number: /dev/i2c-<n>', 0, 31))
-        self.declare_parameter('mux_address', 0x70, int_range(
-            'TCA9548A address (0x70..0x77 = 112..119)', 0x70, 0x77))
-        self.declare_parameter('i2c_channels', [0, 1, 2, 3, 4], ParameterDescriptor(
-            description='mux channel 0..7 of module 0..N, one per module'))
-        self.declare_parameter('i2c_addresses', [0x68], ParameterDescriptor(
-            description='I2C address of each module chip, 104 (0x68, AD0 low) or 105 (0x69, AD0 '
-                        'high); one entry applies to all'))
-        self.declare_parameter('spi_devices', ['0.0', '0.1', '1.0', '1.1', '1.2'],
-                               ParameterDescriptor(description="'BUS.CS' of /dev/spidevBUS.CS "
-                                                               "for module 0..N, one per module"))
-        self.declare_parameter('spi_speed_hz', 1_000_000, int_range(
-            'SPI clock, Hz (the MPU-9250 takes at most 1 MHz for its configuration registers)',
-            100_000, 1_000_000))
-        self.declare_parameter('gyro_range_dps', 1000, ParameterDescriptor(
-            description='gyro full scale: 250, 500, 1000 or 2000 deg/s'))
-        self.declare_parameter('accel_range_g', 8, ParameterDescriptor(
-            description='accelerometer full scale: 2, 4, 8 or 16 g'))
-        self.declare_parameter('dlpf_hz', 41, ParameterDescriptor(
-            description='gyro low-pass bandwidth: 184, 92, 41, 20, 10 or 5 Hz (the accelerometer '
-                        'gets the matching 218.1, 99, 44.8, 21.2, 10.2 or 5.05 Hz)'))
-        self.declare_parameter('sample_rate_hz', 100.0, float_range(
-            'sample and publish rate: 1000 / (1 + d) Hz, d integer, at least 2 x dlpf_hz',
-            10.0, 1000.0))
-        self.declare_parameter('axis_maps', ['+x+y+z'], ParameterDescriptor(
-            description="chip axes that the module's x, y, z are, e.g. '-y+x+z' (a signed "
-                        "permutation, det +1); one entry applies to all"))
-        self.declare_parameter('max_repeated_polls', 1, int_range(
-            'polls in a row a chip without a new sample republishes its newest one', 0, 10))
-        self.declare_parameter('reliability', 'best_effort', ParameterDescriptor(
-            description='QoS reliability of the publishers: best_effort or reliable'))
+        declare_config(self, ImuDriverConfig)
 
         def value(name):
             return self.get_parameter(name).value

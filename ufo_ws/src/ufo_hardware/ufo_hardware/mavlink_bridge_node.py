@@ -44,13 +44,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
-from ufo_common.node_support import float_range, int_range, log_at, run_node, sensor_qos
+from ufo_common.core.parameters import nested, parameter
+from ufo_common.node_support import RELIABILITY, declare_config, log_at, run_node, sensor_qos
 from ufo_msgs.msg import RotorThrusts
 
 from ufo_hardware.core.fc_commands import (
@@ -161,26 +161,34 @@ def open_link(url: str, baud: int, source_system: int):
     return link
 
 
-def declare_link_parameters(node: Node) -> None:
-    """Declare the link parameters the bridge and px4_check share: fcu_url, baud,
-    source_system, target_system, target_component, signing_key_file."""
-    node.declare_parameter('fcu_url', '/dev/serial0', ParameterDescriptor(
-        description='pymavlink connection string: /dev/serial0 (baud apart), udpout:HOST:'
-                    'PORT (this side sends first), udpin:HOST:PORT, tcp:HOST:PORT'))
-    node.declare_parameter('baud', 921600, int_range('serial baud rate', 9600, 3000000))
-    node.declare_parameter('source_system', 1, int_range(
-        'MAVLink system id of this onboard computer (the vehicle\'s, as MAVROS)', 1, 255))
-    node.declare_parameter('target_system', 1, int_range(
-        'system id of the flight controller; other systems are dropped and counted', 1, 255))
-    node.declare_parameter('target_component', 0, int_range(
-        'component id of the flight controller; 0: whichever autopilot component sends '
-        'HEARTBEAT', 0, 255))
-    node.declare_parameter('signing_key_file', '', ParameterDescriptor(
-        description='MAVLink 2 signing key (32 raw bytes or 64 hex digits); empty: unsigned'))
+@dataclass(frozen=True)
+class LinkConfig:
+    """The link parameters the bridge and px4_check share (read-only: the link is opened once)."""
+    fcu_url: str = parameter(
+        '/dev/serial0', read_only=True,
+        description='pymavlink connection string: /dev/serial0 (baud apart; the Pi: PX4 TELEM2, '
+                    'MAV_1_CONFIG), udpout:HOST:PORT (this side sends first), udpin:HOST:PORT, '
+                    'tcp:HOST:PORT')
+    baud: int = parameter(921600, low=9600, high=3000000, read_only=True,
+                          description='serial baud rate')
+    source_system: int = parameter(
+        1, low=1, high=255, read_only=True,
+        description="MAVLink system id of this onboard computer (the vehicle's, as MAVROS; the "
+                    "bridge is component 191)")
+    target_system: int = parameter(
+        1, low=1, high=255, read_only=True,
+        description='system id of the flight controller; other systems are dropped and counted')
+    target_component: int = parameter(
+        0, low=0, high=255, read_only=True,
+        description='component id of the flight controller; 0: whichever autopilot component '
+                    'sends HEARTBEAT (PX4: 1)')
+    signing_key_file: str = parameter(
+        '', read_only=True,
+        description='MAVLink 2 signing key (32 raw bytes or 64 hex digits); empty: unsigned')
 
 
 def open_configured_link(node: Node):
-    """open_link with ``node``'s link parameters (declare_link_parameters), signing what it
+    """open_link with ``node``'s link parameters (LinkConfig, declared), signing what it
     sends when signing_key_file is set."""
     value = node.get_parameter
     link = open_link(value('fcu_url').value, value('baud').value, value('source_system').value)
@@ -190,53 +198,68 @@ def open_configured_link(node: Node):
     return link
 
 
+@dataclass(frozen=True)
+class MavlinkBridgeConfig:
+    """The bridge's parameters, all read-only: the link, the streams asked for, the failsafe
+    and the logs are set up once (a runtime change is refused by name; restart the bridge)."""
+    link: LinkConfig = nested(LinkConfig, prefix='')
+    thrust_curve_file: str = parameter(
+        '', read_only=True,
+        description="thrust curve YAML of the propelling modules (empty: the paper's assumed "
+                    "curve, config/thrust_curve_paper.yaml)")
+    num_rotors: int = parameter(
+        4, low=1, high=ACTUATOR_CONTROLS, read_only=True,
+        description='propelling modules N = length of /ufo/rotor_thrusts (group 0 has 8 '
+                    'controls; other lengths are dropped)')
+    imu_rate: float = parameter(150.0, unit='Hz', low=1.0, high=1000.0, read_only=True,
+                                description='HIGHRES_IMU rate asked for (it clocks the controller)')
+    attitude_rate: float = parameter(150.0, unit='Hz', low=1.0, high=1000.0, read_only=True,
+                                     description='ATTITUDE_QUATERNION rate asked for')
+    vision_max_rate: float = parameter(
+        50.0, unit='Hz', low=1.0, high=200.0, read_only=True,
+        description='VISION_POSITION_ESTIMATE at most this often (75 Hz mocap -> 37.5 Hz)')
+    heartbeat_timeout: float = parameter(3.0, unit='s', low=0.5, high=30.0, read_only=True,
+                                         description='no HEARTBEAT for this long: flight '
+                                                     'controller lost')
+    imu_timeout: float = parameter(
+        0.2, unit='s', low=0.01, high=5.0, read_only=True,
+        description='no HIGHRES_IMU for this long: flight controller lost (30 control periods)')
+    attitude_timeout: float = parameter(
+        0.2, unit='s', low=0.01, high=5.0, read_only=True,
+        description='a HIGHRES_IMU goes to /ufo/imu only with an ATTITUDE_QUATERNION this recent')
+    timesync_rate: float = parameter(5.0, unit='Hz', low=0.1, high=50.0, read_only=True,
+                                     description='TIMESYNC requests per second')
+    timesync_max_rtt: float = parameter(
+        0.05, unit='s', low=0.001, high=1.0, read_only=True,
+        description='TIMESYNC answers with a longer round trip are not used')
+    sensor_reliability: str = parameter(
+        'best_effort', choices=tuple(RELIABILITY), read_only=True,
+        description='QoS reliability of the /ufo/mocap/pose subscription')
+    tlog_path: str = parameter('', read_only=True,
+                               description='write every frame in and out to this new .tlog '
+                                           '(empty: none)')
+    replay_tlog: str = parameter('', read_only=True,
+                                 description='play this .tlog into the bridge instead of opening '
+                                             'fcu_url')
+    replay_rate: float = parameter(1.0, low=0.1, high=100.0, read_only=True,
+                                   description='replay speed, multiples of real time')
+    require_safe_parameters: bool = parameter(
+        True, read_only=True,
+        description="read the FC's parameters at every (re)connect (px4_check's rules) and send "
+                    "no actuator command until all are safe (false only on a bench, props off)")
+    offboard_min_stream: float = parameter(
+        0.5, unit='s', low=0.1, high=10.0, read_only=True,
+        description='/ufo/fc/offboard and /ufo/fc/arm need actuator commands streaming this long')
+    command_ack_timeout: float = parameter(
+        1.0, unit='s', low=0.05, high=5.0, read_only=True,
+        description='a mode / arming command is sent again after this long without COMMAND_ACK')
+
+
 class MavlinkBridgeNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('mavlink_bridge', **kwargs)
-        declare_link_parameters(self)
-        self.declare_parameter('thrust_curve_file', '', ParameterDescriptor(
-            description='thrust curve YAML of the propelling modules (empty: the paper\'s '
-                        'assumed curve, config/thrust_curve_paper.yaml)'))
-        self.declare_parameter('num_rotors', 4, int_range(
-            'propelling modules N = length of /ufo/rotor_thrusts (group 0 has 8 controls)',
-            1, ACTUATOR_CONTROLS))
-        self.declare_parameter('imu_rate', 150.0, float_range(
-            'HIGHRES_IMU rate asked for, Hz (it clocks the controller)', 1.0, 1000.0))
-        self.declare_parameter('attitude_rate', 150.0, float_range(
-            'ATTITUDE_QUATERNION rate asked for, Hz', 1.0, 1000.0))
-        self.declare_parameter('vision_max_rate', 50.0, float_range(
-            'VISION_POSITION_ESTIMATE at most this often, Hz (75 Hz mocap -> 37.5 Hz)',
-            1.0, 200.0))
-        self.declare_parameter('heartbeat_timeout', 3.0, float_range(
-            'no HEARTBEAT for this long: flight controller lost, s', 0.5, 30.0))
-        self.declare_parameter('imu_timeout', 0.2, float_range(
-            'no HIGHRES_IMU for this long: flight controller lost, s (30 control periods)',
-            0.01, 5.0))
-        self.declare_parameter('attitude_timeout', 0.2, float_range(
-            'a HIGHRES_IMU goes to /ufo/imu only with an ATTITUDE_QUATERNION this recent, s',
-            0.01, 5.0))
-        self.declare_parameter('timesync_rate', 5.0, float_range(
-            'TIMESYNC requests per second', 0.1, 50.0))
-        self.declare_parameter('timesync_max_rtt', 0.05, float_range(
-            'TIMESYNC answers with a longer round trip are not used, s', 0.001, 1.0))
-        self.declare_parameter('sensor_reliability', 'best_effort', ParameterDescriptor(
-            description='QoS reliability of the /ufo/mocap/pose subscription'))
-        self.declare_parameter('tlog_path', '', ParameterDescriptor(
-            description='write every frame in and out to this new .tlog (empty: none)'))
-        self.declare_parameter('replay_tlog', '', ParameterDescriptor(
-            description='play this .tlog into the bridge instead of opening fcu_url'))
-        self.declare_parameter('replay_rate', 1.0, float_range(
-            'replay speed, multiples of real time', 0.1, 100.0))
-        self.declare_parameter('require_safe_parameters', True, ParameterDescriptor(
-            description='read the FC\'s parameters at every (re)connect (px4_check\'s rules) and '
-                        'send no actuator command until all are safe'))
-        self.declare_parameter('offboard_min_stream', 0.5, float_range(
-            '/ufo/fc/offboard and /ufo/fc/arm need actuator commands streaming this long, s',
-            0.1, 10.0))
-        self.declare_parameter('command_ack_timeout', 1.0, float_range(
-            'a mode / arming command is sent again after this long without COMMAND_ACK, s',
-            0.05, 5.0))
+        declare_config(self, MavlinkBridgeConfig)
 
         value = self._value
         self._target_system = value('target_system')

@@ -12,10 +12,12 @@ stderr); 2: no HEARTBEAT within ``connect_timeout`` (or a bad parameter, one lin
 
 import sys
 import time
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 from rclpy.node import Node
-from ufo_common.node_support import float_range, int_range, run_node
+from ufo_common.core.parameters import nested, parameter
+from ufo_common.node_support import declare_config, run_node
 
 from ufo_hardware.core.px4_parameters import (
     FIRMWARE_RULE,
@@ -28,10 +30,25 @@ from ufo_hardware.core.px4_parameters import (
     table,
     unsafe,
 )
-from ufo_hardware.mavlink_bridge_node import declare_link_parameters, open_configured_link
+from ufo_hardware.mavlink_bridge_node import LinkConfig, open_configured_link
 
 EXIT_SAFE, EXIT_UNSAFE, EXIT_UNREACHABLE = 0, 1, 2
 HEARTBEAT_PERIOD_S = 0.5
+
+
+@dataclass(frozen=True)
+class Px4CheckConfig:
+    """px4_check's parameters (read-only: it runs once and exits)."""
+    link: LinkConfig = nested(LinkConfig, prefix='')
+    connect_timeout: float = parameter(3.0, unit='s', low=0.5, high=60.0, read_only=True,
+                                       description='no HEARTBEAT for this long: the flight '
+                                                   'controller is not reached')
+    param_retry: float = parameter(0.3, unit='s', low=0.05, high=5.0, read_only=True,
+                                   description='a PARAM_REQUEST_READ unanswered this long is sent '
+                                               'again')
+    param_attempts: int = parameter(5, low=1, high=20, read_only=True,
+                                    description='PARAM_REQUEST_READ per parameter before it '
+                                                'counts as not read')
 
 
 class Px4CheckNode(Node):
@@ -39,13 +56,7 @@ class Px4CheckNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('px4_check', **kwargs)
-        declare_link_parameters(self)
-        self.declare_parameter('connect_timeout', 3.0, float_range(
-            'no HEARTBEAT for this long: the flight controller is not reached, s', 0.5, 60.0))
-        self.declare_parameter('param_retry', 0.3, float_range(
-            'a PARAM_REQUEST_READ unanswered this long is sent again, s', 0.05, 5.0))
-        self.declare_parameter('param_attempts', 5, int_range(
-            'PARAM_REQUEST_READ per parameter before it counts as not read', 1, 20))
+        declare_config(self, Px4CheckConfig)
         value = self._value
         self._url = value('fcu_url')
         self._target_system = value('target_system')

@@ -9,13 +9,14 @@ with the node's clock (sim time with use_sim_time). The bag is closed (metadata.
 SIGINT; a bag without metadata.yaml reads as truncated.
 """
 
+from dataclasses import dataclass
 from pathlib import Path
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ufo_common.bag import BagRecorder
-from ufo_common.node_support import run_node
+from ufo_common.core.parameters import parameter
+from ufo_common.node_support import declare_config, run_node
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -53,18 +54,24 @@ def message_class(type_name: str):
         raise RecorderError(f'topics: unknown message type {type_name}') from None
 
 
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The recorder's parameters, read-only: the bag and its topics are fixed at start-up."""
+    output: str = parameter('', read_only=True,
+                            description='bag directory to create (must not exist)')
+    topics: tuple = parameter(('',), read_only=True,
+                              description="topics to record, each 'NAME TYPE'")
+
+
 class RecorderNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
-        self.declare_parameter('output', '', ParameterDescriptor(
-            description='bag directory to create (must not exist)'))
-        self.declare_parameter('topics', [''], ParameterDescriptor(
-            description="topics to record, each 'NAME TYPE'"))
-        output = self.get_parameter('output').value
+        config = declare_config(self, RecorderConfig)
+        output = config.output
         if not output:
             raise RecorderError('output: no bag directory given')
-        topics = parse_topics(e for e in self.get_parameter('topics').value if e)
+        topics = parse_topics(e for e in config.topics if e)
         classes = {topic: message_class(type_name) for topic, type_name in topics.items()}
         try:
             self.bag = BagRecorder(Path(output), topics)
