@@ -23,6 +23,7 @@ Publishes (frames REP-103: world ENU, body FLU):
 """
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import rclpy
@@ -30,7 +31,6 @@ from ament_index_python.packages import get_package_share_directory
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -38,10 +38,11 @@ from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_common.core.modules import load_modules
-from ufo_common.node_support import float_range, int_range, run_node
+from ufo_common.core.parameters import nested, parameter
+from ufo_common.node_support import declare_config, node_values, run_node, watch_config
 from ufo_msgs.msg import RotorThrusts
 
-from ufo_sim.core.engine import (IMU_ERROR_PARAMETERS, SimConfig, SimulationEngine,
+from ufo_sim.core.engine import (SimConfig, SimulationEngine,
                                  sim_config_from_parameters)
 from ufo_sim.core.faults import load_faults
 from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
@@ -65,97 +66,117 @@ def to_time(seconds: float) -> Time:
 
 
 
+_SIM = SimConfig()
+# Taken while the sim runs; every other parameter built the engine or its pacing.
+RUNTIME_PARAMETERS = ('resend_timeout', 'clock_divider', 'ground_truth_divider',
+                      'module_imus_in_flight')
+
+
+@dataclass(frozen=True)
+class SimNodeConfig:
+    """The sim node's parameters; the engine's defaults are SimConfig's (and ImuErrorConfig's,
+    under imu.*). calibration_seconds is the node's own: the paper's 60 s of hand motion (the
+    engine's SimConfig default, 0, is its API's: no hand motion unless asked). Runtime changes:
+    RUNTIME_PARAMETERS only."""
+    platform: str = parameter('A', description='platform A..F of the paper or a platform file '
+                                               'path')
+    modules_file: str = parameter('', description="MODULES.yaml of the module hardware (empty: "
+                                                  "the paper's modules)")
+    seed: int = parameter(0, low=0, high=2**31 - 1,
+                          description='seed of every random draw (sensor errors, hand motion, '
+                                      'latency)')
+    calibration_seconds: float = parameter(
+        60.0, unit='s', low=0.0, high=3600.0,
+        description='hand motion for calibration before the flight phase (0: none)')
+    still_seconds: float = parameter(_SIM.calibration_still_seconds, unit='s', low=0.0,
+                                     high=60.0,
+                                     description='still seconds at the start of the hand motion')
+    lockstep: bool = parameter(True, description='advance only once the command for the tick '
+                                                 'arrived (false: paced at real_time_factor '
+                                                 'with the newest command)')
+    real_time_factor: float = parameter(1.0, low=0.01, high=100.0,
+                                        description='pace of the real-time mode (lockstep false)')
+    pause_times: tuple = parameter((-1.0,), unit='s',
+                                   description='sim times to pause at until /ufo/sim/resume; '
+                                               'negative: none')
+    wait_for_subscribers: tuple = parameter(
+        ('/ufo/imu', '/ufo/mocap/pose'),
+        description="lockstep: 'TOPIC' or 'TOPIC COUNT' entries that must have (COUNT, default "
+                    "1) subscribers before the first tick (the module IMU topics too when there "
+                    "is a calibration phase), so no consumer misses the start")
+    discovery_settle: float = parameter(
+        3.0, unit='s, wall', low=0.0, high=60.0,
+        description="lockstep: once every required subscriber is seen, wait this long before "
+                    "the first tick: a subscriber matches the sim's writers seconds after the "
+                    "sim saw it (2-5 s seen on a 2-core CI machine), and what is sent before "
+                    "that is lost to it")
+    resend_timeout: float = parameter(0.25, unit='s, wall', low=0.01, high=10.0,
+                                      description='lockstep: re-send the tick after this long '
+                                                  'without its command')
+    duration: float = parameter(0.0, unit='s', low=0.0, high=1e6,
+                                description='stop after this many sim seconds (0: run until '
+                                            'shut down)')
+    module_imus_in_flight: bool = parameter(
+        False, description='keep streaming /ufo/module_<i>/imu after calibration (nothing in the '
+                           'flight path reads them; off saves the lockstep a third of its '
+                           'messages)')
+    clock_divider: int = parameter(
+        3, low=1, high=1000,
+        description='publish /clock every n-th tick (and at every pause): every node receives '
+                    'it, and the nodes act on message stamps, not on the clock')
+    ground_truth_divider: int = parameter(3, low=1, high=1000,
+                                          description='publish /ufo/sim/ground_truth every n-th '
+                                                      'tick')
+    mocap_latency_min: float = parameter(_SIM.mocap_latency_s[0], name='mocap.latency_min',
+                                         unit='s', low=0.0, high=2.0,
+                                         description='mocap latency lower bound (the paper: '
+                                                     '100-300 ms)')
+    mocap_latency_max: float = parameter(_SIM.mocap_latency_s[1], name='mocap.latency_max',
+                                         unit='s', low=0.0, high=2.0,
+                                         description='mocap latency upper bound')
+    mocap_drop_probability: float = parameter(_SIM.mocap_drop_probability,
+                                              name='mocap.drop_probability', low=0.0, high=1.0,
+                                              description='probability a mocap sample is lost')
+    motor_time_constant: float = parameter(_SIM.motor_time_constant_s, unit='s', low=0.0,
+                                           high=1.0, description='first-order motor lag')
+    faults_file: str = parameter('', description='fault file to inject (ufo_sim.core.faults '
+                                                 'schema; empty: none)')
+    profile: str = parameter(DEFAULT_PROFILE,
+                             description=f'sim profile: {" | ".join(PROFILE_NAMES)} or a profile '
+                                         f'file (ufo_sim.core.profiles, docs/sim_profiles.md)')
+    takeoff_time: float = parameter(0.0, unit='s', low=0.0, high=1e6,
+                                    description="sim time of the take-off command: the origin "
+                                                "of the flight faults' times")
+    imu: ImuErrorConfig = nested(ImuErrorConfig, prefix='imu.')
+
+
 class SimNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('sim', **kwargs)
-        defaults = SimConfig()
-        self.declare_parameter('platform', 'A', ParameterDescriptor(
-            description='platform A..F of the paper or a platform file path'))
-        self.declare_parameter('modules_file', '', ParameterDescriptor(
-            description="MODULES.yaml of the module hardware (empty: the paper's modules)"))
-        self.declare_parameter('seed', 0, int_range(
-            'seed of every random draw (sensor errors, hand motion, latency)', 0, 2**31 - 1))
-        self.declare_parameter('calibration_seconds', 60.0, float_range(
-            'hand motion for calibration before the flight phase, s (0: none)', 0.0, 3600.0))
-        self.declare_parameter('still_seconds', defaults.calibration_still_seconds, float_range(
-            'still seconds at the start of the hand motion', 0.0, 60.0))
-        self.declare_parameter('lockstep', True, ParameterDescriptor(
-            description='advance only once the command for the tick arrived'))
-        self.declare_parameter('real_time_factor', 1.0, float_range(
-            'pace of the real-time mode (lockstep false)', 0.01, 100.0))
-        self.declare_parameter('pause_times', [-1.0], ParameterDescriptor(
-            description='sim times (s) to pause at until /ufo/sim/resume; negative: none'))
-        self.declare_parameter('wait_for_subscribers', ['/ufo/imu', '/ufo/mocap/pose'],
-                               ParameterDescriptor(
-            description="lockstep: 'TOPIC' or 'TOPIC COUNT' entries that must have (COUNT, "
-                        "default 1) subscribers before the first tick (the module IMU topics too "
-                        "when there is a calibration phase), so no consumer misses the start"))
-        self.declare_parameter('discovery_settle', 3.0, float_range(
-            'lockstep: once every required subscriber is seen, wait this long (s, wall) before '
-            'the first tick: a subscriber matches the sim\'s writers seconds after the sim saw it '
-            '(2-5 s seen on a 2-core CI machine), and what is sent before that is lost to it',
-            0.0, 60.0))
-        self.declare_parameter('resend_timeout', 0.25, float_range(
-            'lockstep: re-send the tick after this long without its command, s (wall)', 0.01,
-            10.0))
-        self.declare_parameter('duration', 0.0, float_range(
-            'stop after this many sim seconds (0: run until shut down)', 0.0, 1e6))
-        self.declare_parameter('module_imus_in_flight', False, ParameterDescriptor(
-            description='keep streaming /ufo/module_<i>/imu after calibration (nothing in the '
-                        'flight path reads them; off saves the lockstep a third of its messages)'))
-        self.declare_parameter('clock_divider', 3, int_range(
-            'publish /clock every n-th tick (and at every pause): every node receives it, and '
-            'the nodes act on message stamps, not on the clock', 1, 1000))
-        self.declare_parameter('ground_truth_divider', 3, int_range(
-            'publish /ufo/sim/ground_truth every n-th tick', 1, 1000))
-        self.declare_parameter('mocap.latency_min', defaults.mocap_latency_s[0], float_range(
-            'mocap latency lower bound, s', 0.0, 2.0))
-        self.declare_parameter('mocap.latency_max', defaults.mocap_latency_s[1], float_range(
-            'mocap latency upper bound, s', 0.0, 2.0))
-        self.declare_parameter('mocap.drop_probability', defaults.mocap_drop_probability,
-                               float_range('probability a mocap sample is lost', 0.0, 1.0))
-        self.declare_parameter('motor_time_constant', defaults.motor_time_constant_s, float_range(
-            'first-order motor lag, s', 0.0, 1.0))
-        self.declare_parameter('faults_file', '', ParameterDescriptor(
-            description='fault file to inject (ufo_sim.core.faults schema; empty: none)'))
-        self.declare_parameter('profile', DEFAULT_PROFILE, ParameterDescriptor(
-            description=f'sim profile: {" | ".join(PROFILE_NAMES)} or a profile file '
-                        f'(ufo_sim.core.profiles, docs/sim_profiles.md)'))
-        self.declare_parameter('takeoff_time', 0.0, float_range(
-            'sim time of the take-off command, s: the origin of the flight faults\' times',
-            0.0, 1e6))
-        imu_defaults = ImuErrorConfig()
-        for name, (field, description, high) in IMU_ERROR_PARAMETERS.items():
-            self.declare_parameter(name, float(getattr(imu_defaults, field)),
-                                   float_range(description, 0.0, high))
+        node_config = declare_config(self, SimNodeConfig)
 
-        platform_spec = self.get_parameter('platform').value
+        platform_spec = node_config.platform
         platform_path = (paper_platform_path(platform_spec)
                          if len(platform_spec) == 1 else platform_spec)
         platform = load_platform(platform_path)
-        modules = load_modules(self.get_parameter('modules_file').value
-                               or _default_modules_file())
+        modules = load_modules(node_config.modules_file or _default_modules_file())
         self.model = build_model(platform, modules)
-        config = sim_config_from_parameters(
-            {name: parameter.value
-             for name, parameter in self.get_parameters_by_prefix('').items()})
-        rng = np.random.default_rng(self.get_parameter('seed').value)
-        faults_file = self.get_parameter('faults_file').value
+        config = sim_config_from_parameters(node_values(self, SimNodeConfig))
+        rng = np.random.default_rng(node_config.seed)
+        faults_file = node_config.faults_file
         faults = load_faults(faults_file, self.model.num_rotors) if faults_file else None
         self.engine = SimulationEngine(self.model, config, rng, faults=faults,
-                                       takeoff_s=self.get_parameter('takeoff_time').value)
-        self._lockstep = self.get_parameter('lockstep').value
-        self._rtf = self.get_parameter('real_time_factor').value
-        self._resend_timeout = self.get_parameter('resend_timeout').value
-        self._discovery_settle = self.get_parameter('discovery_settle').value
-        self._gt_divider = max(1, self.get_parameter('ground_truth_divider').value)
-        self._clock_divider = max(1, self.get_parameter('clock_divider').value)
-        self._duration = self.get_parameter('duration').value
+                                       takeoff_s=node_config.takeoff_time)
+        self._lockstep = node_config.lockstep
+        self._rtf = node_config.real_time_factor
+        self._discovery_settle = node_config.discovery_settle
+        self._duration = node_config.duration
         self._wait_for = [_subscriber_requirement(entry) for entry in
-                          self.get_parameter('wait_for_subscribers').value if entry]
-        self._module_imus_in_flight = self.get_parameter('module_imus_in_flight').value
-        pause_times = self.get_parameter('pause_times').value
+                          node_config.wait_for_subscribers if entry]
+        self._take_settings(node_config)
+        watch_config(self, SimNodeConfig, self._reconfigure)
+        pause_times = node_config.pause_times
         if not np.all(np.isfinite(pause_times)):    # NaN would drop out of the pauses silently
             raise ValueError(f'parameter pause_times: expected finite sim times (s), got '
                              f'{list(pause_times)}')
@@ -182,6 +203,22 @@ class SimNode(Node):
             f'platform {platform.name}: {n} rotors, {self.model.mass:.3f} kg, '
             f'{"lockstep" if self._lockstep else f"real time x{self._rtf}"}, sim profile '
             f'{config.profile.name if config.profile else "ideal"}')
+
+    def _take_settings(self, config: 'SimNodeConfig') -> None:
+        self._resend_timeout = config.resend_timeout
+        self._gt_divider = config.ground_truth_divider
+        self._clock_divider = config.clock_divider
+        self._module_imus_in_flight = config.module_imus_in_flight
+
+    def _reconfigure(self, config: 'SimNodeConfig', names: tuple):
+        """A runtime parameter change: the output settings are taken at once; the rest built
+        the engine and its pacing at start-up and are refused."""
+        fixed = [name for name in names if name not in RUNTIME_PARAMETERS]
+        if fixed:
+            return (f'fixed once the sim runs (restart it); changeable: '
+                    f'{", ".join(RUNTIME_PARAMETERS)}')
+        self._take_settings(config)
+        return None
 
     def _on_command(self, msg: RotorThrusts) -> None:
         self._command = msg

@@ -23,10 +23,11 @@ the rotors spin and the mocap's rigid-body fit noise (docs/sim_profiles.md).
 
 import heapq
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Mapping, Optional, Tuple
 
 import numpy as np
+from ufo_common.core.parameters import config_from_parameters
 from ufo_common.core.rotation import quaternion_multiply
 
 from ufo_sim.core.faults import FaultSchedule, MocapFaults
@@ -145,22 +146,6 @@ class SimConfig:
                                  f'{self.initial_yaw_rad!r}')
 
 
-IMU_ERROR_PARAMETERS = {  # sim node parameter -> (ImuErrorConfig field, description, upper bound)
-    'imu.gyro_noise_density': ('gyro_noise_density', 'gyro white noise, rad/s/sqrt(Hz)', 1.0),
-    'imu.accel_noise_density': ('accel_noise_density', 'accel white noise, m/s^2/sqrt(Hz)', 1.0),
-    'imu.gyro_bias_sigma': ('gyro_bias_sigma', 'gyro bias 1-sigma, rad/s', 1.0),
-    'imu.accel_bias_sigma': ('accel_bias_sigma', 'accel bias 1-sigma, m/s^2', 5.0),
-    'imu.scale_factor_sigma': ('scale_factor_sigma', 'scale-factor error 1-sigma, fraction', 0.2),
-    'imu.read_delay_max': ('read_delay_max_s', 'constant read delay per IMU, uniform up to, s',
-                           0.05),
-    'imu.time_jitter_sigma': ('time_jitter_sigma_s', 'jitter of the sampled instant, s', 0.005),
-    'imu.sample_phase_max': ('sample_phase_max_s', 'sampling phase per IMU, uniform up to, s '
-                             '(below the sample period)', 0.05),
-    'imu.stamp_jitter_sigma': ('stamp_jitter_sigma_s', 'noise on the stamps, s (3 sigma below '
-                               'a quarter period)', 0.005),
-}
-
-
 def sim_config_from_parameters(values: Mapping) -> SimConfig:
     """SimConfig from the sim node's parameters by name (config/sim.yaml: 'calibration_seconds',
     'still_seconds', 'mocap.latency_min', 'imu.accel_bias_sigma', ...); keys it does not name are
@@ -168,9 +153,7 @@ def sim_config_from_parameters(values: Mapping) -> SimConfig:
     ROS-free closed loop both build their engine this way. 'profile': a profile name or file
     (profiles.load_sim_profile; SimProfileError naming the key of a bad file)."""
     defaults = SimConfig()
-    imu_errors = replace(defaults.imu_errors, **{
-        field_name: values[key] for key, (field_name, _, _) in IMU_ERROR_PARAMETERS.items()
-        if key in values})
+    imu_errors = config_from_parameters(ImuErrorConfig, values, prefix='imu.')
     return SimConfig(
         calibration_seconds=values.get('calibration_seconds', defaults.calibration_seconds),
         calibration_still_seconds=values.get('still_seconds', defaults.calibration_still_seconds),

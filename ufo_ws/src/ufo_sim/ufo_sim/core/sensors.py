@@ -11,6 +11,7 @@ from typing import List, Tuple
 import numpy as np
 from ufo_common.core.rotation import quaternion_multiply
 from ufo_common.core.arrays import checked_array
+from ufo_common.core.parameters import parameter
 
 from ufo_sim.core.hand_motion import rotation_vector_quaternion
 
@@ -37,17 +38,32 @@ class ImuErrorConfig:
     quarter of the sample period so stamps keep their order.
 
     Samples at the sensor's k-th tick: stamp = k / rate + phase + stamp noise, measured instant
-    = k / rate + phase - read delay - time jitter.
+    = k / rate + phase - read delay - time jitter. The fields are the sim node's parameters
+    imu.* (names without the _s).
     """
-    gyro_noise_density: float = float(np.radians(0.01))
-    accel_noise_density: float = 300e-6 * STANDARD_GRAVITY
-    gyro_bias_sigma: float = float(np.radians(0.5))
-    accel_bias_sigma: float = 0.05
-    scale_factor_sigma: float = 0.005
-    time_jitter_sigma_s: float = 0.0
-    read_delay_max_s: float = 0.0
-    sample_phase_max_s: float = 0.0
-    stamp_jitter_sigma_s: float = 0.0
+    gyro_noise_density: float = parameter(float(np.radians(0.01)), unit='rad/s/sqrt(Hz)',
+                                          low=0.0, high=1.0, description='gyro white noise')
+    accel_noise_density: float = parameter(300e-6 * STANDARD_GRAVITY, unit='m/s^2/sqrt(Hz)',
+                                           low=0.0, high=1.0, description='accel white noise')
+    gyro_bias_sigma: float = parameter(float(np.radians(0.5)), unit='rad/s', low=0.0, high=1.0,
+                                       description='gyro bias 1-sigma')
+    accel_bias_sigma: float = parameter(0.05, unit='m/s^2', low=0.0, high=5.0,
+                                        description='accel bias 1-sigma')
+    scale_factor_sigma: float = parameter(0.005, unit='fraction', low=0.0, high=0.2,
+                                          description='scale-factor error 1-sigma')
+    time_jitter_sigma_s: float = parameter(0.0, name='time_jitter_sigma', unit='s', low=0.0,
+                                           high=0.005,
+                                           description='jitter of the sampled instant')
+    read_delay_max_s: float = parameter(0.0, name='read_delay_max', unit='s', low=0.0, high=0.05,
+                                        description='constant read delay per IMU, uniform up to')
+    sample_phase_max_s: float = parameter(0.0, name='sample_phase_max', unit='s', low=0.0,
+                                          high=0.05, description='sampling phase per IMU, '
+                                                                 'uniform up to (below the '
+                                                                 'sample period)')
+    stamp_jitter_sigma_s: float = parameter(0.0, name='stamp_jitter_sigma', unit='s', low=0.0,
+                                            high=0.005, description='noise on the stamps (3 '
+                                                                    'sigma below a quarter '
+                                                                    'period)')
 
     def __post_init__(self):
         for field in fields(self):
