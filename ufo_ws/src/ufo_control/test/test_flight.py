@@ -139,3 +139,24 @@ def test_a_platform_too_heavy_for_its_modules_cannot_take_off():
     stack.arm()
     accepted, message = stack.takeoff()
     assert not accepted and message.startswith('refused: cannot hover'), message
+
+
+def test_new_settings_are_taken_between_flights_only():
+    from dataclasses import replace
+    stack = FlightStack(FlightConfig())
+    stack.set_config_matrix(A_CAD, MAX_THRUST)
+    run(stack, 0.0, 1.0)
+    faster = replace(FlightConfig(), gains=replace(FlightConfig().gains, k_phi=12.0),
+                     takeoff_duration_s=3.0)
+    assert stack.reconfigure(faster) is None
+    assert stack.config is faster and stack.controller._gains.k_phi == 12.0
+    assert stack.reconfigure(replace(faster, control_rate_hz=200.0)) == \
+        'control_rate_hz: fixed while the stack runs'
+    stack.arm()
+    assert stack.reconfigure(FlightConfig()) == 'armed: settings change only while disarmed'
+    stack.takeoff()
+    run(stack, 1.0, 0.2)
+    stack.disarm()               # cut short in the take-off: its mission is not over
+    assert stack.reconfigure(FlightConfig()) == ("the last flight's mission has not ended (in "
+                                                 "its takeoff segment)")
+    assert stack.config is faster

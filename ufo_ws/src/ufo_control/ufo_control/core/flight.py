@@ -256,15 +256,18 @@ class FlightStack:
 
     def reconfigure(self, config: FlightConfig) -> Optional[str]:
         """Take new settings between flights; None when taken, else why not (one line). Only
-        while disarmed with the last landing segment over (a new mission, new detectors), and
+        while disarmed with the last mission over, as a take-off needs (a new mission, new
+        detectors), and
         with the same control_rate_hz (the node's clock and the IMU rate fix it). New gains or
         adaptation_bound rebuild the controller from the calibrated A-hat: what the adaptation
         learned in earlier flights is dropped, as with a new calibration."""
         if self.mode != 'disarmed':
             return f'{self.mode}: settings change only while disarmed'
         now = self._now()
-        if math.isfinite(now) and self._mission.phase(now) not in ('idle', 'landed'):
-            return "the last flight's landing segment has not ended yet"
+        phase = self._mission.phase(now) if math.isfinite(now) else 'idle'
+        if phase not in ('idle', 'landed'):
+            # as for a take-off (the mission of a flight cut short is not over)
+            return f"the last flight's mission has not ended (in its {phase} segment)"
         if config.control_rate_hz != self.config.control_rate_hz:
             return 'control_rate_hz: fixed while the stack runs'
         self._configure(config)
