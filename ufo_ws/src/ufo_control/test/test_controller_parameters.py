@@ -4,10 +4,28 @@ refused with the reason otherwise (read-only, a value the config refuses, armed)
 import sys
 from pathlib import Path
 
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
+from ufo_control.controller_node import ControllerNode
+
 sys.path.insert(0, str(Path(__file__).parent))
-from test_controller_node import call, feed, graph, publish_config  # noqa: E402,F401
+from test_controller_node import Harness, call, feed, publish_config  # noqa: E402
+
+
+@pytest.fixture()
+def graph():
+    rclpy.init()
+    controller, harness, executor = ControllerNode(), Harness(), SingleThreadedExecutor()
+    executor.add_node(controller)
+    executor.add_node(harness)
+    yield controller, harness, executor
+    executor.shutdown()
+    controller.destroy_node()
+    harness.destroy_node()
+    rclpy.shutdown()
 
 
 def set_one(controller, name, value):
