@@ -139,7 +139,8 @@ class HelixPlan:
     then hover again until the land call. start_after_s: the helix starts this long after the
     take-off command, s (the paper: 20, after S1 take-off and S2 hover); duration_s: its length,
     s (30); radius_m: m (0.5); turns: full turns (> 0); climb_m: height gained over it, m (may be
-    negative). Config keys ``mission.helix.*`` in controller_trajectory.yaml."""
+    negative). The defaults are the paper's flight, the controller parameters ``mission.helix.*``
+    (controller_trajectory.yaml switches it on with ``mission.trajectory: helix``)."""
     start_after_s: float = parameter(20.0, name='start_after', unit='s', low=0.5, high=600.0,
                                      description='helix start after the take-off command')
     duration_s: float = parameter(30.0, name='duration', unit='s', low=1.0, high=600.0,
@@ -223,8 +224,8 @@ class HoverMission:
 
     takeoff_duration_s, landing_duration_s: segment durations, s (> 0).
     hover_position: (3,) m world ENU, the hover setpoint; its z is the take-off height (the paper
-    hovers at [0, 0, 0.8] m). Config keys: ``mission.takeoff_duration``,
-    ``mission.landing_duration``, ``mission.hover_position`` in controller.yaml.
+    hovers at [0, 0, 0.8] m). Controller parameters: ``mission.takeoff_duration``,
+    ``mission.landing_duration``, ``mission.hover_position`` (FlightConfig).
 
     helix: an optional HelixPlan (the paper's trajectory flight) flown from the hover point.
 
