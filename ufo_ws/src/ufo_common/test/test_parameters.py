@@ -61,6 +61,7 @@ def test_values_by_name_build_the_config_back():
 
 @pytest.mark.parametrize('values, message', [
     ({'loop.rate': 500.0}, r'loop.rate: 500.0 is outside the allowed range \[1.0, 100.0\]'),
+    ({'count': 'four'}, r"count: expected a number, got 'four'"),
     ({'mode': 'medium'}, r"mode: one of \('fast', 'slow'\), got 'medium'"),
     ({'extra.enabled': 'yes'}, r"extra.enabled: one of \(True, False\), got 'yes'"),
     ({'loop.window': [3.0, 1.0]}, 'loop.window: low above high'),

@@ -147,10 +147,12 @@ def _checked(name: str, given, default, spec: ParameterSpec):
     same refusals)."""
     if isinstance(default, tuple):
         return tuple(given)
-    if spec.low is not None and not (isinstance(given, (int, float)) and not isinstance(
-            given, bool) and spec.low <= given <= spec.high):
-        raise ParameterValueError(f'{name}: {given!r} is outside the allowed range '
-                                  f'[{spec.low}, {spec.high}]')
+    if spec.low is not None:
+        if isinstance(given, bool) or not isinstance(given, (int, float)):
+            raise ParameterValueError(f'{name}: expected a number, got {given!r}')
+        if not spec.low <= given <= spec.high:
+            raise ParameterValueError(f'{name}: {given!r} is outside the allowed range '
+                                      f'[{spec.low}, {spec.high}]')
     if spec.choices and given not in spec.choices:
         raise ParameterValueError(f'{name}: one of {spec.choices}, got {given!r}')
     return given
