@@ -9,6 +9,7 @@ before the defaults moved into the dataclasses.
 
 import dataclasses
 import re
+import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
 import pytest
@@ -24,7 +25,9 @@ from ufo_estimation.calibration_node import CalibrationNode, CalibrationNodeConf
 from ufo_estimation.core.aggregator import AlignerConfig
 from ufo_estimation.imu_aggregator_node import ImuAggregatorConfig, ImuAggregatorNode
 from ufo_hardware.imu_driver_node import ImuDriverConfig
+from ufo_hardware.px4_check_node import Px4CheckConfig
 from ufo_hardware.mavlink_bridge_node import MavlinkBridgeConfig
+from ufo_sim.recorder_node import RecorderConfig
 from ufo_sim.sim_node import SimNodeConfig
 
 SRC = Path(__file__).resolve().parents[1] / 'ufo_ws' / 'src'
@@ -41,6 +44,11 @@ PARAMS_FILES = {
 }
 # Every rclpy node has these; no config declares them.
 RCLPY_PARAMETERS = {'use_sim_time', 'start_type_description_service'}
+# executable -> its config dataclass (the launch files' <param name=...> keys)
+NODE_CONFIGS = {'controller': ControllerNodeConfig, 'calibration': CalibrationNodeConfig,
+                'imu_aggregator': ImuAggregatorConfig, 'imu_driver': ImuDriverConfig,
+                'mavlink_bridge': MavlinkBridgeConfig, 'px4_check': Px4CheckConfig,
+                'sim': SimNodeConfig, 'recorder': RecorderConfig}
 
 
 def same_value(a, b) -> bool:
@@ -73,6 +81,17 @@ def params_file_violations(path: Path, node: str, config_class, loaded_after=())
         config_from_parameters(config_class, {**before, **values})
     except ValueError as err:
         violations.append(f'{path.name}: {err}')
+    return violations
+
+
+def launch_file_violations(path: Path) -> list:
+    """<param name=...> keys of a launch file that its node does not declare."""
+    violations = []
+    for node in ElementTree.parse(path).getroot().iter('node'):
+        names = {row.name for row in parameter_table(NODE_CONFIGS[node.get('exec')])}
+        violations += [f'{path.name}: {node.get("exec")}: {param.get("name")}: no such parameter'
+                       for param in node.iter('param')
+                       if param.get('name') and param.get('name') not in names | RCLPY_PARAMETERS]
     return violations
 
 
@@ -125,6 +144,15 @@ def test_every_params_file_is_checked():
 def test_a_params_file_holds_only_declared_keys_that_differ(name):
     node, config_class, loaded_after = PARAMS_FILES[name]
     assert params_file_violations(CONFIG / name, node, config_class, loaded_after) == []
+
+
+def test_launch_files_set_only_declared_parameters(tmp_path):
+    launch_files = sorted((SRC / 'ufo_bringup' / 'launch').glob('*.launch.xml'))
+    assert len(launch_files) == 2
+    assert [v for path in launch_files for v in launch_file_violations(path)] == []
+    edited = tmp_path / 'sim.launch.xml'
+    edited.write_text(launch_files[1].read_text().replace('name="seed"', 'name="sed"'))
+    assert launch_file_violations(edited) == ['sim.launch.xml: sim: sed: no such parameter']
 
 
 def test_no_node_declares_a_parameter_by_hand():
