@@ -86,24 +86,22 @@ def test_the_controller_parameters_file_builds_the_stack():
     from pathlib import Path
 
     from ufo_common.core.yaml_files import load_node_parameters
-    from ufo_control.core.flight import (GAIN_NAMES, HELIX_PARAMETERS, PARAMETER_FIELDS,
-                                         SUPERVISOR_PARAMETERS)
+    from ufo_common.core.parameters import parameter_table
+    from ufo_control.controller_node import ControllerNodeConfig
     config_dir = Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config'
     values = load_node_parameters(config_dir / 'controller.yaml', 'controller')
-    node_settings = {'sensor_reliability', 'state_divider'}
-    known = (set(PARAMETER_FIELDS) | {f'gains.{g}' for g in GAIN_NAMES} | set(HELIX_PARAMETERS)
-             | {'mission.trajectory', 'supervisor.enabled'} | set(SUPERVISOR_PARAMETERS)
-             | node_settings)
+    known = {row.name for row in parameter_table(ControllerNodeConfig)}
     assert set(values) <= known, set(values) - known
     trajectory = load_node_parameters(config_dir / 'controller_trajectory.yaml', 'controller')
     assert set(trajectory) <= known, set(trajectory) - known
     helix_flight = FlightConfig.from_parameters({**values, **trajectory})
     assert helix_flight.helix.radius_m == 0.5 and helix_flight.helix.duration_s == 30.0
     assert helix_flight.gains.lambda_phi == 0.11
-    config = FlightConfig.from_parameters(values)
-    assert config.gains.k_phi == values['gains.k_phi']
-    assert config.hover_position == tuple(values['mission.hover_position'])
-    assert config.control_rate_hz == values['control_rate']
+    config = FlightConfig.from_parameters({**values, 'gains.k_phi': 9.5, 'control_rate': 200.0,
+                                           'mission.hover_position': [0.1, 0.2, 1.0]})
+    assert config.gains.k_phi == 9.5
+    assert config.hover_position == (0.1, 0.2, 1.0)
+    assert config.control_rate_hz == 200.0
     assert FlightConfig.from_parameters({}) == FlightConfig()
     with pytest.raises(FlightConfigError, match='position_source'):
         FlightConfig.from_parameters({'position_source': 'radar'})
@@ -139,3 +137,24 @@ def test_a_platform_too_heavy_for_its_modules_cannot_take_off():
     stack.arm()
     accepted, message = stack.takeoff()
     assert not accepted and message.startswith('refused: cannot hover'), message
+
+
+def test_new_settings_are_taken_between_flights_only():
+    from dataclasses import replace
+    stack = FlightStack(FlightConfig())
+    stack.set_config_matrix(A_CAD, MAX_THRUST)
+    run(stack, 0.0, 1.0)
+    faster = replace(FlightConfig(), gains=replace(FlightConfig().gains, k_phi=12.0),
+                     takeoff_duration_s=3.0)
+    assert stack.reconfigure(faster) is None
+    assert stack.config is faster and stack.controller._gains.k_phi == 12.0
+    assert stack.reconfigure(replace(faster, control_rate_hz=200.0)) == \
+        'control_rate_hz: fixed while the stack runs'
+    stack.arm()
+    assert stack.reconfigure(FlightConfig()) == 'armed: settings change only while disarmed'
+    stack.takeoff()
+    run(stack, 1.0, 0.2)
+    stack.disarm()               # cut short in the take-off: its mission is not over
+    assert stack.reconfigure(FlightConfig()) == ("the last flight's mission has not ended (in "
+                                                 "its takeoff segment)")
+    assert stack.config is faster

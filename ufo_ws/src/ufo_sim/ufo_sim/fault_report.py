@@ -37,7 +37,10 @@ from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig  # noqa: 
 from ufo_estimation.core.calibration import (CalibrationInputError,  # noqa: E402
                                              InsufficientExcitationError)
 from ufo_common.core.modules import load_modules  # noqa: E402
+from ufo_common.core.parameters import parameter_values  # noqa: E402
 from ufo_common.core.yaml_files import load_node_parameters  # noqa: E402
+from ufo_common.topics import IMU, absolute  # noqa: E402
+from ufo_estimation.core.aggregator import AlignerConfig  # noqa: E402
 
 from ufo_sim.core.closed_loop import fly_mission  # noqa: E402
 from ufo_sim.core.engine import sim_config_from_parameters  # noqa: E402
@@ -94,7 +97,7 @@ CASES = {   # name -> (what it is, the faults: list of file entries)
                        'force': [6.0, 0.0, -40.0]}]),
     'takeoff_tip': ('module 1 at 30 % thrust from the take-off command: the take-off tips over',
                     [{'type': 'rotor_degradation', 'start': 0.0, 'module': 1, 'factor': 0.3}]),
-    'imu_stale_0.3s': ('/ufo/imu silent for 0.3 s',
+    'imu_stale_0.3s': (f'{absolute(IMU.name)} silent for 0.3 s',
                        [{'type': 'imu_stale', 'start': FAULT_START_S, 'duration': 0.3}]),
     'module_imu_zeros': ('module 2 IMU reads zeros in the calibration',
                          [{'type': 'module_imu', 'module': 2, 'mode': 'zeros'}]),
@@ -126,8 +129,8 @@ def fly(job: FaultJob) -> dict:
     modules = load_modules(config_file('modules_paper.yaml'))
     flight_config = FlightConfig.from_parameters(load_node_parameters(
         config_file('controller.yaml'), 'controller'))
-    aggregator = load_node_parameters(config_file('imu_aggregator.yaml'),
-                                      'imu_aggregator')
+    aggregator = parameter_values(AlignerConfig, load_node_parameters(
+        config_file('imu_aggregator.yaml'), 'imu_aggregator'))
     sim_config = sim_config_from_parameters(
         load_node_parameters(config_file('sim.yaml'), 'sim'))
     model = build_model(load_platform(paper_platform_path(job.platform)), modules)

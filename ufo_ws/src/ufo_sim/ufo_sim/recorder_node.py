@@ -13,13 +13,14 @@ with the node's clock (sim time with use_sim_time). The bag is closed (metadata.
 SIGINT; a bag without metadata.yaml reads as truncated.
 """
 
+from dataclasses import dataclass
 from pathlib import Path
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from ufo_common.bag import BagRecorder
-from ufo_common.node_support import run_node, sensor_qos
+from ufo_common.core.parameters import parameter
+from ufo_common.node_support import declare_config, run_node, sensor_qos
 from ufo_common.qos import topic_qos
 from ufo_common.topics import ALL_TOPICS, DEFAULT_NAMESPACE, FLIGHT_RECORDING, absolute
 
@@ -62,21 +63,27 @@ def recording_qos(topic_name: str, namespace: str) -> QoSProfile:
     return sensor_qos('reliable', STREAM_DEPTH)
 
 
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The recorder's parameters, read-only: the bag and its topics are fixed at start-up."""
+    output: str = parameter('', read_only=True,
+                            description='bag directory to create (must not exist)')
+    topics: tuple = parameter(tuple(DEFAULT_TOPICS), read_only=True,
+                              description="topics to record, each 'NAME TYPE' (relative: under "
+                                          "the node's namespace)")
+
+
 class RecorderNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('recorder', namespace=kwargs.pop('namespace', DEFAULT_NAMESPACE),
                          **kwargs)
-        self.declare_parameter('output', '', ParameterDescriptor(
-            description='bag directory to create (must not exist)'))
-        self.declare_parameter('topics', DEFAULT_TOPICS, ParameterDescriptor(
-            description="topics to record, each 'NAME TYPE' (relative: under the node's "
-                        "namespace)"))
-        output = self.get_parameter('output').value
+        config = declare_config(self, RecorderConfig)
+        output = config.output
         if not output:
             raise RecorderError('output: no bag directory given')
         topics = {self.resolve_topic_name(name): type_name for name, type_name in
-                  parse_topics(e for e in self.get_parameter('topics').value if e).items()}
+                  parse_topics(e for e in config.topics if e).items()}
         classes = {topic: message_class(type_name) for topic, type_name in topics.items()}
         try:
             self.bag = BagRecorder(Path(output), topics)
