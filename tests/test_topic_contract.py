@@ -159,7 +159,7 @@ def test_without_a_remap_the_names_are_today_s(graphs):
 
 def test_a_namespace_remap_moves_the_graph_and_its_params_files_still_apply(graphs):
     context = graphs.context(['--ros-args', '-r', '__ns:=/uav1',
-                              '--params-file', str(CONFIG / 'controller.yaml')])
+                              '--params-file', str(CONFIG / 'controller_trajectory.yaml')])
     nodes = graphs.add(ControllerNode(context=context), ImuAggregatorNode(context=context))
     observer, seen = discovered(context, nodes,
                                 lambda node: contract_of(node.get_name(), '/uav1', 5))
@@ -174,10 +174,10 @@ def test_a_namespace_remap_moves_the_graph_and_its_params_files_still_apply(grap
                 for info in (observer.get_publishers_info_by_topic(name)
                              + observer.get_subscriptions_info_by_topic(name))
                 if info.node_namespace == '/uav1']
-    # The params file is keyed /**/controller: it reaches the moved node (its adaptation gains
-    # differ from the code's defaults, so a file that did not apply shows here).
+    # The params file is keyed /**/controller: it reaches the moved node (it holds only values
+    # that differ from the dataclass defaults, so a file that did not apply shows here).
     values = {name: value for name, value in
-              load_node_parameters(CONFIG / 'controller.yaml', 'controller').items()
+              load_node_parameters(CONFIG / 'controller_trajectory.yaml', 'controller').items()
               if isinstance(value, (bool, int, float, str))}
     assert {name: nodes[0].get_parameter(name).value for name in values} == values
     defaults, = graphs.add(ControllerNode(context=graphs.context([])))
