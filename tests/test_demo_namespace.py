@@ -72,13 +72,16 @@ def lone_run_commands(platform, seed):
     loop, which repeats a lone lockstep demo within 0.05 N (tests/test_end_to_end.py)."""
     from ufo_control.core.flight import FlightConfig
     from ufo_common.core.modules import load_modules
+    from ufo_common.core.parameters import parameter_values
     from ufo_common.core.yaml_files import load_node_parameters
+    from ufo_estimation.core.aggregator import AlignerConfig
     from ufo_sim.core.closed_loop import fly_mission
     from ufo_sim.core.engine import sim_config_from_parameters
     from ufo_sim.core.mission import Mission
     from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
     modules = load_modules(CONFIG / 'modules_paper.yaml')
-    aggregator = load_node_parameters(CONFIG / 'imu_aggregator.yaml', 'imu_aggregator')
+    aggregator = parameter_values(AlignerConfig, load_node_parameters(
+        CONFIG / 'imu_aggregator.yaml', 'imu_aggregator'))
     run = fly_mission(
         build_model(load_platform(paper_platform_path(platform)), modules), modules,
         Mission(calibration_s=CALIBRATION_S, flight_s=FLIGHT_S), np.random.default_rng(seed),

@@ -149,3 +149,27 @@ def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
     # The same calibration to within a per cent: a module subscription that matched the sim
     # late costs the graph's aggregator a few samples the loop has.
     assert_within_a_per_cent_per_row(published[0][1].matrix, run.calibration.config_matrix)
+
+
+def test_the_demo_calibration_replayed_through_the_live_nodes_matches_calibrate_bag(short_demo,
+                                                                                     tmp_path):
+    """scripts/replay_calibration.sh on the demo's own calibration.mcap: the aggregator and
+    calibration nodes fed by the bag player give calibrate_bag's result within 0.1 mm."""
+    from ufo_estimation import calibrate_bag
+    from ufo_estimation.core.calibration_io import read_calibration
+    from ufo_sim.core.platform import load_platform, paper_platform_path
+    out, _ = short_demo
+    modules = ROOT / 'ufo_ws' / 'src' / 'ufo_bringup' / 'config' / 'modules_paper.yaml'
+    spin = ','.join(load_platform(paper_platform_path('A')).spins)
+    offline, live = tmp_path / 'calibrate_bag.yaml', tmp_path / 'replay.yaml'
+    assert calibrate_bag.main([str(out / 'calibration.mcap'), '--modules', str(modules),
+                               '--spin', spin, '--output', str(offline)]) == 0
+    replay = subprocess.run([str(ROOT / 'scripts' / 'replay_calibration.sh'),
+                             str(out / 'calibration.mcap'), str(modules), str(live),
+                             '--spin', spin, '--rate', '2'],
+                            capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    assert replay.returncode == 0, replay.stderr[-2000:]
+    expected, got = read_calibration(offline), read_calibration(live)
+    assert np.max(np.abs(got.positions - expected.positions)) < 1e-4
+    assert np.max(np.abs(got.config_matrix - expected.config_matrix)) < 1e-6 * np.max(
+        np.abs(expected.config_matrix))
