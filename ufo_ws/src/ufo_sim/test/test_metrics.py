@@ -103,6 +103,19 @@ def test_convergence_is_the_end_of_the_last_window_over_the_threshold():
         convergence_time_s(t, sp, sp_t, sp, start_s=5.0, end_s=5.0)
 
 
+def test_convergence_from_the_take_off_command_is_a_measurement_not_a_floor():
+    from ufo_sim.core.metrics import CONVERGENCE_FROM_S
+    t = np.arange(0.0, 60.0, 0.02)
+    sp_t, sp = t, np.tile([0.0, 0.0, 0.8], (t.size, 1))
+    truth = sp.copy()
+    truth[:, 2] += np.where(t < 3.0, -0.04, 0.001)      # 4 cm low in the take-off, then 1 mm
+    converged = convergence_time_s(t, truth, sp_t, sp, start_s=CONVERGENCE_FROM_S, end_s=55.0)
+    # the 2 s mean, (4 (5 - t) + 0.1 (t - 3)) / 2 cm, falls under 1.5 cm at t = 4.282 s: an
+    # 8 s start (the old floor) would have reported 8 s for this flight
+    assert converged == pytest.approx(4.282, abs=0.03)
+    assert CONVERGENCE_FROM_S == 0.0
+
+
 def test_stage_errors_are_signed_means_and_absolute_means_per_stage():
     from ufo_sim.core.metrics import helix_stages_s, stage_errors_cm
     stages = helix_stages_s(20.0, 30.0)

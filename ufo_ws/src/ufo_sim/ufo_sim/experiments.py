@@ -41,9 +41,9 @@ from ufo_common.core.yaml_files import load_node_parameters
 from ufo_sim.core.closed_loop import Mission, fly_mission
 from ufo_sim.core.engine import sim_config_from_parameters
 from ufo_sim.core.faults import FaultFileError, load_faults
-from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, airborne_until_s,
-                                  calibration_errors, convergence_time_s, crash_verdict,
-                                  helix_stages_s, hover_errors_cm, stage_errors_cm, tilt_angles)
+from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, CONVERGENCE_FROM_S,
+                                  airborne_until_s, calibration_errors, convergence_time_s,
+                                  crash_verdict, helix_stages_s, hover_errors_cm, stage_errors_cm, tilt_angles)
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
 from ufo_sim.core.profiles import (DEFAULT_PROFILE, PROFILE_NAMES, SimProfileError,
                                    load_sim_profile)
@@ -145,7 +145,7 @@ def fly(job: Job) -> dict:
         hover_error_cm=hover_errors_cm(t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:],
                                        hover_until_s=hover_until),
         convergence_s=(None if verdict.crashed else convergence_time_s(
-            t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:], start_s=AIRBORNE_AFTER_TAKEOFF_S,
+            t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:], start_s=CONVERGENCE_FROM_S,
             end_s=hover_until)),
         trace=_error_trace(t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:], hover_until),
         lyapunov=_resampled(run.lyapunov[:, 0] - mission.takeoff_s, run.lyapunov[:, 1],

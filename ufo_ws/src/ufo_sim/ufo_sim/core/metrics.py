@@ -15,6 +15,9 @@ GROUND_HIT_HEIGHT_M = 0.12   # the reference point below this while it should fl
 
 HOVER_WINDOWS_S = {'t20_50': (20.0, 50.0), 't50_110': (50.0, 110.0)}
 AIRBORNE_AFTER_TAKEOFF_S = 8.0  # take-off takes 5 s: from here on, touching the ground is a crash
+# Convergence is measured from the take-off command (issue 9): an earlier floor (8 s) made an
+# already converged flight report the floor, not a measurement.
+CONVERGENCE_FROM_S = 0.0
 # The demo's mission timeline (the demo and the ROS-free closed loop share it)
 SETTLE_SECONDS = 2.0            # on the ground after calibration, so mocap is fresh to arm
 LANDING_RESERVE_SECONDS = 10.0  # the paper's last 10 s of a flight are for landing
@@ -163,10 +166,12 @@ def missing_samples(stamps_s: np.ndarray, period_s: float) -> int:
 def convergence_time_s(times: np.ndarray, positions: np.ndarray, setpoint_times: np.ndarray,
                        setpoints: np.ndarray, start_s: float, end_s: float,
                        threshold_cm: float = 1.5, window_s: float = 2.0) -> Optional[float]:
-    """When the flight converged: the first time t_c >= ``start_s`` (s of flight) after which
-    the mean absolute error on every axis, over every ``window_s`` window ending by ``end_s``,
-    stays within ``threshold_cm``; None if the last window still exceeds it. Arrays as
-    :func:`hover_errors_cm` (truth (K,) and (K, 3), setpoints (L,) and (L, 3), m)."""
+    """When the flight converged: the end t_c (s of flight) of the last ``window_s`` window
+    within [``start_s``, ``end_s``] whose mean absolute error on some axis exceeds
+    ``threshold_cm`` (every later window stays within it); ``start_s`` if none does, None if the
+    last window still exceeds it. The figures use ``start_s`` = CONVERGENCE_FROM_S, the take-off
+    command, so the take-off itself counts. Arrays as :func:`hover_errors_cm` (truth (K,) and
+    (K, 3), setpoints (L,) and (L, 3), m)."""
     times, positions, setpoint_times, setpoints = _tracks(times, positions, setpoint_times,
                                                           setpoints)
     if not window_s > 0 or not end_s > start_s:
