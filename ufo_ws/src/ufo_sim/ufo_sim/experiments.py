@@ -43,7 +43,8 @@ from ufo_sim.core.engine import sim_config_from_parameters
 from ufo_sim.core.faults import FaultFileError, load_faults
 from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, CONVERGENCE_FROM_S,
                                   airborne_until_s, calibration_errors, convergence_time_s,
-                                  crash_verdict, helix_stages_s, hover_errors_cm, stage_errors_cm, tilt_angles)
+                                  crash_verdict, helix_stages_s, hover_errors_cm, stage_errors_cm,
+                                  tilt_angles)
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
 from ufo_sim.core.profiles import (DEFAULT_PROFILE, PROFILE_NAMES, SimProfileError,
                                    load_sim_profile)
