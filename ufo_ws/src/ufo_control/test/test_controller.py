@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from ufo_control.core.controller import (GAIN_NAMES, AdaptiveGeometricController,
+from ufo_control.core.controller import (GAIN_NAMES, OPTIONAL_GAIN_NAMES,
+                                         AdaptiveGeometricController,
                                          ControllerGains, ControllerInputError,
                                          SingularConfigurationError, VehicleState)
 from ufo_control.core.trajectory import FlatOutput, HoverMission
@@ -114,7 +115,7 @@ def test_routh_hurwitz_condition():
     with pytest.raises(ControllerInputError, match='k, gains.k_p, gains.k_d'):
         ControllerGains.from_mapping({**values, 'k': 2.0})    # k = k_p / k_d: marginal
     assert ControllerGains.from_mapping({**values, 'k': 2.01}).k == 2.01
-    assert set(GAIN_NAMES) == set(values)
+    assert set(GAIN_NAMES + OPTIONAL_GAIN_NAMES) == set(values)
 
 
 # --- inputs -------------------------------------------------------------------------------------
@@ -348,8 +349,9 @@ def perturbed_a_hat(a_true, rng):
     return a_hat
 
 
-def fly(platform, a_hat, gains, duration_s, push=None):
-    """Take-off to 0.8 m and hover of a rigid body with the true A and inertia of ``platform``.
+def fly(platform, a_hat, gains, duration_s, push=None, ctl=None):
+    """Take-off to 0.8 m and hover of a rigid body with the true A and inertia of ``platform``,
+    flown by ``ctl`` (default: our controller with ``a_hat`` and ``gains``).
 
     Physics: Euler at 1200 Hz (rotation by the exponential map), ground at z = 0 that holds the
     vehicle until thrust exceeds weight; control at 150 Hz with perfect state feedback, adaptation
@@ -358,7 +360,8 @@ def fly(platform, a_hat, gains, duration_s, push=None):
     """
     a_true, inertia = A_CAD[platform], INERTIA_CAD[platform]
     inertia_inv = np.linalg.inv(inertia)
-    ctl = AdaptiveGeometricController(gains, a_hat, np.full(a_true.shape[1], MAX_THRUST))
+    if ctl is None:
+        ctl = AdaptiveGeometricController(gains, a_hat, np.full(a_true.shape[1], MAX_THRUST))
     mission = HoverMission(takeoff_duration_s=5.0, landing_duration_s=6.0,
                            hover_position=[0.0, 0.0, 0.8])
     position, velocity, rotation, rate = np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)

@@ -55,6 +55,22 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    zero and frozen until the vehicle has lifted LIFTOFF_HEIGHT above where the first
    step after :meth:`reset_disturbance_estimate` (the flight stack calls it on arming) found it,
    since a vehicle on the ground sees its ground reaction as a disturbance.
+
+6. Our extension for a real vehicle (issue 9; each off by default: the law above bit for bit):
+   - tilt compensation: eqn.dynamicmodel2 writes z'' + g = A_0 u, but the thrust acts along
+     k_hat, so z'' + g = cos(tilt) (1/m) sum u; the altitude row's command (g - h_1' - k_z s_1,
+     less its disturbance term) is divided by k_hat_z = cos(tilt) (floored at MIN_TILT_COSINE),
+     the collective an SE(3) controller gets by projecting the desired force on k_hat.
+   - adaptation from lift-off: on the ground s carries the ground reaction, and eqn.adaptivelaw
+     would learn it into A_hat (a vehicle that sits on its skids while the take-off setpoint
+     rises "sees" too little thrust effectiveness). The accumulated s u^T is discarded until the
+     lift-off latch of item 5, then Lambda grows linearly to its value over adaptation_ramp_s.
+   - normalised rates: A_hat' u = Lambda s |u|^2, so the adaptation's time constant scales with
+     1 / |u_hover|^2 (~ N / (m g)^2): a 0.5 kg vehicle adapts 4 times slower than A with the same
+     Lambda. With adaptation_reference_thrust_sq > 0, Lambda -> Lambda ref / |u_hover|^2 (u_hover
+     the min-norm hover thrust of the calibrated A_hat): the same time constant on every vehicle.
+     Each row's A_hat entries then change, relative to their size, at a rate that no longer
+     depends on the mass either (|u_hover| ~ m g / sqrt(N), A_0 ~ 1 / m).
 """
 
 import math
@@ -76,6 +92,10 @@ GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
               'integral_xy', 'observer_xy', 'disturbance_limit_xy')
 # Our extension (module docstring, item 5): gains that may be 0 (0 switches the term off).
 DISTURBANCE_GAIN_NAMES = GAIN_NAMES[11:]
+# Our extension for a real vehicle (module docstring, item 6): optional in a mapping, each
+# defaulting to the law without it.
+OPTIONAL_GAIN_NAMES = ('tilt_compensation', 'adaptation_from_liftoff', 'adaptation_ramp_s',
+                       'adaptation_reference_thrust_sq')
 
 # cond(A_hat A_hat^T) above this: the pseudo-inverse of eqn.controlinput amplifies rounding and
 # model error into useless thrusts (a healthy platform of the paper is at ~1e3).
@@ -93,6 +113,8 @@ YAW_SINGULARITY = 1e-6
 # m above the first control step's height after a reset: the vehicle is airborne and the
 # disturbance terms start (on the ground the ground reaction would wind them up).
 LIFTOFF_HEIGHT = 0.05
+# cos(tilt) floor of the altitude row's tilt compensation (item 6): at 60 deg the thrust doubles
+MIN_TILT_COSINE = 0.5
 DEFAULT_CONTROL_PERIOD = 1.0 / 150.0   # s, the paper's IMU rate
 NO_DISTURBANCE = read_only_copy((0.0, 0.0, 0.0, 0.0))   # ControlStep.disturbance with them off
 
@@ -125,6 +147,13 @@ class ControllerGains:
     rate c_xy of an integral of the position error in K0 (K0 (P - P_d) + c_xy int (P - P_d)),
     below k_d - k_p / k (Routh-Hurwitz); observer_xy, rad/s, the bandwidth of an observer of the
     horizontal acceleration that eqn.ddP_proj misses (a push, wind); disturbance_limit_xy, m/s^2.
+
+    Our extension for a real vehicle (module docstring, item 6; defaults: the law as before):
+    tilt_compensation: the altitude row's command divided by cos(tilt) (thrust acts along the
+    tilted body z); adaptation_from_liftoff: no adaptation until lift-off (LIFTOFF_HEIGHT);
+    adaptation_ramp_s: then Lambda ramped from 0 to its value over this many s (0: at once);
+    adaptation_reference_thrust_sq, N^2: when > 0, Lambda is scaled by this over |u_hover|^2
+    of the calibrated A-hat, so the adaptation's speed does not depend on the vehicle's size.
     """
     k_d: float
     k_p: float
@@ -146,8 +175,24 @@ class ControllerGains:
     integral_xy: float = 0.0
     observer_xy: float = 0.0
     disturbance_limit_xy: float = 0.0
+    tilt_compensation: bool = False
+    adaptation_from_liftoff: bool = False
+    adaptation_ramp_s: float = 0.0
+    adaptation_reference_thrust_sq: float = 0.0
 
     def __post_init__(self):
+        if not isinstance(self.tilt_compensation, bool) \
+                or not isinstance(self.adaptation_from_liftoff, bool):
+            raise ControllerInputError(
+                f'gains.tilt_compensation, gains.adaptation_from_liftoff: must be bools, got '
+                f'{self.tilt_compensation!r}, {self.adaptation_from_liftoff!r}')
+        for name in ('adaptation_ramp_s', 'adaptation_reference_thrust_sq'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value < 0.0:
+                raise ControllerInputError(f'gains.{name}: must be finite and >= 0, got '
+                                           f'{value!r}')
+            object.__setattr__(self, name, float(value))
         for name in GAIN_NAMES:
             value = getattr(self, name)
             if isinstance(value, bool):
@@ -196,15 +241,18 @@ class ControllerGains:
 
     @classmethod
     def from_mapping(cls, values: Mapping) -> 'ControllerGains':
-        """Gains from a mapping with exactly the keys of GAIN_NAMES (e.g. ROS parameters)."""
+        """Gains from a mapping with exactly the keys of GAIN_NAMES (e.g. ROS parameters), and
+        any of OPTIONAL_GAIN_NAMES (the missing ones keep their defaults)."""
         if not isinstance(values, Mapping):
             raise ControllerInputError(f'gains: expected a mapping, got {type(values).__name__}')
         missing = [name for name in GAIN_NAMES if name not in values]
-        unknown = sorted(str(key) for key in values if key not in GAIN_NAMES)
+        unknown = sorted(str(key) for key in values
+                         if key not in GAIN_NAMES and key not in OPTIONAL_GAIN_NAMES)
         if missing or unknown:
             raise ControllerInputError(
                 f'gains: missing {missing}, unknown {unknown} (expected {list(GAIN_NAMES)})')
-        return cls(**{name: values[name] for name in GAIN_NAMES})
+        return cls(**{name: values[name] for name in GAIN_NAMES + OPTIONAL_GAIN_NAMES
+                      if name in values})
 
 
 @dataclass(frozen=True)
@@ -342,6 +390,13 @@ class AdaptiveGeometricController:
                                       out=np.zeros(4), where=self._integral_rate > 0.0)
         self._integral_k = gain_k * self._integral_rate
         self._install(a_hat)
+        if gains.adaptation_reference_thrust_sq > 0.0:
+            # item 6: the same adaptation time constant on every vehicle size
+            hover = self._gravity * self._pseudo_inverse[:, 0]
+            self._lambda = self._lambda * (gains.adaptation_reference_thrust_sq
+                                           / float(hover @ hover))
+        self._gated_adaptation = gains.adaptation_from_liftoff
+        self._ramp_steps = gains.adaptation_ramp_s / self._dt
         try:
             adaptation_bound = float(adaptation_bound)
         except (TypeError, ValueError):
@@ -415,6 +470,7 @@ class AdaptiveGeometricController:
         self._d_hat = np.zeros(4)
         self._ground_height = None
         self._airborne = False
+        self._steps_airborne = 0
         self._previous = None    # (z' m/s, omega (3,) rad/s, A_hat u (4,)) of the last step
         self._sigma_xy = (0.0, 0.0)    # m s
         self._d_xy = (0.0, 0.0)        # m/s^2
@@ -459,10 +515,17 @@ class AdaptiveGeometricController:
         if self._su_count:
             mean_su = self._su_sum / self._su_count
             self.reset_accumulator()
+            rate = self._lambda
+            if self._gated_adaptation:
+                # item 6: nothing learnt on the ground, then Lambda ramped in
+                if not self._airborne:
+                    return self.a_hat
+                if self._steps_airborne < self._ramp_steps:
+                    rate = rate * (self._steps_airborne / self._ramp_steps)
             # eqn.adaptivelaw, then our extension: the Euclidean projection onto the box around
             # the calibrated A-hat (a clip), so noise and unmodelled effects cannot drift A-hat
             # without bound; it does not increase eqn.lyapunov while the true A is in the box.
-            self._install(np.clip(self._a_hat + dt * self._lambda * mean_su, self._a_hat_low,
+            self._install(np.clip(self._a_hat + dt * rate * mean_su, self._a_hat_low,
                                   self._a_hat_high))
         return self.a_hat
 
@@ -563,6 +626,11 @@ class AdaptiveGeometricController:
             self._with_integral or self._with_observer) else None
         if disturbance is not None:
             rhs = rhs - disturbance
+        if self._gated_adaptation and self._lift_off(pz):
+            self._steps_airborne += 1
+        if gains.tilt_compensation:
+            # item 6: the collective along the tilted k_hat gives the vertical command
+            rhs[0] /= max(r22, MIN_TILT_COSINE)
         unbounded = self._pseudo_inverse @ rhs
         if not np.isfinite(unbounded).all():
             raise ControllerInputError('state, setpoint: magnitudes so large that the thrust '

@@ -32,7 +32,7 @@ Units: s, m, rad, N; world ENU, body FLU (the control module's IMU frame).
 
 import math
 from dataclasses import dataclass, field
-from typing import Mapping, Optional
+from typing import Mapping, Optional, Union
 
 import numpy as np
 from ufo_common.core.arrays import checked_array
@@ -47,6 +47,7 @@ from .controller import (
     VehicleState,
 )
 from .position_filter import InertialMocapFilter, NoMocapError
+from .se3_controller import Se3Controller, Se3Gains
 from .state_estimation import MocapTracker
 from .supervisor import (CrashDetector, FrozenPoseDetector, LandedDetector, SupervisorConfig,
                          SupervisorConfigError, tilt_rad)
@@ -118,6 +119,8 @@ SUPERVISOR_PARAMETERS = {
 }
 FLYING_MODES = ('takeoff', 'hover', 'trajectory', 'landing', 'failsafe')
 POSITION_SOURCES = ('filter', 'mocap')
+# ours (core.controller) or the SE(3) baseline (core.se3_controller), on the same A-hat
+ALGORITHMS = ('ufo', 'se3')
 TRAJECTORIES = ('hover', 'helix')
 HELIX_PARAMETERS = {     # controller node parameter -> (HelixPlan field, description, range)
     'mission.helix.start_after': ('start_after_s', 'helix start after the take-off command, s',
@@ -158,7 +161,9 @@ class FlightConfig:
     helix: the paper's trajectory flight (a HelixPlan) after the take-off, or None: hover;
     adaptation_bound: the adaptation's projection box, a fraction of each A-hat row's largest
     calibrated magnitude (AdaptiveGeometricController); supervisor: the SupervisorConfig
-    (its off() is the stack before the supervisor)."""
+    (its off() is the stack before the supervisor); algorithm: 'ufo' (our adaptive controller,
+    ``gains``) or 'se3' (the SE(3) baseline of core.se3_controller with ``se3_gains``, on the
+    same A-hat and allocation)."""
     gains: ControllerGains = field(default_factory=ControllerGains.hover)
     control_rate_hz: float = 150.0
     adaptation_rate_hz: float = 25.0
@@ -172,8 +177,12 @@ class FlightConfig:
     helix: Optional[HelixPlan] = None
     adaptation_bound: float = ADAPTATION_BOUND
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    algorithm: str = 'ufo'
+    se3_gains: Se3Gains = field(default_factory=Se3Gains)
 
     def __post_init__(self):
+        if self.algorithm not in ALGORITHMS:
+            raise FlightConfigError(f'algorithm: one of {ALGORITHMS}, got {self.algorithm!r}')
         if self.position_source not in POSITION_SOURCES:
             raise FlightConfigError(f"position_source: one of {POSITION_SOURCES}, got "
                                     f"{self.position_source!r}")
@@ -273,7 +282,7 @@ class FlightStack:
                                      landing_duration_s=config.landing_duration_s,
                                      hover_position=np.asarray(config.hover_position),
                                      helix=config.helix)
-        self.controller: Optional[AdaptiveGeometricController] = None
+        self.controller: Optional[Union[AdaptiveGeometricController, Se3Controller]] = None
         self.mode = 'disarmed'
         self.steps = 0                    # control steps flown
         self.failsafe_count = 0
@@ -326,10 +335,15 @@ class FlightStack:
         if self.mode not in ('disarmed', 'armed'):
             raise ConfigMatrixRejected('a new A-hat is taken only on the ground')
         try:
-            self.controller = AdaptiveGeometricController(
-                self.config.gains, a_hat, max_thrust,
-                adaptation_bound=self.config.adaptation_bound,
-                control_period_s=1.0 / self.config.control_rate_hz)
+            if self.config.algorithm == 'se3':
+                self.controller = Se3Controller(
+                    self.config.se3_gains, a_hat, max_thrust,
+                    control_period_s=1.0 / self.config.control_rate_hz)
+            else:
+                self.controller = AdaptiveGeometricController(
+                    self.config.gains, a_hat, max_thrust,
+                    adaptation_bound=self.config.adaptation_bound,
+                    control_period_s=1.0 / self.config.control_rate_hz)
         except SingularConfigurationError as err:
             raise ConfigMatrixRejected(str(err)) from None
 
