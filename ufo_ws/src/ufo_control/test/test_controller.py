@@ -637,3 +637,64 @@ def test_the_flight_stack_resets_the_terms_on_arming():
     assert stack.controller.airborne and stack.controller.integral.any()
     assert stack.disarm()[0] and stack.arm()[0]
     assert not stack.controller.airborne and not stack.controller.integral.any()
+
+
+# --- item 6: tilt compensation, adaptation from lift-off, normalised rates ----------------------
+def test_tilt_compensation_divides_the_collective_by_cos_tilt():
+    tilted = VehicleState(np.array([0.0, 0.0, 0.8]), np.zeros(3), rot_x(0.3), np.zeros(3))
+    hold = FlatOutput.hold([0.0, 0.0, 0.8], 0.0)
+    plain = controller().step(tilted, hold)
+    compensated = controller(gains=with_gains(tilt_compensation=True)).step(tilted, hold)
+    assert not plain.saturated and not compensated.saturated
+    collective = A_CAD['A'][0] @ compensated.thrust
+    assert collective == pytest.approx(A_CAD['A'][0] @ plain.thrust / math.cos(0.3), rel=1e-12)
+    # the attitude rows are untouched
+    assert A_CAD['A'][1:] @ compensated.thrust == pytest.approx(A_CAD['A'][1:] @ plain.thrust,
+                                                               abs=1e-9)
+
+
+def test_adaptation_waits_for_lift_off_and_ramps_in():
+    """On the ground (z at the first step's height) nothing is learnt; from lift-off Lambda
+    grows linearly over adaptation_ramp_s: 6 airborne steps of 150 in a 1 s ramp give 6 / 150
+    of the ungated update."""
+    rng = np.random.default_rng(3)
+    gated = controller(gains=with_gains(adaptation_from_liftoff=True, adaptation_ramp_s=1.0),
+                       control_period_s=1.0 / 150.0)
+    ungated, airborne_only = controller(), controller()
+    hold = FlatOutput.hold([0.0, 0.0, 0.8], 0.0)
+
+    def steps(z, controllers):
+        states = [VehicleState(np.array([0.0, 0.0, z]), rng.normal(0.0, 0.1, 3), np.eye(3),
+                               rng.normal(0.0, 0.1, 3)) for _ in range(6)]
+        for ctl in controllers:
+            for state in states:
+                ctl.step(state, hold)
+    steps(0.0, (gated, ungated))
+    assert (gated.adapt(0.04) == A_CAD['A']).all()
+    assert not np.allclose(ungated.adapt(0.04), A_CAD['A'])
+    steps(0.1, (gated, airborne_only))            # 10 cm up: lifted off
+    np.testing.assert_allclose(gated.adapt(0.04) - A_CAD['A'],
+                               (airborne_only.adapt(0.04) - A_CAD['A']) * 6.0 / 150.0,
+                               rtol=1e-9, atol=1e-15)
+    gated.reset_disturbance_estimate()            # arming again: on the ground again
+    before = gated.a_hat
+    steps(0.1, (gated,))
+    assert (gated.adapt(0.04) == before).all()
+
+
+def test_normalised_rates_scale_lambda_by_the_reference_over_hover_thrust_squared():
+    rng = np.random.default_rng(5)
+    hover = np.linalg.pinv(A_CAD['A']) @ [G, 0.0, 0.0, 0.0]
+    reference = 2.5 * float(hover @ hover)
+    plain = controller()
+    normalised = controller(gains=with_gains(adaptation_reference_thrust_sq=reference))
+    for _ in range(6):
+        state, setpoint = random_state(rng, tilt=0.1), random_setpoint(rng)
+        plain.step(state, setpoint)
+        normalised.step(state, setpoint)
+    np.testing.assert_allclose(normalised.adapt(0.04) - A_CAD['A'],
+                               2.5 * (plain.adapt(0.04) - A_CAD['A']), rtol=1e-9, atol=1e-15)
+    with pytest.raises(ControllerInputError, match='adaptation_ramp_s'):
+        with_gains(adaptation_ramp_s=-1.0)
+    with pytest.raises(ControllerInputError, match='tilt_compensation'):
+        with_gains(tilt_compensation=1)
