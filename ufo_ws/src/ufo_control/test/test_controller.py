@@ -698,3 +698,20 @@ def test_normalised_rates_scale_lambda_by_the_reference_over_hover_thrust_square
         with_gains(adaptation_ramp_s=-1.0)
     with pytest.raises(ControllerInputError, match='tilt_compensation'):
         with_gains(tilt_compensation=1)
+
+
+def test_the_weight_found_at_lift_off_corrects_a_mass_guess_too_low():
+    """A-hat's mass 20 % low, no adaptation, no integral: the vehicle sits on the ground while
+    the take-off setpoint rises; the weight search lifts it earlier and takes the weight into
+    A_hat row 0 (closer to the truth than the calibration), so the take-off lags less."""
+    light = A_CAD['A'].copy()
+    light[0] *= 1.25
+    plain = with_gains(**NO_ADAPTATION)
+    searching = with_gains(**NO_ADAPTATION, liftoff_thrust_ramp=0.3)
+    times, errors, _, a_plain = fly('A', light, plain, 6.0)
+    times, errors_searching, _, a_found = fly('A', light, searching, 6.0)
+    assert (a_plain == light).all()
+    assert np.abs(a_found[0] - A_CAD['A'][0]).max() < 0.5 * np.abs(light[0] - A_CAD['A'][0]).max()
+    assert (a_found[1:] == light[1:]).all()
+    take_off = times <= 5.0
+    assert np.abs(errors_searching[take_off, 2]).max() < 0.8 * np.abs(errors[take_off, 2]).max()

@@ -71,6 +71,13 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
      the min-norm hover thrust of the calibrated A_hat): the same time constant on every vehicle.
      Each row's A_hat entries then change, relative to their size, at a rate that no longer
      depends on the mass either (|u_hover| ~ m g / sqrt(N), A_0 ~ 1 / m).
+   - the weight found at lift-off: the calibration guesses the payload's mass, and a vehicle
+     heavier than A_hat says sits on the ground while the take-off setpoint rises (the
+     integrals are frozen there). While not airborne and the setpoint is more than
+     LIFTOFF_HEIGHT above the ground, the altitude row's command is multiplied by kappa, which
+     grows by liftoff_thrust_ramp per s (up to MAX_WEIGHT_FACTOR); at lift-off the collective
+     that lifted is the weight: A_hat row 0 (1 / m) is divided by kappa (within the adaptation's
+     box) and kappa returns to 1.
 """
 
 import math
@@ -95,7 +102,7 @@ DISTURBANCE_GAIN_NAMES = GAIN_NAMES[11:]
 # Our extension for a real vehicle (module docstring, item 6): optional in a mapping, each
 # defaulting to the law without it.
 OPTIONAL_GAIN_NAMES = ('tilt_compensation', 'adaptation_from_liftoff', 'adaptation_ramp_s',
-                       'adaptation_reference_thrust_sq')
+                       'adaptation_reference_thrust_sq', 'liftoff_thrust_ramp')
 
 # cond(A_hat A_hat^T) above this: the pseudo-inverse of eqn.controlinput amplifies rounding and
 # model error into useless thrusts (a healthy platform of the paper is at ~1e3).
@@ -115,6 +122,8 @@ YAW_SINGULARITY = 1e-6
 LIFTOFF_HEIGHT = 0.05
 # cos(tilt) floor of the altitude row's tilt compensation (item 6): at 60 deg the thrust doubles
 MIN_TILT_COSINE = 0.5
+# The weight search at lift-off (item 6) multiplies the collective by at most this.
+MAX_WEIGHT_FACTOR = 2.0
 DEFAULT_CONTROL_PERIOD = 1.0 / 150.0   # s, the paper's IMU rate
 NO_DISTURBANCE = read_only_copy((0.0, 0.0, 0.0, 0.0))   # ControlStep.disturbance with them off
 
@@ -153,7 +162,8 @@ class ControllerGains:
     tilted body z); adaptation_from_liftoff: no adaptation until lift-off (LIFTOFF_HEIGHT);
     adaptation_ramp_s: then Lambda ramped from 0 to its value over this many s (0: at once);
     adaptation_reference_thrust_sq, N^2: when > 0, Lambda is scaled by this over |u_hover|^2
-    of the calibrated A-hat, so the adaptation's speed does not depend on the vehicle's size.
+    of the calibrated A-hat, so the adaptation's speed does not depend on the vehicle's size;
+    liftoff_thrust_ramp, 1/s: when > 0, the weight found at lift-off (item 6).
     """
     k_d: float
     k_p: float
@@ -179,6 +189,7 @@ class ControllerGains:
     adaptation_from_liftoff: bool = False
     adaptation_ramp_s: float = 0.0
     adaptation_reference_thrust_sq: float = 0.0
+    liftoff_thrust_ramp: float = 0.0
 
     def __post_init__(self):
         if not isinstance(self.tilt_compensation, bool) \
@@ -186,7 +197,8 @@ class ControllerGains:
             raise ControllerInputError(
                 f'gains.tilt_compensation, gains.adaptation_from_liftoff: must be bools, got '
                 f'{self.tilt_compensation!r}, {self.adaptation_from_liftoff!r}')
-        for name in ('adaptation_ramp_s', 'adaptation_reference_thrust_sq'):
+        for name in ('adaptation_ramp_s', 'adaptation_reference_thrust_sq',
+                     'liftoff_thrust_ramp'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not math.isfinite(value) or value < 0.0:
@@ -397,6 +409,7 @@ class AdaptiveGeometricController:
                                            / float(hover @ hover))
         self._gated_adaptation = gains.adaptation_from_liftoff
         self._ramp_steps = gains.adaptation_ramp_s / self._dt
+        self._weight_ramp = gains.liftoff_thrust_ramp * self._dt   # kappa per step
         try:
             adaptation_bound = float(adaptation_bound)
         except (TypeError, ValueError):
@@ -471,6 +484,7 @@ class AdaptiveGeometricController:
         self._ground_height = None
         self._airborne = False
         self._steps_airborne = 0
+        self._weight_factor = 1.0      # kappa of the weight search (item 6)
         self._previous = None    # (z' m/s, omega (3,) rad/s, A_hat u (4,)) of the last step
         self._sigma_xy = (0.0, 0.0)    # m s
         self._d_xy = (0.0, 0.0)        # m/s^2
@@ -628,6 +642,8 @@ class AdaptiveGeometricController:
             rhs = rhs - disturbance
         if self._gated_adaptation and self._lift_off(pz):
             self._steps_airborne += 1
+        if self._weight_ramp > 0.0:
+            rhs[0] *= self._weight_search(pz, pdz)
         if gains.tilt_compensation:
             # item 6: the collective along the tilted k_hat gives the vertical command
             rhs[0] /= max(r22, MIN_TILT_COSINE)
@@ -665,6 +681,21 @@ class AdaptiveGeometricController:
                 self._ground_height = z
             self._airborne = z - self._ground_height > LIFTOFF_HEIGHT
         return self._airborne
+
+    def _weight_search(self, z: float, z_d: float) -> float:
+        """kappa (item 6) for this step at height ``z`` m with the setpoint at ``z_d`` m; at
+        lift-off A_hat row 0 takes the weight found (from the next step on)."""
+        kappa = self._weight_factor
+        if self._lift_off(z):
+            if kappa != 1.0:
+                a_hat = self._a_hat.copy()
+                a_hat[0] = np.clip(a_hat[0] / kappa, self._a_hat_low[0], self._a_hat_high[0])
+                self._install(a_hat)
+                self._weight_factor = 1.0
+            return kappa
+        if z_d - self._ground_height > LIFTOFF_HEIGHT:
+            self._weight_factor = min(kappa + self._weight_ramp, MAX_WEIGHT_FACTOR)
+        return self._weight_factor
 
     def _after_horizontal_step(self, saturated: bool, vx: float, vy: float, gx: float,
                                gy: float, epx: float, epy: float) -> None:
