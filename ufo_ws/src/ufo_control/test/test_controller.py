@@ -715,3 +715,22 @@ def test_the_weight_found_at_lift_off_corrects_a_mass_guess_too_low():
     assert (a_found[1:] == light[1:]).all()
     take_off = times <= 5.0
     assert np.abs(errors_searching[take_off, 2]).max() < 0.8 * np.abs(errors[take_off, 2]).max()
+
+
+def test_the_attitude_integral_can_run_from_the_take_off_command():
+    """On the ground (before lift-off) item 5's integral is frozen; with
+    attitude_integral_from_takeoff its roll, pitch and yaw rows integrate there, the altitude
+    row still does not, and their correction enters the command."""
+    tipping = VehicleState(np.zeros(3), np.zeros(3), rot_x(0.05), np.array([0.2, 0.0, 0.0]))
+    hold = FlatOutput.hold([0.0, 0.0, 0.3], 0.0)
+    frozen = controller(gains=with_gains(**INTEGRAL, **LIMITS))
+    running = controller(gains=with_gains(**INTEGRAL, **LIMITS,
+                                          attitude_integral_from_takeoff=True))
+    for _ in range(10):
+        frozen_step, running_step = frozen.step(tipping, hold), running.step(tipping, hold)
+    assert not frozen.airborne and not running.airborne
+    assert not frozen.integral.any() and not frozen_step.disturbance.any()
+    assert running.integral[0] == 0.0 and running.integral[1] != 0.0
+    assert running_step.disturbance[0] == 0.0 and running_step.disturbance[1] != 0.0
+    running.reset_disturbance_estimate()
+    assert not running.integral.any()

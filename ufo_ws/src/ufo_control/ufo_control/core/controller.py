@@ -78,6 +78,11 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
      grows by liftoff_thrust_ramp per s (up to MAX_WEIGHT_FACTOR); at lift-off the collective
      that lifted is the weight: A_hat row 0 (1 / m) is divided by kappa (within the adaptation's
      box) and kappa returns to 1.
+   - the attitude integral from the take-off command: a vehicle whose moment rows of A_hat are
+     wrong (a payload's CM) tips on its skids as the thrust nears its weight, before lift-off
+     unfreezes item 5's integral (0.3-0.7 m excursions on F under the hardware profile). With
+     attitude_integral_from_takeoff the roll, pitch and yaw rows integrate from the first step
+     (level on the ground, s is ~0 there and nothing winds up); the altitude row still waits.
 """
 
 import math
@@ -102,7 +107,8 @@ DISTURBANCE_GAIN_NAMES = GAIN_NAMES[11:]
 # Our extension for a real vehicle (module docstring, item 6): optional in a mapping, each
 # defaulting to the law without it.
 OPTIONAL_GAIN_NAMES = ('tilt_compensation', 'adaptation_from_liftoff', 'adaptation_ramp_s',
-                       'adaptation_reference_thrust_sq', 'liftoff_thrust_ramp')
+                       'adaptation_reference_thrust_sq', 'liftoff_thrust_ramp',
+                       'attitude_integral_from_takeoff')
 
 # cond(A_hat A_hat^T) above this: the pseudo-inverse of eqn.controlinput amplifies rounding and
 # model error into useless thrusts (a healthy platform of the paper is at ~1e3).
@@ -163,7 +169,8 @@ class ControllerGains:
     adaptation_ramp_s: then Lambda ramped from 0 to its value over this many s (0: at once);
     adaptation_reference_thrust_sq, N^2: when > 0, Lambda is scaled by this over |u_hover|^2
     of the calibrated A-hat, so the adaptation's speed does not depend on the vehicle's size;
-    liftoff_thrust_ramp, 1/s: when > 0, the weight found at lift-off (item 6).
+    liftoff_thrust_ramp, 1/s: when > 0, the weight found at lift-off (item 6);
+    attitude_integral_from_takeoff: the attitude rows' integral runs on the ground too (item 6).
     """
     k_d: float
     k_p: float
@@ -190,13 +197,14 @@ class ControllerGains:
     adaptation_ramp_s: float = 0.0
     adaptation_reference_thrust_sq: float = 0.0
     liftoff_thrust_ramp: float = 0.0
+    attitude_integral_from_takeoff: bool = False
 
     def __post_init__(self):
-        if not isinstance(self.tilt_compensation, bool) \
-                or not isinstance(self.adaptation_from_liftoff, bool):
-            raise ControllerInputError(
-                f'gains.tilt_compensation, gains.adaptation_from_liftoff: must be bools, got '
-                f'{self.tilt_compensation!r}, {self.adaptation_from_liftoff!r}')
+        for name in ('tilt_compensation', 'adaptation_from_liftoff',
+                     'attitude_integral_from_takeoff'):
+            if not isinstance(getattr(self, name), bool):
+                raise ControllerInputError(f'gains.{name}: must be a bool, got '
+                                           f'{getattr(self, name)!r}')
         for name in ('adaptation_ramp_s', 'adaptation_reference_thrust_sq',
                      'liftoff_thrust_ramp'):
             value = getattr(self, name)
@@ -401,6 +409,10 @@ class AdaptiveGeometricController:
         self._sigma_bound = np.divide(self._limit, gain_k * self._integral_rate,
                                       out=np.zeros(4), where=self._integral_rate > 0.0)
         self._integral_k = gain_k * self._integral_rate
+        # item 6: the rows whose integral runs on the ground
+        self._ground_rows = (np.array([0.0, 1.0, 1.0, 1.0])
+                             if gains.attitude_integral_from_takeoff and self._with_integral
+                             else None)
         self._install(a_hat)
         if gains.adaptation_reference_thrust_sq > 0.0:
             # item 6: the same adaptation time constant on every vehicle size
@@ -721,6 +733,9 @@ class AdaptiveGeometricController:
         step: C s + K C sigma (integral, so the law is the paper's in s_I) plus d_hat."""
         correction = np.zeros(4)
         if not self._lift_off(z):
+            if self._ground_rows is not None:
+                correction += self._ground_rows * (self._integral_rate * s
+                                                   + self._integral_k * self._sigma)
             return correction
         if self._with_integral:
             correction += self._integral_rate * s + self._integral_k * self._sigma
@@ -743,7 +758,13 @@ class AdaptiveGeometricController:
         (s_I, or s + d_hat / K): sigma integrates s (not on a saturated step: anti-windup), the
         observer remembers z' m/s, omega rad/s and A_hat u of the applied thrust."""
         if not self._airborne:
-            return s
+            if self._ground_rows is None:
+                return s
+            if not saturated:
+                self._sigma = np.minimum(np.maximum(
+                    self._sigma + self._ground_rows * self._dt * s, -self._sigma_bound),
+                    self._sigma_bound)
+            return s + self._ground_rows * self._integral_rate * self._sigma
         adapted = s
         if self._with_integral:
             adapted = s + self._integral_rate * self._sigma
