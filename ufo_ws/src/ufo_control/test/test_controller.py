@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from ufo_control.core.controller import (GAIN_NAMES, AdaptiveGeometricController,
+from ufo_control.core.controller import (GAIN_NAMES, OPTIONAL_GAIN_NAMES,
+                                         AdaptiveGeometricController,
                                          ControllerGains, ControllerInputError,
                                          SingularConfigurationError, VehicleState)
 from ufo_control.core.trajectory import FlatOutput, HoverMission
@@ -118,7 +119,7 @@ def test_routh_hurwitz_condition():
     with pytest.raises(ControllerInputError, match='k, gains.k_p, gains.k_d'):
         ControllerGains.from_mapping({**values, 'k': 2.0})    # k = k_p / k_d: marginal
     assert ControllerGains.from_mapping({**values, 'k': 2.01}).k == 2.01
-    assert set(GAIN_NAMES) == set(values)
+    assert set(GAIN_NAMES + OPTIONAL_GAIN_NAMES) == set(values)
 
 
 # --- inputs -------------------------------------------------------------------------------------
@@ -343,8 +344,9 @@ def perturbed_a_hat(a_true, rng):
     return a_hat
 
 
-def fly(platform, a_hat, gains, duration_s, push=None):
-    """Take-off to 0.8 m and hover of a rigid body with the true A and inertia of ``platform``.
+def fly(platform, a_hat, gains, duration_s, push=None, ctl=None):
+    """Take-off to 0.8 m and hover of a rigid body with the true A and inertia of ``platform``,
+    flown by ``ctl`` (default: our controller with ``a_hat`` and ``gains``).
 
     Physics: Euler at 1200 Hz (rotation by the exponential map), ground at z = 0 that holds the
     vehicle until thrust exceeds weight; control at 150 Hz with perfect state feedback, adaptation
@@ -353,7 +355,8 @@ def fly(platform, a_hat, gains, duration_s, push=None):
     """
     a_true, inertia = A_CAD[platform], INERTIA_CAD[platform]
     inertia_inv = np.linalg.inv(inertia)
-    ctl = AdaptiveGeometricController(gains, a_hat, np.full(a_true.shape[1], MAX_THRUST))
+    if ctl is None:
+        ctl = AdaptiveGeometricController(gains, a_hat, np.full(a_true.shape[1], MAX_THRUST))
     mission = HoverMission(takeoff_duration_s=5.0, landing_duration_s=6.0,
                            hover_position=[0.0, 0.0, 0.8])
     position, velocity, rotation, rate = np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3)
@@ -629,3 +632,100 @@ def test_the_flight_stack_resets_the_terms_on_arming():
     assert stack.controller.airborne and stack.controller.integral.any()
     assert stack.disarm()[0] and stack.arm()[0]
     assert not stack.controller.airborne and not stack.controller.integral.any()
+
+
+# --- item 6: tilt compensation, adaptation from lift-off, normalised rates ----------------------
+def test_tilt_compensation_divides_the_collective_by_cos_tilt():
+    tilted = VehicleState(np.array([0.0, 0.0, 0.8]), np.zeros(3), rot_x(0.3), np.zeros(3))
+    hold = FlatOutput.hold([0.0, 0.0, 0.8], 0.0)
+    plain = controller().step(tilted, hold)
+    compensated = controller(gains=with_gains(tilt_compensation=True)).step(tilted, hold)
+    assert not plain.saturated and not compensated.saturated
+    collective = A_CAD['A'][0] @ compensated.thrust
+    assert collective == pytest.approx(A_CAD['A'][0] @ plain.thrust / math.cos(0.3), rel=1e-12)
+    # the attitude rows are untouched
+    assert A_CAD['A'][1:] @ compensated.thrust == pytest.approx(A_CAD['A'][1:] @ plain.thrust,
+                                                               abs=1e-9)
+
+
+def test_adaptation_waits_for_lift_off_and_ramps_in():
+    """On the ground (z at the first step's height) nothing is learnt; from lift-off Lambda
+    grows linearly over adaptation_ramp_s: 6 airborne steps of 150 in a 1 s ramp give 6 / 150
+    of the ungated update."""
+    rng = np.random.default_rng(3)
+    gated = controller(gains=with_gains(adaptation_from_liftoff=True, adaptation_ramp_s=1.0),
+                       control_period_s=1.0 / 150.0)
+    ungated, airborne_only = controller(), controller()
+    hold = FlatOutput.hold([0.0, 0.0, 0.8], 0.0)
+
+    def steps(z, controllers):
+        states = [VehicleState(np.array([0.0, 0.0, z]), rng.normal(0.0, 0.1, 3), np.eye(3),
+                               rng.normal(0.0, 0.1, 3)) for _ in range(6)]
+        for ctl in controllers:
+            for state in states:
+                ctl.step(state, hold)
+    steps(0.0, (gated, ungated))
+    assert (gated.adapt(0.04) == A_CAD['A']).all()
+    assert not np.allclose(ungated.adapt(0.04), A_CAD['A'])
+    steps(0.1, (gated, airborne_only))            # 10 cm up: lifted off
+    np.testing.assert_allclose(gated.adapt(0.04) - A_CAD['A'],
+                               (airborne_only.adapt(0.04) - A_CAD['A']) * 6.0 / 150.0,
+                               rtol=1e-9, atol=1e-15)
+    gated.reset_disturbance_estimate()            # arming again: on the ground again
+    before = gated.a_hat
+    steps(0.1, (gated,))
+    assert (gated.adapt(0.04) == before).all()
+
+
+def test_normalised_rates_scale_lambda_by_the_reference_over_hover_thrust_squared():
+    rng = np.random.default_rng(5)
+    hover = np.linalg.pinv(A_CAD['A']) @ [G, 0.0, 0.0, 0.0]
+    reference = 2.5 * float(hover @ hover)
+    plain = controller()
+    normalised = controller(gains=with_gains(adaptation_reference_thrust_sq=reference))
+    for _ in range(6):
+        state, setpoint = random_state(rng, tilt=0.1), random_setpoint(rng)
+        plain.step(state, setpoint)
+        normalised.step(state, setpoint)
+    np.testing.assert_allclose(normalised.adapt(0.04) - A_CAD['A'],
+                               2.5 * (plain.adapt(0.04) - A_CAD['A']), rtol=1e-9, atol=1e-15)
+    with pytest.raises(ControllerInputError, match='adaptation_ramp_s'):
+        with_gains(adaptation_ramp_s=-1.0)
+    with pytest.raises(ControllerInputError, match='tilt_compensation'):
+        with_gains(tilt_compensation=1)
+
+
+def test_the_weight_found_at_lift_off_corrects_a_mass_guess_too_low():
+    """A-hat's mass 20 % low, no adaptation, no integral: the vehicle sits on the ground while
+    the take-off setpoint rises; the weight search lifts it earlier and takes the weight into
+    A_hat row 0 (closer to the truth than the calibration), so the take-off lags less."""
+    light = A_CAD['A'].copy()
+    light[0] *= 1.25
+    plain = with_gains(**NO_ADAPTATION)
+    searching = with_gains(**NO_ADAPTATION, liftoff_thrust_ramp=0.3)
+    times, errors, _, a_plain = fly('A', light, plain, 6.0)
+    times, errors_searching, _, a_found = fly('A', light, searching, 6.0)
+    assert (a_plain == light).all()
+    assert np.abs(a_found[0] - A_CAD['A'][0]).max() < 0.5 * np.abs(light[0] - A_CAD['A'][0]).max()
+    assert (a_found[1:] == light[1:]).all()
+    take_off = times <= 5.0
+    assert np.abs(errors_searching[take_off, 2]).max() < 0.8 * np.abs(errors[take_off, 2]).max()
+
+
+def test_the_attitude_integral_can_run_from_the_take_off_command():
+    """On the ground (before lift-off) item 5's integral is frozen; with
+    attitude_integral_from_takeoff its roll, pitch and yaw rows integrate there, the altitude
+    row still does not, and their correction enters the command."""
+    tipping = VehicleState(np.zeros(3), np.zeros(3), rot_x(0.05), np.array([0.2, 0.0, 0.0]))
+    hold = FlatOutput.hold([0.0, 0.0, 0.3], 0.0)
+    frozen = controller(gains=with_gains(**INTEGRAL, **LIMITS))
+    running = controller(gains=with_gains(**INTEGRAL, **LIMITS,
+                                          attitude_integral_from_takeoff=True))
+    for _ in range(10):
+        frozen_step, running_step = frozen.step(tipping, hold), running.step(tipping, hold)
+    assert not frozen.airborne and not running.airborne
+    assert not frozen.integral.any() and not frozen_step.disturbance.any()
+    assert running.integral[0] == 0.0 and running.integral[1] != 0.0
+    assert running_step.disturbance[0] == 0.0 and running_step.disturbance[1] != 0.0
+    running.reset_disturbance_estimate()
+    assert not running.integral.any()

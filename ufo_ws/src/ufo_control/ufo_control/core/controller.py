@@ -55,6 +55,34 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    zero and frozen until the vehicle has lifted LIFTOFF_HEIGHT above where the first
    step after :meth:`reset_disturbance_estimate` (the flight stack calls it on arming) found it,
    since a vehicle on the ground sees its ground reaction as a disturbance.
+
+6. Our extension for a real vehicle (issue 9; each off by default: the law above bit for bit):
+   - tilt compensation: eqn.dynamicmodel2 writes z'' + g = A_0 u, but the thrust acts along
+     k_hat, so z'' + g = cos(tilt) (1/m) sum u; the altitude row's command (g - h_1' - k_z s_1,
+     less its disturbance term) is divided by k_hat_z = cos(tilt) (floored at MIN_TILT_COSINE),
+     the collective an SE(3) controller gets by projecting the desired force on k_hat.
+   - adaptation from lift-off: on the ground s carries the ground reaction, and eqn.adaptivelaw
+     would learn it into A_hat (a vehicle that sits on its skids while the take-off setpoint
+     rises "sees" too little thrust effectiveness). The accumulated s u^T is discarded until the
+     lift-off latch of item 5, then Lambda grows linearly to its value over adaptation_ramp_s.
+   - normalised rates: A_hat' u = Lambda s |u|^2, so the adaptation's time constant scales with
+     1 / |u_hover|^2 (~ N / (m g)^2): a 0.5 kg vehicle adapts 4 times slower than A with the same
+     Lambda. With adaptation_reference_thrust_sq > 0, Lambda -> Lambda ref / |u_hover|^2 (u_hover
+     the min-norm hover thrust of the calibrated A_hat): the same time constant on every vehicle.
+     Each row's A_hat entries then change, relative to their size, at a rate that no longer
+     depends on the mass either (|u_hover| ~ m g / sqrt(N), A_0 ~ 1 / m).
+   - the weight found at lift-off: the calibration guesses the payload's mass, and a vehicle
+     heavier than A_hat says sits on the ground while the take-off setpoint rises (the
+     integrals are frozen there). While not airborne and the setpoint is more than
+     LIFTOFF_HEIGHT above the ground, the altitude row's command is multiplied by kappa, which
+     grows by liftoff_thrust_ramp per s (up to MAX_WEIGHT_FACTOR); at lift-off the collective
+     that lifted is the weight: A_hat row 0 (1 / m) is divided by kappa (within the adaptation's
+     box) and kappa returns to 1.
+   - the attitude integral from the take-off command: a vehicle whose moment rows of A_hat are
+     wrong (a payload's CM) tips on its skids as the thrust nears its weight, before lift-off
+     unfreezes item 5's integral (0.3-0.7 m excursions on F under the hardware profile). With
+     attitude_integral_from_takeoff the roll, pitch and yaw rows integrate from the first step
+     (level on the ground, s is ~0 there and nothing winds up); the altitude row still waits.
 """
 
 import math
@@ -84,6 +112,12 @@ def _gain(default: float, description: str, unit: str = ''):
     """A ControllerGains field: the node parameter gains.<name>, in [0, GAIN_LIMIT]."""
     return parameter(default, description=description, unit=unit, low=0.0, high=GAIN_LIMIT)
 
+# Our extension for a real vehicle (module docstring, item 6): optional in a mapping, each
+# defaulting to the law without it.
+OPTIONAL_GAIN_NAMES = ('tilt_compensation', 'adaptation_from_liftoff', 'adaptation_ramp_s',
+                       'adaptation_reference_thrust_sq', 'liftoff_thrust_ramp',
+                       'attitude_integral_from_takeoff')
+
 # cond(A_hat A_hat^T) above this: the pseudo-inverse of eqn.controlinput amplifies rounding and
 # model error into useless thrusts (a healthy platform of the paper is at ~1e3).
 MAX_CONDITION_NUMBER = 1e8
@@ -100,6 +134,10 @@ YAW_SINGULARITY = 1e-6
 # m above the first control step's height after a reset: the vehicle is airborne and the
 # disturbance terms start (on the ground the ground reaction would wind them up).
 LIFTOFF_HEIGHT = 0.05
+# cos(tilt) floor of the altitude row's tilt compensation (item 6): at 60 deg the thrust doubles
+MIN_TILT_COSINE = 0.5
+# The weight search at lift-off (item 6) multiplies the collective by at most this.
+MAX_WEIGHT_FACTOR = 2.0
 DEFAULT_CONTROL_PERIOD = 1.0 / 150.0   # s, the paper's IMU rate
 NO_DISTURBANCE = read_only_copy((0.0, 0.0, 0.0, 0.0))   # ControlStep.disturbance with them off
 
@@ -136,6 +174,15 @@ class ControllerGains:
     rate c_xy of an integral of the position error in K0 (K0 (P - P_d) + c_xy int (P - P_d)),
     below k_d - k_p / k (Routh-Hurwitz); observer_xy, rad/s, the bandwidth of an observer of the
     horizontal acceleration that eqn.ddP_proj misses (a push, wind); disturbance_limit_xy, m/s^2.
+
+    Our extension for a real vehicle (module docstring, item 6; defaults: the law as before):
+    tilt_compensation: the altitude row's command divided by cos(tilt) (thrust acts along the
+    tilted body z); adaptation_from_liftoff: no adaptation until lift-off (LIFTOFF_HEIGHT);
+    adaptation_ramp_s: then Lambda ramped from 0 to its value over this many s (0: at once);
+    adaptation_reference_thrust_sq, N^2: when > 0, Lambda is scaled by this over |u_hover|^2
+    of the calibrated A-hat, so the adaptation's speed does not depend on the vehicle's size;
+    liftoff_thrust_ramp, 1/s: when > 0, the weight found at lift-off (item 6);
+    attitude_integral_from_takeoff: the attitude rows' integral runs on the ground too (item 6).
     """
     k_d: float = _gain(4.0, 'k_d: horizontal error dynamics, K1 = k k_d (eqn.variablee)')
     k_p: float = _gain(8.0, 'k_p: horizontal error dynamics, K0 = k k_p (eqn.variablee)')
@@ -175,8 +222,38 @@ class ControllerGains:
                                'observer (0: off)', 'rad/s')
     disturbance_limit_xy: float = _gain(4.0, 'disturbance_limit_xy: bound of the horizontal '
                                         'corrections (a 2 N push on A: 2)', 'm/s^2')
+    # Our extension for a real vehicle (module docstring, item 6); off: the law without it.
+    tilt_compensation: bool = parameter(
+        False, description="tilt_compensation: the altitude row's command divided by cos(tilt) "
+                           "(thrust acts along the tilted body z)")
+    adaptation_from_liftoff: bool = parameter(
+        False, description='adaptation_from_liftoff: no adaptation until lift-off')
+    adaptation_ramp_s: float = _gain(0.0, 'adaptation_ramp_s: after lift-off, Lambda ramped from 0 '
+                                     'to its value over this long (0: at once)', 's')
+    adaptation_reference_thrust_sq: float = _gain(
+        0.0, "adaptation_reference_thrust_sq: when > 0, Lambda scaled by this over the calibrated "
+             "A-hat's |u_hover|^2 (one config for light and heavy vehicles)", 'N^2')
+    liftoff_thrust_ramp: float = _gain(
+        0.0, 'liftoff_thrust_ramp: when > 0, the collective grows by this fraction per s while '
+             'the vehicle is still on the ground; the weight is taken at lift-off', '1/s')
+    attitude_integral_from_takeoff: bool = parameter(
+        False, description="attitude_integral_from_takeoff: the roll, pitch and yaw integrals run "
+                           "on the ground from the take-off command")
 
     def __post_init__(self):
+        for name in ('tilt_compensation', 'adaptation_from_liftoff',
+                     'attitude_integral_from_takeoff'):
+            if not isinstance(getattr(self, name), bool):
+                raise ControllerInputError(f'gains.{name}: must be a bool, got '
+                                           f'{getattr(self, name)!r}')
+        for name in ('adaptation_ramp_s', 'adaptation_reference_thrust_sq',
+                     'liftoff_thrust_ramp'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value < 0.0:
+                raise ControllerInputError(f'gains.{name}: must be finite and >= 0, got '
+                                           f'{value!r}')
+            object.__setattr__(self, name, float(value))
         for name in GAIN_NAMES:
             value = getattr(self, name)
             if isinstance(value, bool):
@@ -220,15 +297,18 @@ class ControllerGains:
 
     @classmethod
     def from_mapping(cls, values: Mapping) -> 'ControllerGains':
-        """Gains from a mapping with exactly the keys of GAIN_NAMES (e.g. ROS parameters)."""
+        """Gains from a mapping with exactly the keys of GAIN_NAMES (e.g. ROS parameters), and
+        any of OPTIONAL_GAIN_NAMES (the missing ones keep their defaults)."""
         if not isinstance(values, Mapping):
             raise ControllerInputError(f'gains: expected a mapping, got {type(values).__name__}')
         missing = [name for name in GAIN_NAMES if name not in values]
-        unknown = sorted(str(key) for key in values if key not in GAIN_NAMES)
+        unknown = sorted(str(key) for key in values
+                         if key not in GAIN_NAMES and key not in OPTIONAL_GAIN_NAMES)
         if missing or unknown:
             raise ControllerInputError(
                 f'gains: missing {missing}, unknown {unknown} (expected {list(GAIN_NAMES)})')
-        return cls(**{name: values[name] for name in GAIN_NAMES})
+        return cls(**{name: values[name] for name in GAIN_NAMES + OPTIONAL_GAIN_NAMES
+                      if name in values})
 
 
 @dataclass(frozen=True)
@@ -365,7 +445,19 @@ class AdaptiveGeometricController:
         self._sigma_bound = np.divide(self._limit, gain_k * self._integral_rate,
                                       out=np.zeros(4), where=self._integral_rate > 0.0)
         self._integral_k = gain_k * self._integral_rate
+        # item 6: the rows whose integral runs on the ground
+        self._ground_rows = (np.array([0.0, 1.0, 1.0, 1.0])
+                             if gains.attitude_integral_from_takeoff and self._with_integral
+                             else None)
         self._install(a_hat)
+        if gains.adaptation_reference_thrust_sq > 0.0:
+            # item 6: the same adaptation time constant on every vehicle size
+            hover = self._gravity * self._pseudo_inverse[:, 0]
+            self._lambda = self._lambda * (gains.adaptation_reference_thrust_sq
+                                           / float(hover @ hover))
+        self._gated_adaptation = gains.adaptation_from_liftoff
+        self._ramp_steps = gains.adaptation_ramp_s / self._dt
+        self._weight_ramp = gains.liftoff_thrust_ramp * self._dt   # kappa per step
         try:
             adaptation_bound = float(adaptation_bound)
         except (TypeError, ValueError):
@@ -435,6 +527,8 @@ class AdaptiveGeometricController:
         self._d_hat = np.zeros(4)
         self._ground_height = None
         self._airborne = False
+        self._steps_airborne = 0
+        self._weight_factor = 1.0      # kappa of the weight search (item 6)
         self._previous = None    # (z' m/s, omega (3,) rad/s, A_hat u (4,)) of the last step
         self._sigma_xy = (0.0, 0.0)    # m s
         self._d_xy = (0.0, 0.0)        # m/s^2
@@ -479,10 +573,17 @@ class AdaptiveGeometricController:
         if self._su_count:
             mean_su = self._su_sum / self._su_count
             self.reset_accumulator()
+            rate = self._lambda
+            if self._gated_adaptation:
+                # item 6: nothing learnt on the ground, then Lambda ramped in
+                if not self._airborne:
+                    return self.a_hat
+                if self._steps_airborne < self._ramp_steps:
+                    rate = rate * (self._steps_airborne / self._ramp_steps)
             # eqn.adaptivelaw, then our extension: the Euclidean projection onto the box around
             # the calibrated A-hat (a clip), so noise and unmodelled effects cannot drift A-hat
             # without bound; it does not increase eqn.lyapunov while the true A is in the box.
-            self._install(np.clip(self._a_hat + dt * self._lambda * mean_su, self._a_hat_low,
+            self._install(np.clip(self._a_hat + dt * rate * mean_su, self._a_hat_low,
                                   self._a_hat_high))
         return self.a_hat
 
@@ -583,6 +684,13 @@ class AdaptiveGeometricController:
             self._with_integral or self._with_observer) else None
         if disturbance is not None:
             rhs = rhs - disturbance
+        if self._gated_adaptation and self._lift_off(pz):
+            self._steps_airborne += 1
+        if self._weight_ramp > 0.0:
+            rhs[0] *= self._weight_search(pz, pdz)
+        if gains.tilt_compensation:
+            # item 6: the collective along the tilted k_hat gives the vertical command
+            rhs[0] /= max(r22, MIN_TILT_COSINE)
         unbounded = self._pseudo_inverse @ rhs
         if not np.isfinite(unbounded).all():
             raise ControllerInputError('state, setpoint: magnitudes so large that the thrust '
@@ -618,6 +726,21 @@ class AdaptiveGeometricController:
             self._airborne = z - self._ground_height > LIFTOFF_HEIGHT
         return self._airborne
 
+    def _weight_search(self, z: float, z_d: float) -> float:
+        """kappa (item 6) for this step at height ``z`` m with the setpoint at ``z_d`` m; at
+        lift-off A_hat row 0 takes the weight found (from the next step on)."""
+        kappa = self._weight_factor
+        if self._lift_off(z):
+            if kappa != 1.0:
+                a_hat = self._a_hat.copy()
+                a_hat[0] = np.clip(a_hat[0] / kappa, self._a_hat_low[0], self._a_hat_high[0])
+                self._install(a_hat)
+                self._weight_factor = 1.0
+            return kappa
+        if z_d - self._ground_height > LIFTOFF_HEIGHT:
+            self._weight_factor = min(kappa + self._weight_ramp, MAX_WEIGHT_FACTOR)
+        return self._weight_factor
+
     def _after_horizontal_step(self, saturated: bool, vx: float, vy: float, gx: float,
                                gy: float, epx: float, epy: float) -> None:
         """Horizontal terms after a step: d_xy (m/s^2) follows the measured P''_xy (velocity
@@ -642,6 +765,9 @@ class AdaptiveGeometricController:
         step: C s + K C sigma (integral, so the law is the paper's in s_I) plus d_hat."""
         correction = np.zeros(4)
         if not self._lift_off(z):
+            if self._ground_rows is not None:
+                correction += self._ground_rows * (self._integral_rate * s
+                                                   + self._integral_k * self._sigma)
             return correction
         if self._with_integral:
             correction += self._integral_rate * s + self._integral_k * self._sigma
@@ -664,7 +790,13 @@ class AdaptiveGeometricController:
         (s_I, or s + d_hat / K): sigma integrates s (not on a saturated step: anti-windup), the
         observer remembers z' m/s, omega rad/s and A_hat u of the applied thrust."""
         if not self._airborne:
-            return s
+            if self._ground_rows is None:
+                return s
+            if not saturated:
+                self._sigma = np.minimum(np.maximum(
+                    self._sigma + self._ground_rows * self._dt * s, -self._sigma_bound),
+                    self._sigma_bound)
+            return s + self._ground_rows * self._integral_rate * self._sigma
         adapted = s
         if self._with_integral:
             adapted = s + self._integral_rate * self._sigma

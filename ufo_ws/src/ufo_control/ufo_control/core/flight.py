@@ -32,7 +32,7 @@ Units: s, m, rad, N; world ENU, body FLU (the control module's IMU frame).
 
 import math
 from dataclasses import dataclass
-from typing import Mapping, Optional
+from typing import Mapping, Optional, Union
 
 import numpy as np
 from ufo_common.core.arrays import checked_array
@@ -49,6 +49,7 @@ from .controller import (
     VehicleState,
 )
 from .position_filter import InertialMocapFilter, NoMocapError
+from .se3_controller import Se3Controller, Se3Gains
 from .state_estimation import MocapTracker
 from .supervisor import (CrashDetector, FrozenPoseDetector, LandedDetector, SupervisorConfig,
                          tilt_rad)
@@ -56,6 +57,8 @@ from .trajectory import FlatOutput, HelixPlan, HoverMission
 
 FLYING_MODES = ('takeoff', 'hover', 'trajectory', 'landing', 'failsafe')
 POSITION_SOURCES = ('filter', 'mocap')
+# ours (core.controller) or the SE(3) baseline (core.se3_controller), on the same A-hat
+ALGORITHMS = ('ufo', 'se3')
 # Gate rejections are reported at most this often, with a count.
 REJECTION_REPORT_INTERVAL_S = 1.0
 # A take-off is refused when its setpoints ask for more than this share of the modules' full
@@ -87,7 +90,9 @@ class FlightConfig:
     helix: the paper's trajectory flight (a HelixPlan) after the take-off, or None: hover;
     adaptation_bound: the adaptation's projection box, a fraction of each A-hat row's largest
     calibrated magnitude (AdaptiveGeometricController); supervisor: the SupervisorConfig
-    (its off() is the stack before the supervisor)."""
+    (its off() is the stack before the supervisor); algorithm: 'ufo' (our adaptive controller,
+    ``gains``) or 'se3' (the SE(3) baseline of core.se3_controller with ``se3_gains``, on the
+    same A-hat and allocation)."""
     gains: ControllerGains = nested(ControllerGains, prefix='gains.')
     control_rate_hz: float = parameter(
         150.0, name='control_rate', unit='Hz', low=10.0, high=1000.0, read_only=True,
@@ -131,8 +136,15 @@ class FlightConfig:
         description='false: the flight stack without its supervisor (no mocap gate, no freeze, '
                     'crash or landed check, no IMU watchdog, failsafe at 0.5 s); the other '
                     'supervisor.* are then ignored'))
+    algorithm: str = parameter(
+        'ufo', choices=ALGORITHMS,
+        description='ufo: our adaptive geometric controller (gains.*); se3: the SE(3) baseline '
+                    '(Lee et al. 2010, se3.*) on the same A-hat and allocation')
+    se3_gains: Se3Gains = nested(Se3Gains, prefix='se3.')
 
     def __post_init__(self):
+        if self.algorithm not in ALGORITHMS:
+            raise FlightConfigError(f'algorithm: one of {ALGORITHMS}, got {self.algorithm!r}')
         if self.position_source not in POSITION_SOURCES:
             raise FlightConfigError(f"position_source: one of {POSITION_SOURCES}, got "
                                     f"{self.position_source!r}")
@@ -201,7 +213,7 @@ class FlightStack:
 
     def __init__(self, config: FlightConfig):
         self.filter = InertialMocapFilter()
-        self.controller: Optional[AdaptiveGeometricController] = None
+        self.controller: Optional[Union[AdaptiveGeometricController, Se3Controller]] = None
         self._calibration = None           # (A-hat (4, N), max thrust (N,) N) as calibrated
         self._configure(config)
         self.mode = 'disarmed'
@@ -305,10 +317,14 @@ class FlightStack:
         self._calibration = (a_hat, max_thrust)
 
     def _build_controller(self, a_hat: np.ndarray, max_thrust: np.ndarray) -> None:
-        self.controller = AdaptiveGeometricController(
-            self.config.gains, a_hat, max_thrust,
-            adaptation_bound=self.config.adaptation_bound,
-            control_period_s=1.0 / self.config.control_rate_hz)
+        if self.config.algorithm == 'se3':
+            self.controller = Se3Controller(self.config.se3_gains, a_hat, max_thrust,
+                                            control_period_s=1.0 / self.config.control_rate_hz)
+        else:
+            self.controller = AdaptiveGeometricController(
+                self.config.gains, a_hat, max_thrust,
+                adaptation_bound=self.config.adaptation_bound,
+                control_period_s=1.0 / self.config.control_rate_hz)
 
     def add_mocap(self, capture_stamp_s: float, position, quaternion) -> None:
         """One mocap sample: capture time s, position (3,) m world ENU, quaternion (4,)

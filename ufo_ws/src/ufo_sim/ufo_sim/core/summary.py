@@ -7,9 +7,9 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .metrics import (AIRBORNE_AFTER_TAKEOFF_S, airborne_until_s, convergence_time_s,
-                      crash_verdict, fault_fields, hover_errors_cm, max_error_cm,
-                      stage_errors_cm, tilt_angles)
+from .metrics import (AIRBORNE_AFTER_TAKEOFF_S, CONVERGENCE_FROM_S, airborne_until_s,
+                      convergence_time_s, crash_verdict, fault_fields, hover_errors_cm,
+                      max_error_cm, stage_errors_cm, tilt_angles)
 from .mission import Mission
 
 
@@ -51,7 +51,7 @@ def flight_summary(mission: Mission, truth: np.ndarray, setpoints: np.ndarray,
         max_error_cm=max_error_cm(t, positions, sp_t, sp, start_s=AIRBORNE_AFTER_TAKEOFF_S,
                                   end_s=landing_call),
         convergence_s=(convergence_time_s(t, positions, sp_t, sp,
-                                          start_s=AIRBORNE_AFTER_TAKEOFF_S, end_s=landing_call)
+                                          start_s=CONVERGENCE_FROM_S, end_s=landing_call)
                        if converges else None))
     stages = mission.stages_s()
     if stages is not None:
