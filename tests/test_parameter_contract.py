@@ -21,6 +21,7 @@ from ufo_common.core.yaml_files import load_node_parameters
 from ufo_common.node_support import parameter_descriptor
 from ufo_control.controller_node import ControllerNode, ControllerNodeConfig
 from ufo_control.core.flight import FlightConfig
+from ufo_control.core.se3_controller import Se3Gains
 from ufo_estimation.calibration_node import CalibrationNode, CalibrationNodeConfig
 from ufo_estimation.core.aggregator import AlignerConfig
 from ufo_estimation.imu_aggregator_node import ImuAggregatorConfig, ImuAggregatorNode
@@ -271,8 +272,25 @@ def shipped_flight_config(*names) -> FlightConfig:
     return FlightConfig.from_parameters(values)
 
 
+# Settings added since FLOWN_HOVER was recorded, at the values that fly the law as it was then.
+ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains())}
+ADDED_GAINS_SINCE = {'tilt_compensation': False, 'adaptation_from_liftoff': False,
+                     'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
+                     'liftoff_thrust_ramp': 0.0, 'attitude_integral_from_takeoff': False}
+
+
+def flown_part(config) -> dict:
+    """asdict(config) without the settings added since, each asserted at its old-law value."""
+    values = dataclasses.asdict(config)
+    for key, value in ADDED_SINCE.items():
+        assert values.pop(key) == value, key
+    for key, value in ADDED_GAINS_SINCE.items():
+        assert values['gains'].pop(key) == value, key
+    return values
+
+
 def test_the_shipped_configuration_flies_what_it_flew():
-    assert dataclasses.asdict(shipped_flight_config('controller.yaml')) == FLOWN_HOVER
-    assert dataclasses.asdict(shipped_flight_config(
+    assert flown_part(shipped_flight_config('controller.yaml')) == FLOWN_HOVER
+    assert flown_part(shipped_flight_config(
         'controller.yaml', 'controller_trajectory.yaml')) == FLOWN_HELIX
     assert shipped_flight_config('controller.yaml') == FlightConfig()

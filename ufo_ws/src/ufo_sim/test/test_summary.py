@@ -51,7 +51,7 @@ def test_a_steady_hover_reports_its_offset():
     assert summary['hover_error_cm'] == {'t20_50': {'x': 1.0, 'y': 0.5, 'z': 0.2},
                                          't50_110': None}
     assert summary['max_error_cm'] == pytest.approx(np.linalg.norm([1.0, 0.5, 0.2]), abs=1e-3)
-    assert summary['convergence_s'] == 8.0          # within 1.5 cm on every axis throughout
+    assert summary['convergence_s'] == 0.0   # within 1.5 cm from the take-off command on
     assert summary['faults'] == [{'type': 'force', 'start': 8.0}]
     assert summary['events'] == [{'t': 0.0, 'kind': 'command', 'message': 'arm: armed'}]
     assert summary['motors_stopped_s'] == pytest.approx(35.0, abs=1.0 / 150.0)
