@@ -373,6 +373,21 @@ class ControlStep:
     disturbance: np.ndarray = field(default_factory=lambda: NO_DISTURBANCE)
 
 
+
+def checked_pseudo_inverse(a_hat, num_rotors: int):
+    """``a_hat`` (4, N) as a read-only array and its right pseudo-inverse A_hat^T (A_hat
+    A_hat^T)^-1 (N, 4); ControllerInputError on a wrong shape or a non-finite entry,
+    SingularConfigurationError when the rotors cannot produce thrust, roll, pitch and yaw
+    independently (cond(A_hat A_hat^T) > MAX_CONDITION_NUMBER)."""
+    a_hat = checked_array(a_hat, 'a_hat', (4, num_rotors), ControllerInputError, read_only=True)
+    gram = a_hat @ a_hat.T
+    condition = np.linalg.cond(gram)
+    if not condition <= MAX_CONDITION_NUMBER:
+        raise SingularConfigurationError(
+            f'a_hat: cond(A_hat A_hat^T) = {condition:.3g} > {MAX_CONDITION_NUMBER:.0e}: the '
+            'rotors cannot produce thrust, roll, pitch and yaw independently')
+    return a_hat, np.linalg.solve(gram, a_hat).T.copy()
+
 class AdaptiveGeometricController:
     """The adaptive geometric controller, eqn.controlinput and eqn.adaptivelaw (module docstring).
 
@@ -479,17 +494,8 @@ class AdaptiveGeometricController:
     # --- configuration matrix -----------------------------------------------------------------
     def _install(self, a_hat: np.ndarray) -> None:
         """Validate ``a_hat`` (4, N) and precompute its right pseudo-inverse (N, 4)."""
-        a_hat = checked_array(a_hat, 'a_hat', (4, self._num_rotors), ControllerInputError,
-                              read_only=True)
-        gram = a_hat @ a_hat.T
-        condition = np.linalg.cond(gram)
-        if not condition <= MAX_CONDITION_NUMBER:
-            raise SingularConfigurationError(
-                f'a_hat: cond(A_hat A_hat^T) = {condition:.3g} > {MAX_CONDITION_NUMBER:.0e}: the '
-                'rotors cannot produce thrust, roll, pitch and yaw independently')
-        self._a_hat = a_hat
         # eqn.controlinput: A_hat^T (A_hat A_hat^T)^-1, recomputed only when A_hat changes (25 Hz).
-        self._pseudo_inverse = np.linalg.solve(gram, a_hat).T.copy()
+        self._a_hat, self._pseudo_inverse = checked_pseudo_inverse(a_hat, self._num_rotors)
 
     @property
     def a_hat(self) -> np.ndarray:

@@ -36,11 +36,10 @@ from ufo_control.core.allocation import allocate
 from ufo_control.core.controller import (
     DEFAULT_CONTROL_PERIOD,
     GRAVITY,
-    MAX_CONDITION_NUMBER,
     ControllerInputError,
     ControlStep,
-    SingularConfigurationError,
     VehicleState,
+    checked_pseudo_inverse,
 )
 from ufo_control.core.trajectory import FlatOutput
 
@@ -114,20 +113,7 @@ class Se3Controller:
         self._gains = gains
         self._gravity = float(gravity)
         self._dt = float(control_period_s)
-        self.set_a_hat(a_hat)
-
-    def set_a_hat(self, a_hat) -> None:
-        """Take A_hat (4, N) and its right pseudo-inverse (N, 4)."""
-        a_hat = checked_array(a_hat, 'a_hat', (4, self._num_rotors), ControllerInputError,
-                              read_only=True)
-        gram = a_hat @ a_hat.T
-        condition = np.linalg.cond(gram)
-        if not condition <= MAX_CONDITION_NUMBER:
-            raise SingularConfigurationError(
-                f'a_hat: cond(A_hat A_hat^T) = {condition:.3g} > {MAX_CONDITION_NUMBER:.0e}: the '
-                'rotors cannot produce thrust, roll, pitch and yaw independently')
-        self._a_hat = a_hat
-        self._pseudo_inverse = np.linalg.solve(gram, a_hat).T.copy()
+        self._a_hat, self._pseudo_inverse = checked_pseudo_inverse(a_hat, self._num_rotors)
 
     @property
     def a_hat(self) -> np.ndarray:
