@@ -24,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'sim = ufo_sim.sim_node:main',
+            'sim_graph = ufo_sim.graph:main',
             'demo = ufo_sim.demo:main',
             'recorder = ufo_sim.recorder_node:main',
             'random_platform = ufo_sim.random_platform:main',

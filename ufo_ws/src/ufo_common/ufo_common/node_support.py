@@ -117,7 +117,7 @@ def command_line_error_text(err: Exception) -> str:
     return f'bad command line: {text}{hint}'
 
 
-def _init_or_exit(name: str, args) -> None:
+def init_or_exit(name: str, args) -> None:
     """rclpy.init; one line and exit code 2 if rcl refuses the command line. rcl logs its own
     'Failed to parse global arguments' to stderr first: stderr (fd 2, written by C) is held in a
     file during the init and passed on only when the init succeeds."""
@@ -141,16 +141,12 @@ def _init_or_exit(name: str, args) -> None:
         os.write(2, held.read())
 
 
-def run_node(name: str, make_node: Callable, args=None,
-             spin: Optional[Callable] = None) -> None:
-    """rclpy.init, build the node, spin it (``spin(node, executor)``, default: until shutdown),
-    shut down. A ValueError while building (a bad parameter or input file) or a parameter that
-    rclpy refuses (wrong type, outside its descriptor's range, not set) is the user's mistake:
-    one line naming the node and the problem, exit code 2, no traceback. So is a command line
-    rcl cannot parse."""
-    _init_or_exit(name, args)
+def make_node_or_exit(name: str, make_node: Callable):
+    """``make_node()``; a ValueError (a bad parameter or input file) or a parameter that rclpy
+    refuses (wrong type, outside its descriptor's range, not set) is the user's mistake: one line
+    naming ``name`` and the problem, rclpy shut down, exit code 2, no traceback."""
     try:
-        node = make_node()
+        return make_node()
     except _PARAMETER_ERRORS as err:
         print(f'{name}: {parameter_error_text(err)}', file=sys.stderr, flush=True)
         rclpy.try_shutdown()
@@ -159,6 +155,17 @@ def run_node(name: str, make_node: Callable, args=None,
         print(f'{name}: {err}', file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         raise SystemExit(2) from None
+
+
+def run_node(name: str, make_node: Callable, args=None,
+             spin: Optional[Callable] = None) -> None:
+    """rclpy.init, build the node, spin it (``spin(node, executor)``, default: until shutdown),
+    shut down. A ValueError while building (a bad parameter or input file) or a parameter that
+    rclpy refuses (wrong type, outside its descriptor's range, not set) is the user's mistake:
+    one line naming the node and the problem, exit code 2, no traceback. So is a command line
+    rcl cannot parse."""
+    init_or_exit(name, args)
+    node = make_node_or_exit(name, make_node)
     executor = EventsExecutor()
     executor.add_node(node)
     try:

@@ -2,9 +2,10 @@
 
     ./scripts/demo.sh [--platform A..F|FILE.yaml] [--calibration-seconds 60] [--flight-seconds 120]
                       [--trajectory hover|helix] [--seed S] [--out DIR] [--real-time]
-                      [--faults FILE.yaml] [--profile ideal|hardware|FILE.yaml]
+                      [--faults FILE.yaml] [--profile ideal|hardware|FILE.yaml] [--single-process]
 
-Starts recorder, imu_aggregator, calibration, controller and sim as processes talking over DDS,
+Starts recorder, imu_aggregator, calibration, controller and sim as processes talking over DDS
+(--single-process: all of them in one process on one executor, ufo_sim.graph, still over DDS),
 then drives the run in sim time. The sim pauses at the mission's event times, so the service calls
 below land on exact ticks; it starts only once every consumer is subscribed, and the sensor
 subscriptions are reliable, so a run repeats for a seed (README, "Determinism"):
@@ -57,6 +58,7 @@ from ufo_sim.core.metrics import (AIRBORNE_AFTER_TAKEOFF_S, LANDING_RESERVE_SECO
                                   crash_verdict, fault_fields, helix_stages_s, hover_errors_cm,
                                   max_error_cm, missing_samples, stage_errors_cm, tilt_angles)
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
+from ufo_sim.graph import graph_arguments
 from ufo_sim.plots import plot_flight
 
 
@@ -266,6 +268,9 @@ def _parse_args(argv):
                         help='pace the sim at wall-clock speed instead of lockstep')
     parser.add_argument('--faults', type=Path, default=None, metavar='FILE.yaml',
                         help='inject the faults of this fault file in the sim')
+    parser.add_argument('--single-process', action='store_true',
+                        help='run every node of the sim graph in one process on one executor '
+                             '(sim_graph; faster lockstep) instead of one process per node')
     parser.add_argument('--profile', default=DEFAULT_PROFILE, metavar='ideal|hardware|FILE',
                         help=f'the sim profile (default {DEFAULT_PROFILE}; docs/sim_profiles.md)')
     args = parser.parse_args(argv)
@@ -395,46 +400,62 @@ def run(args) -> int:
     summary = {'platform': platform.name, 'seed': args.seed, 'profile': args.profile,
                'crashed': False,
                'mode': 'real time' if args.real_time else 'lockstep',
+               'single_process': args.single_process,
                'num_rotors': n, 'mass_kg': round(model.mass, 4), 'trajectory': args.trajectory,
                'faults': list(faults.given) if faults else []}
     helix = _helix_plan() if args.trajectory == 'helix' else None
     try:
         topics = '[' + ','.join(f"'{t} {m}'" for t, m in RECORDED_TOPICS.items()) + ']'
-        procs.start('ufo_sim', 'recorder', [
-            *sim_time, '-p', f'output:={(out / "flight.mcap").resolve()}', '-p',
-            f'topics:={topics}'])
-        _wait_for_subscriber(node, procs, '/ufo/sim/ground_truth')
         # The module IMUs of the calibration window, for `calibrate_bag RUN/calibration.mcap`.
         imu_topics = [f'/ufo/module_{i}/imu' for i in range(n + 1)]
-        procs.start('ufo_sim', 'recorder', [
-            *sim_time, '-r', '__node:=calibration_recorder', '-p',
-            f'output:={(out / "calibration.mcap").resolve()}', '-p', 'topics:=[' + ','.join(
-                f"'{topic} sensor_msgs/msg/Imu'" for topic in imu_topics) + ']'],
-            name='calibration_recorder')
-        for topic in imu_topics:
-            _wait_for_subscriber(node, procs, topic)
-        procs.start('ufo_estimation', 'imu_aggregator', [
-            '--params-file', str(configs / 'imu_aggregator.yaml'),
-            *sim_time, '-p', f'num_propelling_modules:={n}', '-p', 'reliability:=reliable'])
-        procs.start('ufo_estimation', 'calibration', [
-            '--params-file', str(configs / 'calibration.yaml'),
-            *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
-            '-p', f'output_file:={(out / "calibration.yaml").resolve()}'])
         trajectory_params = (['--params-file',
                               str(_controller_config('controller_trajectory.yaml'))]
                              if args.trajectory == 'helix' else [])
-        procs.start('ufo_control', 'controller', [
-            '--params-file', str(configs / 'controller.yaml'),
-            *trajectory_params, *sim_time, '-p', 'sensor_reliability:=reliable'])
-        node.call('/ufo/calibration/start')
-        procs.start('ufo_sim', 'sim', [
-            '--params-file', str(configs / 'sim.yaml'),
-            '-p', f'platform:={platform_path.resolve()}', '-p', f'seed:={args.seed}',
-            '-p', f'calibration_seconds:={t_cal}', '-p', f'lockstep:={not args.real_time}',
-            '-p', f'pause_times:=[{t_cal}, {t_takeoff}, {t_land}, {t_end}]',
-            '-p', f'takeoff_time:={t_takeoff}', '-p', f'profile:={profile}', *fault_params,
-            '-p', "wait_for_subscribers:=['/ufo/imu', '/ufo/mocap/pose 2', "
-                  "'/ufo/sim/ground_truth']"])
+        graph = {   # name: (package, executable, ROS arguments), in start order
+            'recorder': ('ufo_sim', 'recorder', [
+                *sim_time, '-p', f'output:={(out / "flight.mcap").resolve()}', '-p',
+                f'topics:={topics}']),
+            'calibration_recorder': ('ufo_sim', 'recorder', [
+                *sim_time, '-r', '__node:=calibration_recorder', '-p',
+                f'output:={(out / "calibration.mcap").resolve()}', '-p', 'topics:=[' + ','.join(
+                    f"'{topic} sensor_msgs/msg/Imu'" for topic in imu_topics) + ']']),
+            'imu_aggregator': ('ufo_estimation', 'imu_aggregator', [
+                '--params-file', str(configs / 'imu_aggregator.yaml'),
+                *sim_time, '-p', f'num_propelling_modules:={n}', '-p', 'reliability:=reliable']),
+            'calibration': ('ufo_estimation', 'calibration', [
+                '--params-file', str(configs / 'calibration.yaml'),
+                *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
+                '-p', f'output_file:={(out / "calibration.yaml").resolve()}']),
+            'controller': ('ufo_control', 'controller', [
+                '--params-file', str(configs / 'controller.yaml'),
+                *trajectory_params, *sim_time, '-p', 'sensor_reliability:=reliable']),
+            'sim': ('ufo_sim', 'sim', [
+                '--params-file', str(configs / 'sim.yaml'),
+                '-p', f'platform:={platform_path.resolve()}', '-p', f'seed:={args.seed}',
+                '-p', f'calibration_seconds:={t_cal}', '-p', f'lockstep:={not args.real_time}',
+                '-p', f'pause_times:=[{t_cal}, {t_takeoff}, {t_land}, {t_end}]',
+                '-p', f'takeoff_time:={t_takeoff}', '-p', f'profile:={profile}', *fault_params,
+                '-p', "wait_for_subscribers:=['/ufo/imu', '/ufo/mocap/pose 2', "
+                      "'/ufo/sim/ground_truth']"]),
+        }
+        if args.single_process:
+            # Every node in one process (ufo_sim.graph); the sim waits for the start call.
+            graph['sim'][2].extend(['-p', 'start_paused:=true'])
+            procs.start('ufo_sim', 'sim_graph', graph_arguments(
+                (executable, ros_args) for _, executable, ros_args in graph.values()))
+            _wait_for_subscriber(node, procs, '/ufo/imu_set')   # the calibration node is up
+            node.call('/ufo/calibration/start')
+            node.call('/ufo/sim/resume')
+        else:
+            procs.start(*graph['recorder'])
+            _wait_for_subscriber(node, procs, '/ufo/sim/ground_truth')
+            procs.start(*graph['calibration_recorder'], name='calibration_recorder')
+            for topic in imu_topics:
+                _wait_for_subscriber(node, procs, topic)
+            for name in ('imu_aggregator', 'calibration', 'controller'):
+                procs.start(*graph[name])
+            node.call('/ufo/calibration/start')
+            procs.start(*graph['sim'])
         print(f'[demo] calibrating: {t_cal:.0f} s of hand motion in the sim', flush=True)
         while node.sim_time <= 0.0:        # the real-time factor counts from the first tick
             procs.check_alive()

@@ -12,7 +12,7 @@ command). On a tick whose /ufo/imu an imu_stale fault withholds, it publishes no
 for no answer and applies the newest command it has.
 
 It stops advancing at each of ``pause_times`` (sim seconds) until /ufo/sim/resume is called, so a
-mission script can act on exact ticks.
+mission script can act on exact ticks; ``start_paused`` waits for it before the first tick too.
 
 Publishes (frames REP-103: world ENU, body FLU):
   /clock                     rosgraph_msgs/Clock
@@ -99,6 +99,10 @@ class SimNode(Node):
         self.declare_parameter('resend_timeout', 0.25, float_range(
             'lockstep: re-send the tick after this long without its command, s (wall)', 0.01,
             10.0))
+        self.declare_parameter('start_paused', False, ParameterDescriptor(
+            description='wait for /ufo/sim/resume before the first tick (after the lockstep\'s '
+                        'wait for subscribers), so a mission script acts first on a graph '
+                        'started at once (sim_graph)'))
         self.declare_parameter('duration', 0.0, float_range(
             'stop after this many sim seconds (0: run until shut down)', 0.0, 1e6))
         self.declare_parameter('module_imus_in_flight', False, ParameterDescriptor(
@@ -160,6 +164,7 @@ class SimNode(Node):
             raise ValueError(f'parameter pause_times: expected finite sim times (s), got '
                              f'{list(pause_times)}')
         self._pauses = sorted(t for t in pause_times if t >= 0)
+        self._start_paused = self.get_parameter('start_paused').value
         self._resumed = False
         self._ticks = 0
         self._command = None            # newest RotorThrusts
@@ -302,12 +307,18 @@ class SimNode(Node):
         # acting on it finds every node's state at t, however loaded the machine.
         self._clock_pub.publish(Clock(clock=to_time(t)))
         self.get_logger().info(f'paused at {t:.3f} s: waiting for /ufo/sim/resume')
+        self._wait_for_resume(executor)
+
+    def _wait_for_resume(self, executor) -> None:
         while rclpy.ok() and not self._resumed:
             executor.spin_once(timeout_sec=0.05)
 
     def run(self, executor) -> None:
         if self._lockstep:
             self.wait_for_graph(executor)
+        if self._start_paused:
+            self.get_logger().info('waiting for /ufo/sim/resume before the first tick')
+            self._wait_for_resume(executor)
         out = self.engine.start()
         self.publish(out)
         tick_s = self.engine.tick_s

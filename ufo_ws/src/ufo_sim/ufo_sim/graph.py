@@ -1,0 +1,125 @@
+"""sim_graph: every node of the sim graph in one process, on one executor.
+
+    ./scripts/run ufo_sim sim_graph \
+        --node recorder --ros-args -p output:=flight.mcap -p topics:="[...]" \
+        --node imu_aggregator --ros-args --params-file imu_aggregator.yaml -p ... \
+        --node calibration --ros-args ... --node controller --ros-args ... \
+        --node sim --ros-args --params-file sim.yaml -p ...
+
+ROS arguments before the first ``--node`` are the process's (``--log-level``). Each
+``--node EXECUTABLE`` is followed by the ROS arguments that executable's process would get
+(params files, ``-p`` overrides, ``-r __node:=NAME`` remaps): the node is built from them alone,
+so a graph given the demo's arguments is the demo's graph. The nodes talk over DDS as between
+processes (same topics, QoS and messages); one EventsExecutor runs every callback, driven by the
+sim's lockstep loop (SimNode.run: its waits spin the executor, so the controller's answer to
+/ufo/imu is computed inside the sim's wait for it). The sim is the one node that drives the
+graph: it comes last, and there is exactly one.
+"""
+
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
+from ufo_common.node_support import (command_line_error_text, init_or_exit,
+                                     make_node_or_exit)
+from ufo_control.controller_node import ControllerNode
+from ufo_estimation.calibration_node import CalibrationNode
+from ufo_estimation.imu_aggregator_node import ImuAggregatorNode
+
+from ufo_sim.recorder_node import RecorderNode
+from ufo_sim.sim_node import SimNode
+
+# The executables of the sim graph that sim_graph can host, by their console-script names.
+NODE_CLASSES = {
+    'recorder': RecorderNode,
+    'imu_aggregator': ImuAggregatorNode,
+    'calibration': CalibrationNode,
+    'controller': ControllerNode,
+    'sim': SimNode,
+}
+
+
+class GraphArgumentError(ValueError):
+    """The command line does not describe a graph sim_graph can run; the message says why."""
+
+
+def parse_graph_arguments(argv):
+    """``[PROCESS ROS ARGS...] --node EXECUTABLE [ROS ARGS...] ...`` -> (the process's ROS
+    arguments, [(EXECUTABLE, [ROS ARGS...]), ...] in order); GraphArgumentError naming the
+    offending entry."""
+    if '--node' not in argv:
+        raise GraphArgumentError('expected --node EXECUTABLE [--ros-args ...] ..., got '
+                                 f'{" ".join(argv) or "nothing"}')
+    first = argv.index('--node')
+    process_args = argv[:first]
+    if process_args and process_args[0] != '--ros-args':
+        raise GraphArgumentError(f'expected --ros-args or --node, got {process_args[0]!r}')
+    nodes = []
+    for token in argv[first:]:
+        if token == '--node':
+            nodes.append([])
+        else:
+            nodes[-1].append(token)
+    specs = []
+    for entry in nodes:
+        if not entry:
+            raise GraphArgumentError('--node: no executable given')
+        executable, ros_args = entry[0], entry[1:]
+        if executable not in NODE_CLASSES:
+            raise GraphArgumentError(f'--node {executable}: not a node of the sim graph '
+                                     f'({", ".join(NODE_CLASSES)})')
+        if ros_args and ros_args[0] != '--ros-args':
+            raise GraphArgumentError(f'--node {executable}: expected --ros-args after it, got '
+                                     f'{ros_args[0]!r}')
+        specs.append((executable, ros_args))
+    sims = [executable for executable, _ in specs if executable == 'sim']
+    if sims != ['sim'] or specs[-1][0] != 'sim':
+        raise GraphArgumentError('exactly one --node sim, the last one: it drives the graph')
+    return process_args, specs
+
+
+def graph_arguments(nodes) -> list:
+    """sim_graph's command line for ``nodes``, [(EXECUTABLE, [ROS ARGS after --ros-args]), ...]
+    in start order (the sim last)."""
+    return [token for executable, ros_args in nodes
+            for token in ('--node', executable, '--ros-args', *ros_args)]
+
+
+def build_node(executable: str, ros_args: list):
+    """The node of ``executable`` built from its ROS arguments alone (not the process's);
+    GraphArgumentError when rcl cannot parse them."""
+    try:
+        return NODE_CLASSES[executable](cli_args=ros_args, use_global_arguments=False)
+    except rclpy_implementation.RCLError as err:
+        raise GraphArgumentError(command_line_error_text(err)) from None
+
+
+def main(args=None):
+    argv = sys.argv[1:] if args is None else args
+    try:
+        process_args, specs = parse_graph_arguments(argv)
+    except GraphArgumentError as err:
+        print(f'sim_graph: {err}', file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
+    # The process's ROS arguments (a log level) go to rcl; each node takes only its own.
+    init_or_exit('sim_graph', ['sim_graph', *process_args])
+    nodes = []
+    try:
+        for executable, ros_args in specs:
+            nodes.append(make_node_or_exit(executable, lambda: build_node(executable, ros_args)))
+        executor = EventsExecutor()
+        for node in nodes:
+            executor.add_node(node)
+        nodes[-1].run(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in reversed(nodes):
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
