@@ -3,10 +3,15 @@
 
 1. the controller's step compute time (core only; median and p99; target <= 50 us),
 2. the latency from a /ufo/imu sample to the /ufo/rotor_thrusts it causes, through DDS, with the
-   controller node running as its own process in real time (p50 and p99; target <= 2 ms p99),
-3. the lockstep real-time factor of the whole demo graph for N = 4 (platform A) and N = 8 (C).
+   probe playing the sim in real time at 150 Hz and the controller node in its own process
+   (target <= 2 ms p99) and in the probe's process on the probe's executor, as in sim_graph
+   (target <= 1 ms p99),
+3. the lockstep real-time factor of the whole demo graph for N = 4 (platform A) and N = 8 (C),
+   one process per node and all nodes in one process (demo --single-process; target: at least
+   2x the multi-process one, and 8x for N = 4). The two layouts run alternately in the same
+   invocation (--repeats pairs each), so both see the same load on a shared machine.
 
-Run: . scripts/env.sh && python scripts/bench_loop.py [--skip-rtf]
+Run: . scripts/env.sh && python scripts/bench_loop.py [--skip-rtf] [--repeats K]
 """
 
 import argparse
@@ -30,6 +35,7 @@ from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 from ufo_msgs.msg import ConfigurationMatrix, RotorThrusts
 
+from ufo_control.controller_node import ControllerNode
 from ufo_control.core.controller import AdaptiveGeometricController, ControllerGains, VehicleState
 from ufo_control.core.trajectory import HoverMission
 from ufo_common.core.modules import load_modules
@@ -98,17 +104,24 @@ def _call(executor, node, name):
         raise RuntimeError(f'{name}: {future.result().message}')
 
 
-def bench_latency(samples: int = 1500) -> dict:
-    """The controller node as a process; the probe plays the sim in real time at 150 Hz."""
-    exe = Path(get_package_prefix('ufo_control')) / 'lib' / 'ufo_control' / 'controller'
+def bench_latency(in_process: bool, samples: int = 1500) -> dict:
+    """The probe plays the sim in real time at 150 Hz; the controller node runs as its own
+    process or (``in_process``) in the probe's process on the probe's executor."""
     config = Path(get_package_share_directory('ufo_bringup')) / 'config' / 'controller.yaml'
-    proc = subprocess.Popen([str(exe), '--ros-args', '--params-file', str(config)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    controller_args = ['--ros-args', '--params-file', str(config)]
+    proc = None
+    if not in_process:
+        exe = Path(get_package_prefix('ufo_control')) / 'lib' / 'ufo_control' / 'controller'
+        proc = subprocess.Popen([str(exe), *controller_args], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, start_new_session=True)
     rclpy.init()
     probe = LatencyProbe()
     executor = EventsExecutor()
     executor.add_node(probe)
+    controller = (ControllerNode(cli_args=controller_args, use_global_arguments=False)
+                  if in_process else None)
+    if controller is not None:
+        executor.add_node(controller)
     try:
         model = paper_model('A')
         msg = ConfigurationMatrix(num_rotors=4, matrix=model.config_matrix.ravel().tolist(),
@@ -148,39 +161,60 @@ def bench_latency(samples: int = 1500) -> dict:
     finally:
         executor.shutdown()
         probe.destroy_node()
+        if controller is not None:
+            controller.destroy_node()
         rclpy.try_shutdown()
-        os.killpg(proc.pid, signal.SIGINT)
-        proc.wait(timeout=10)
+        if proc is not None:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(timeout=10)
 
 
-def bench_rtf(platform: str) -> float:
+def bench_rtf(platform: str, single_process: bool) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / 'run'
         subprocess.run([str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', '--platform', platform,
-                        '--calibration-seconds', '20', '--flight-seconds', '40', '--out', str(out)],
+                        '--calibration-seconds', '20', '--flight-seconds', '40', '--out', str(out),
+                        *(['--single-process'] if single_process else [])],
                        check=True, stdout=subprocess.DEVNULL)
         return json.loads((out / 'summary.json').read_text())['real_time_factor']
+
+
+def _runs(factors) -> str:
+    return 'runs ' + ' '.join(f'{factor:.1f}' for factor in factors) if len(factors) > 1 else ''
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--skip-rtf', action='store_true', help='skip the demo runs (slow)')
+    parser.add_argument('--repeats', type=int, default=1,
+                        help='demo runs per layout and platform, alternating (default 1)')
     args = parser.parse_args()
     rows = []
     for name, n in (('A', 4), ('C', 8)):
         step = bench_step(name)
         rows.append((f'controller step, N={n}', f'median {step["median_us"]:.1f} us',
                      f'p99 {step["p99_us"]:.1f} us', '<= 50 us'))
-    latency = bench_latency()
-    rows.append(('/ufo/imu -> /ufo/rotor_thrusts (DDS)', f'p50 {latency["p50_ms"]:.2f} ms',
-                 f'p99 {latency["p99_ms"]:.2f} ms', '<= 2 ms p99'))
+    for in_process, label, target in ((False, 'between processes', '<= 2 ms p99'),
+                                      (True, 'in one process', '<= 1 ms p99')):
+        latency = bench_latency(in_process)
+        rows.append((f'/ufo/imu -> /ufo/rotor_thrusts, {label}',
+                     f'p50 {latency["p50_ms"]:.2f} ms', f'p99 {latency["p99_ms"]:.2f} ms',
+                     target))
     if not args.skip_rtf:
         for name, n in (('A', 4), ('C', 8)):
-            rows.append((f'lockstep real-time factor, N={n}', f'{bench_rtf(name):.1f}x', '',
-                         '>= 5x (aim 10x)'))
+            factors = {False: [], True: []}
+            for _ in range(args.repeats):
+                for single_process in (False, True):
+                    factors[single_process].append(bench_rtf(name, single_process))
+            multi, single = (float(np.median(factors[layout])) for layout in (False, True))
+            rows.append((f'lockstep real-time factor, N={n}, per-node processes',
+                         f'{multi:.1f}x', _runs(factors[False]), '>= 5x (aim 10x)'))
+            rows.append((f'lockstep real-time factor, N={n}, one process',
+                         f'{single:.1f}x', f'{single / multi:.1f}x multi',
+                         '>= 2x multi' + (', >= 8x' if n == 4 else '')))
     width = max(len(r[0]) for r in rows)
     print(f'\n{"benchmark":<{width}}  {"value":<16}  {"":<14}  target')
-    print(f'{"-" * width}  {"-" * 16}  {"-" * 14}  {"-" * 15}')
+    print(f'{"-" * width}  {"-" * 16}  {"-" * 14}  {"-" * 24}')
     for row in rows:
         print(f'{row[0]:<{width}}  {row[1]:<16}  {row[2]:<14}  {row[3]}')
     return 0

@@ -1,4 +1,5 @@
-"""Sim in the loop: the real demo (four node processes over DDS, PyBullet) on a short mission."""
+"""Sim in the loop: the real demo (four node processes over DDS, PyBullet) on a short mission, and
+one short run of the demo with --single-process (every node in one process, still over DDS)."""
 
 import json
 import os
@@ -102,29 +103,35 @@ def test_a_second_run_with_the_same_seed_repeats(short_demo, tmp_path):
     assert abs(first['max_error_cm'] - second['max_error_cm']) < 0.05
 
 
-def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
-    """ufo_sim.core.closed_loop drives the nodes' cores without DDS (for sweeps): same config
-    files, same seed, the same commands as the graph within 0.05 N."""
+def fly_closed_loop(calibration_s: float, flight_s: float, seed: int):
+    """The demo's mission for platform A in ufo_sim.core.closed_loop (the nodes' cores without
+    DDS), from the demo's config files."""
     from ufo_control.core.flight import FlightConfig
     from ufo_common.core.modules import load_modules
     from ufo_common.core.yaml_files import load_node_parameters
     from ufo_sim.core.closed_loop import Mission, fly_mission
     from ufo_sim.core.engine import sim_config_from_parameters
     from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
-    out, _ = short_demo
     src = ROOT / 'ufo_ws' / 'src'
     modules = load_modules(src / 'ufo_bringup' / 'config' / 'modules_paper.yaml')
     aggregator = load_node_parameters(src / 'ufo_bringup' / 'config' / 'imu_aggregator.yaml',
                                       'imu_aggregator')
-    run = fly_mission(
+    return fly_mission(
         build_model(load_platform(paper_platform_path('A')), modules), modules,
-        Mission(calibration_s=20.0, flight_s=30.0), np.random.default_rng(3),
+        Mission(calibration_s=calibration_s, flight_s=flight_s), np.random.default_rng(seed),
         sim_config_from_parameters(load_node_parameters(src / 'ufo_bringup' / 'config' / 'sim.yaml',
                                                         'sim')),
         FlightConfig.from_parameters(load_node_parameters(
             src / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller')),
         aligner_period_s=aggregator['period'], aligner_tolerance_s=aggregator['tolerance'],
         aligner_max_age_s=aggregator['max_age'])
+
+
+def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
+    """ufo_sim.core.closed_loop drives the nodes' cores without DDS (for sweeps): same config
+    files, same seed, the same commands as the graph within 0.05 N."""
+    out, _ = short_demo
+    run = fly_closed_loop(20.0, 30.0, 3)
     stamps, thrusts = rotor_thrusts(out / 'flight.mcap')
     loop_stamps = np.round(run.thrust[:, 0] * 1e9).astype(np.int64)
     common, loop_rows, bag_rows = np.intersect1d(loop_stamps, stamps, return_indices=True)
@@ -134,5 +141,38 @@ def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
     published = read_messages(out / 'flight.mcap', ['/ufo/config_matrix'])['/ufo/config_matrix']
     # The same calibration to within a per cent: a module subscription that matched the sim
     # late costs the graph's aggregator a few samples the loop has.
+    assert np.allclose(published[0][1].matrix, run.calibration.config_matrix.ravel(),
+                       rtol=1e-2, atol=0.1)
+
+
+def test_the_single_process_graph_flies_like_the_multi_process_one(tmp_path):
+    """demo --single-process (sim_graph): one short run meets the multi-process demo's
+    tolerances above and flies the closed loop's commands within the same 0.05 N."""
+    from ufo_common.bag import read_messages
+    calibration_s, flight_s, seed = 10.0, 20.0, 3
+    out = tmp_path / 'run'
+    result = subprocess.run(
+        [str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', '--platform', 'A',
+         '--calibration-seconds', str(calibration_s), '--flight-seconds', str(flight_s),
+         '--seed', str(seed), '--single-process', '--out', str(out)],
+        capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['single_process'] is True
+    assert [log.name for log in (out / 'logs').glob('*.log')] == ['sim_graph.log']
+    assert summary['crashed'] is False
+    assert summary['calibration']['position_rmse_cm'] < 3.0
+    assert summary['calibration']['rotation_rmse_deg'] < 5.0
+    assert summary['max_error_cm'] < 10.0
+    assert summary['bag_missing_messages'] == {'/ufo/rotor_thrusts': 0,
+                                               '/ufo/sim/ground_truth': 0}
+    assert (out / 'calibration.mcap' / 'metadata.yaml').is_file()
+    run = fly_closed_loop(calibration_s, flight_s, seed)
+    stamps, thrusts = rotor_thrusts(out / 'flight.mcap')
+    loop_stamps = np.round(run.thrust[:, 0] * 1e9).astype(np.int64)
+    common, loop_rows, bag_rows = np.intersect1d(loop_stamps, stamps, return_indices=True)
+    assert common.size > 0.95 * loop_stamps.size
+    assert np.max(np.abs(run.thrust[loop_rows, 1:] - thrusts[bag_rows])) < 0.05
+    published = read_messages(out / 'flight.mcap', ['/ufo/config_matrix'])['/ufo/config_matrix']
     assert np.allclose(published[0][1].matrix, run.calibration.config_matrix.ravel(),
                        rtol=1e-2, atol=0.1)
