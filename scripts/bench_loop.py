@@ -179,8 +179,10 @@ def bench_rtf(platform: str, single_process: bool) -> float:
         return json.loads((out / 'summary.json').read_text())['real_time_factor']
 
 
-def _runs(factors) -> str:
-    return 'runs ' + ' '.join(f'{factor:.1f}' for factor in factors) if len(factors) > 1 else ''
+def _factor(median: float, runs) -> str:
+    """'4.3x', or with several runs their median and each run: '4.3x (4.1 4.5)'."""
+    each = f' ({" ".join(f"{factor:.1f}" for factor in runs)})' if len(runs) > 1 else ''
+    return f'{median:.1f}x{each}'
 
 
 def main():
@@ -208,15 +210,15 @@ def main():
                     factors[single_process].append(bench_rtf(name, single_process))
             multi, single = (float(np.median(factors[layout])) for layout in (False, True))
             rows.append((f'lockstep real-time factor, N={n}, per-node processes',
-                         f'{multi:.1f}x', _runs(factors[False]), '>= 5x (aim 10x)'))
+                         _factor(multi, factors[False]), '', '>= 5x (aim 10x)'))
             rows.append((f'lockstep real-time factor, N={n}, one process',
-                         f'{single:.1f}x', f'{single / multi:.1f}x multi',
+                         _factor(single, factors[True]), f'{single / multi:.2f}x multi',
                          '>= 2x multi' + (', >= 8x' if n == 4 else '')))
     width = max(len(r[0]) for r in rows)
-    print(f'\n{"benchmark":<{width}}  {"value":<16}  {"":<14}  target')
-    print(f'{"-" * width}  {"-" * 16}  {"-" * 14}  {"-" * 24}')
+    print(f'\n{"benchmark":<{width}}  {"value":<20}  {"":<14}  target')
+    print(f'{"-" * width}  {"-" * 20}  {"-" * 14}  {"-" * 24}')
     for row in rows:
-        print(f'{row[0]:<{width}}  {row[1]:<16}  {row[2]:<14}  {row[3]}')
+        print(f'{row[0]:<{width}}  {row[1]:<20}  {row[2]:<14}  {row[3]}')
     return 0
 
 
