@@ -335,8 +335,10 @@ class SimNode(Node):
             else:
                 self._pause_if_due(executor, out.time_s)
                 executor.spin_once(timeout_sec=0.0)
-                delay = wall_start + out.time_s / self._rtf - time.monotonic()
-                if delay > 0:
+                # Every event until the tick's wall time, not just the first: spin_once runs one,
+                # and in one process (sim_graph) the tick's events are every node's callbacks.
+                deadline = wall_start + out.time_s / self._rtf
+                while (delay := deadline - time.monotonic()) > 0:
                     executor.spin_once(timeout_sec=delay)
                 thrust = self._latest_command()
             if thrust.size == 0:
