@@ -16,6 +16,7 @@ sim's lockstep loop (SimNode.run: its waits spin the executor, so the controller
 graph: it comes last, and there is exactly one.
 """
 
+import importlib
 import sys
 
 import rclpy
@@ -24,20 +25,16 @@ from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from ufo_common.node_support import (command_line_error_text, init_or_exit,
                                      make_node_or_exit)
-from ufo_control.controller_node import ControllerNode
-from ufo_estimation.calibration_node import CalibrationNode
-from ufo_estimation.imu_aggregator_node import ImuAggregatorNode
 
-from ufo_sim.recorder_node import RecorderNode
-from ufo_sim.sim_node import SimNode
-
-# The executables of the sim graph that sim_graph can host, by their console-script names.
+# The executables of the sim graph that sim_graph can host, by their console-script names:
+# (module, node class). Imported when a node is built, so the demo imports this module's
+# command-line helpers without PyBullet (which prints to stderr when imported).
 NODE_CLASSES = {
-    'recorder': RecorderNode,
-    'imu_aggregator': ImuAggregatorNode,
-    'calibration': CalibrationNode,
-    'controller': ControllerNode,
-    'sim': SimNode,
+    'recorder': ('ufo_sim.recorder_node', 'RecorderNode'),
+    'imu_aggregator': ('ufo_estimation.imu_aggregator_node', 'ImuAggregatorNode'),
+    'calibration': ('ufo_estimation.calibration_node', 'CalibrationNode'),
+    'controller': ('ufo_control.controller_node', 'ControllerNode'),
+    'sim': ('ufo_sim.sim_node', 'SimNode'),
 }
 
 
@@ -90,8 +87,10 @@ def graph_arguments(nodes) -> list:
 def build_node(executable: str, ros_args: list):
     """The node of ``executable`` built from its ROS arguments alone (not the process's);
     GraphArgumentError when rcl cannot parse them."""
+    module, class_name = NODE_CLASSES[executable]
+    node_class = getattr(importlib.import_module(module), class_name)
     try:
-        return NODE_CLASSES[executable](cli_args=ros_args, use_global_arguments=False)
+        return node_class(cli_args=ros_args, use_global_arguments=False)
     except rclpy_implementation.RCLError as err:
         raise GraphArgumentError(command_line_error_text(err)) from None
 
