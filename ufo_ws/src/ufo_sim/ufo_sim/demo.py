@@ -3,10 +3,11 @@
     ./scripts/demo.sh [--platform A..F|FILE.yaml] [--calibration-seconds 60] [--flight-seconds 120]
                       [--trajectory hover|helix] [--seed S] [--out DIR] [--real-time]
                       [--faults FILE.yaml] [--profile ideal|hardware|FILE.yaml]
-                      [--namespace NAME]
+                      [--namespace NAME] [--single-process]
 
 Starts recorder, imu_aggregator, calibration, controller and sim as processes talking over DDS
-(ufo_sim.processes), then drives the run in sim time. The sim pauses at the mission's event times
+(ufo_sim.processes; --single-process: all of them in one process on one executor, ufo_sim.graph,
+still over DDS), then drives the run in sim time. The sim pauses at the mission's event times
 (ufo_sim.core.mission), so the service calls below land on exact ticks; it starts only once every
 consumer is subscribed, and the sensor subscriptions are reliable, so a run repeats for a seed
 (docs/determinism.md):
@@ -64,6 +65,7 @@ from ufo_sim.core.metrics import calibration_errors, missing_samples
 from ufo_sim.core.mission import LANDING_RESERVE_SECONDS, Mission
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
 from ufo_sim.core.summary import flight_summary
+from ufo_sim.graph import graph_arguments
 from ufo_sim.plots import plot_flight
 from ufo_sim.processes import NodeProcessError, NodeProcesses, StopSignal, raise_on_stop_signals
 
@@ -74,6 +76,7 @@ GROUND_TRUTH, MOCAP_POSE, IMU = topics.GROUND_TRUTH.name, topics.MOCAP_POSE.name
 ROTOR_THRUSTS, CONTROLLER_STATE = topics.ROTOR_THRUSTS.name, topics.CONTROLLER_STATE.name
 SETPOINT, FLIGHT_EVENTS = topics.SETPOINT.name, topics.FLIGHT_EVENTS.name
 CONFIG_MATRIX, CALIBRATION_PROGRESS = topics.CONFIG_MATRIX.name, topics.CALIBRATION_PROGRESS.name
+IMU_SET = topics.IMU_SET.name
 RECORDED_TOPICS = {topic.name: topic.type for topic in topics.FLIGHT_RECORDING}
 CALIBRATION_START, CALIBRATION_FINISH = (topics.CALIBRATION_START.name,
                                          topics.CALIBRATION_FINISH.name)
@@ -250,6 +253,9 @@ def _parse_args(argv):
                         help='pace the sim at wall-clock speed instead of lockstep')
     parser.add_argument('--faults', type=Path, default=None, metavar='FILE.yaml',
                         help='inject the faults of this fault file in the sim')
+    parser.add_argument('--single-process', action='store_true',
+                        help='run every node of the sim graph in one process on one executor '
+                             '(sim_graph; faster lockstep) instead of one process per node')
     parser.add_argument('--profile', default=DEFAULT_PROFILE, metavar='ideal|hardware|FILE',
                         help=f'the sim profile (default {DEFAULT_PROFILE}; docs/sim_profiles.md)')
     parser.add_argument('--namespace', type=_namespace, default=DEFAULT_NAMESPACE,
@@ -372,6 +378,7 @@ def run(args) -> int:
     summary = {'platform': platform.name, 'seed': args.seed, 'profile': args.profile,
                'namespace': args.namespace, 'crashed': False,
                'mode': 'real time' if args.real_time else 'lockstep',
+               'single_process': args.single_process,
                'num_rotors': n, 'mass_kg': round(model.mass, 4), 'trajectory': args.trajectory,
                'faults': list(faults.given) if faults else []}
     t_end = mission.end_s
@@ -446,57 +453,73 @@ def _start_graph(procs: NodeProcesses, node: DemoNode, args, mission: Mission, p
     """Start the graph's nodes, every one under the demo's namespace (graph_ros_args), in the
     order the run needs: the two recorders, subscribed before anything publishes; imu_aggregator,
     calibration and controller; the calibration window opened; then the sim, which ticks once
-    its consumers are subscribed. The one place the demo starts nodes."""
+    its consumers are subscribed. With --single-process every node runs in one sim_graph process
+    (ufo_sim.graph) with the same arguments, and the sim waits paused for the start call. The one
+    place the demo starts nodes."""
     namespace = args.namespace
-
-    def start(package: str, executable: str, ros_args: list, name: str = '') -> None:
-        procs.start(package, executable, [*graph_ros_args(namespace), *ros_args], name)
 
     def topic(name: str) -> str:
         return absolute(name, namespace)
 
     sim_time = ['-p', 'use_sim_time:=true']
     recorded = '[' + ','.join(f"'{topic(t)} {m}'" for t, m in RECORDED_TOPICS.items()) + ']'
-    start('ufo_sim', 'recorder', [
-        *sim_time, '-p', f'output:={(out / "flight.mcap").resolve()}', '-p',
-        f'topics:={recorded}'])
-    _wait_for_subscriber(node, procs, topic(GROUND_TRUTH))
     # The module IMUs of the calibration window, for `calibrate_bag RUN/calibration.mcap`.
     imu_topics = [topic(module_imu_topic(i)) for i in range(len(platform.spins) + 1)]
-    start('ufo_sim', 'recorder', [
-        *sim_time, '-r', '__node:=calibration_recorder', '-p',
-        f'output:={(out / "calibration.mcap").resolve()}', '-p', 'topics:=[' + ','.join(
-            f"'{imu} sensor_msgs/msg/Imu'" for imu in imu_topics) + ']'],
-        name='calibration_recorder')
-    for imu in imu_topics:
-        _wait_for_subscriber(node, procs, imu)
-    start('ufo_estimation', 'imu_aggregator', [
-        '--params-file', str(_bringup_config('imu_aggregator.yaml')), *sim_time,
-        '-p', f'num_propelling_modules:={len(platform.spins)}', '-p', 'reliability:=reliable'])
     spin = '[' + ','.join(f"'{s}'" for s in platform.spins) + ']'
-    start('ufo_estimation', 'calibration', [
-        '--params-file', str(_bringup_config('calibration.yaml')),
-        *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
-        '-p', f'output_file:={(out / "calibration.yaml").resolve()}'])
     trajectory_params = (['--params-file', str(_bringup_config('controller_trajectory.yaml'))]
                          if mission.helix is not None else [])
-    start('ufo_control', 'controller', [
-        '--params-file', str(_bringup_config('controller.yaml')),
-        *trajectory_params, *sim_time, '-p', 'sensor_reliability:=reliable'])
-    node.call(CALIBRATION_START)
     profile = (args.profile if args.profile in PROFILE_NAMES
                else str(Path(args.profile).resolve()))
     fault_params = ['-p', f'faults_file:={args.faults.resolve()}'] if args.faults else []
     pause_times = '[' + ', '.join(str(t) for t, _ in mission.timeline()) + ']'
-    start('ufo_sim', 'sim', [
-        '--params-file', str(_bringup_config('sim.yaml')),
-        '-p', f'platform:={platform_path.resolve()}', '-p', f'seed:={args.seed}',
-        '-p', f'calibration_seconds:={mission.calibration_s}',
-        '-p', f'lockstep:={not args.real_time}', '-p', f'pause_times:={pause_times}',
-        '-p', f'takeoff_time:={mission.takeoff_s}', '-p', f'profile:={profile}', *fault_params,
-        '-p', f"wait_for_subscribers:=['{topic(IMU)}', '{topic(MOCAP_POSE)} 2', "
-              f"'{topic(GROUND_TRUTH)}']"])
-
+    graph = {   # name: (package, executable, ROS arguments), in start order
+        'recorder': ('ufo_sim', 'recorder', [
+            *sim_time, '-p', f'output:={(out / "flight.mcap").resolve()}', '-p',
+            f'topics:={recorded}']),
+        'calibration_recorder': ('ufo_sim', 'recorder', [
+            *sim_time, '-r', '__node:=calibration_recorder', '-p',
+            f'output:={(out / "calibration.mcap").resolve()}', '-p', 'topics:=[' + ','.join(
+                f"'{imu} sensor_msgs/msg/Imu'" for imu in imu_topics) + ']']),
+        'imu_aggregator': ('ufo_estimation', 'imu_aggregator', [
+            '--params-file', str(_bringup_config('imu_aggregator.yaml')), *sim_time,
+            '-p', f'num_propelling_modules:={len(platform.spins)}',
+            '-p', 'reliability:=reliable']),
+        'calibration': ('ufo_estimation', 'calibration', [
+            '--params-file', str(_bringup_config('calibration.yaml')),
+            *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
+            '-p', f'output_file:={(out / "calibration.yaml").resolve()}']),
+        'controller': ('ufo_control', 'controller', [
+            '--params-file', str(_bringup_config('controller.yaml')),
+            *trajectory_params, *sim_time, '-p', 'sensor_reliability:=reliable']),
+        'sim': ('ufo_sim', 'sim', [
+            '--params-file', str(_bringup_config('sim.yaml')),
+            '-p', f'platform:={platform_path.resolve()}', '-p', f'seed:={args.seed}',
+            '-p', f'calibration_seconds:={mission.calibration_s}',
+            '-p', f'lockstep:={not args.real_time}', '-p', f'pause_times:={pause_times}',
+            '-p', f'takeoff_time:={mission.takeoff_s}', '-p', f'profile:={profile}',
+            *fault_params,
+            '-p', f"wait_for_subscribers:=['{topic(IMU)}', '{topic(MOCAP_POSE)} 2', "
+                  f"'{topic(GROUND_TRUTH)}']"]),
+    }
+    graph = {name: (package, executable, [*graph_ros_args(namespace), *ros_args])
+             for name, (package, executable, ros_args) in graph.items()}
+    if args.single_process:
+        graph['sim'][2].extend(['-p', 'start_paused:=true'])
+        procs.start('ufo_sim', 'sim_graph', graph_arguments(
+            (executable, ros_args) for _, executable, ros_args in graph.values()))
+        _wait_for_subscriber(node, procs, topic(IMU_SET))     # the calibration node is up
+        node.call(CALIBRATION_START)
+        node.call(SIM_RESUME)
+        return
+    procs.start(*graph['recorder'])
+    _wait_for_subscriber(node, procs, topic(GROUND_TRUTH))
+    procs.start(*graph['calibration_recorder'], name='calibration_recorder')
+    for imu in imu_topics:
+        _wait_for_subscriber(node, procs, imu)
+    for name in ('imu_aggregator', 'calibration', 'controller'):
+        procs.start(*graph[name])
+    node.call(CALIBRATION_START)
+    procs.start(*graph['sim'])
 
 def _flight_tracks(bag: Path, namespace: str):
     """From the flight bag, times in sim seconds from the message stamps: ground truth (K, 8:

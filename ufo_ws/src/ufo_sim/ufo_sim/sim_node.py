@@ -12,7 +12,7 @@ command). On a tick whose /ufo/imu an imu_stale fault withholds, it publishes no
 for no answer and applies the newest command it has.
 
 It stops advancing at each of ``pause_times`` (sim seconds) until /ufo/sim/resume is called, so a
-mission script can act on exact ticks.
+mission script can act on exact ticks; ``start_paused`` waits for it before the first tick too.
 
 Publishes (default namespace, docs/topics.md; frames REP-103: world ENU, body FLU):
   /clock                     rosgraph_msgs/Clock
@@ -109,6 +109,10 @@ class SimNodeConfig:
                     "the first tick: a subscriber matches the sim's writers seconds after the "
                     "sim saw it (2-5 s seen on a 2-core CI machine), and what is sent before "
                     "that is lost to it")
+    start_paused: bool = parameter(
+        False, description=f"wait for {SIM_RESUME.name} before the first tick (after the "
+                           f"lockstep's wait for subscribers), so a mission script acts first "
+                           f"on a graph started at once (sim_graph)")
     resend_timeout: float = parameter(0.25, unit='s, wall', low=0.01, high=10.0,
                                       description='lockstep: re-send the tick after this long '
                                                   'without its command')
@@ -180,6 +184,7 @@ class SimNode(Node):
             raise ValueError(f'parameter pause_times: expected finite sim times (s), got '
                              f'{list(pause_times)}')
         self._pauses = sorted(t for t in pause_times if t >= 0)
+        self._start_paused = node_config.start_paused
         self._resumed = False
         self._ticks = 0
         self._command = None            # newest RotorThrusts
@@ -343,12 +348,18 @@ class SimNode(Node):
         self._clock_pub.publish(Clock(clock=time_msg(t)))
         self.get_logger().info(f'paused at {t:.3f} s: waiting for '
                                f'{self.resolve_topic_name(SIM_RESUME.name)}')
+        self._wait_for_resume(executor)
+
+    def _wait_for_resume(self, executor) -> None:
         while rclpy.ok() and not self._resumed:
             executor.spin_once(timeout_sec=0.05)
 
     def run(self, executor) -> None:
         if self._lockstep:
             self.wait_for_graph(executor)
+        if self._start_paused:
+            self.get_logger().info('waiting for /ufo/sim/resume before the first tick')
+            self._wait_for_resume(executor)
         out = self.engine.start()
         self.publish(out)
         tick_s = self.engine.tick_s
@@ -365,8 +376,10 @@ class SimNode(Node):
             else:
                 self._pause_if_due(executor, out.time_s)
                 executor.spin_once(timeout_sec=0.0)
-                delay = wall_start + out.time_s / self._rtf - time.monotonic()
-                if delay > 0:
+                # Every event until the tick's wall time, not just the first: spin_once runs one,
+                # and in one process (sim_graph) the tick's events are every node's callbacks.
+                deadline = wall_start + out.time_s / self._rtf
+                while (delay := deadline - time.monotonic()) > 0:
                     executor.spin_once(timeout_sec=delay)
                 thrust = self._latest_command()
             if thrust.size == 0:
