@@ -273,7 +273,8 @@ def shipped_flight_config(*names) -> FlightConfig:
 
 
 # Settings added since FLOWN_HOVER was recorded, at the values that fly the law as it was then.
-ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains())}
+ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
+               'allocation': 'ours'}
 ADDED_GAINS_SINCE = {'tilt_compensation': False, 'adaptation_from_liftoff': False,
                      'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
                      'liftoff_thrust_ramp': 0.0, 'attitude_integral_from_takeoff': False}

@@ -11,8 +11,10 @@ than four free modules remain, or their columns are rank deficient, v cannot be 
 limits: a bounded least squares over all modules (scipy's BVLS) weighs roll and pitch before
 thrust and yaw (attitude first: a vehicle that keeps its attitude keeps flying).
 
-Without saturation the result is exactly A_hat^+ v, bit for bit. Units: N for thrusts, v in the
-units of eqn.dynamicmodel2 ([m/s^2, rad/s^2 x3]).
+Without saturation the result is exactly A_hat^+ v, bit for bit. :func:`bounded_thrusts` picks
+between this and the paper's clipping (``allocation``: 'ours' or 'clip'), so the paper's
+algorithm can be flown for comparison. Units: N for thrusts, v in the units of
+eqn.dynamicmodel2 ([m/s^2, rad/s^2 x3]).
 """
 
 import numpy as np
@@ -21,6 +23,19 @@ from scipy.optimize import lsq_linear
 # Row weights of the fallback least squares: roll and pitch torque, then thrust, then yaw.
 PRIORITY_WEIGHTS = np.array([3.0, 10.0, 10.0, 1.0])
 _BOUND_TOLERANCE = 1e-12     # N
+# 'ours': allocate (the null space); 'clip': the paper's A_hat^+ v clipped into each range
+ALLOCATIONS = ('ours', 'clip')
+
+
+def bounded_thrusts(allocation: str, a_hat: np.ndarray, pseudo_inverse: np.ndarray,
+                    v: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Thrusts (N,) N within [lower, upper] for the wrench v (4,): :func:`allocate` for
+    allocation 'ours', the paper's A_hat^+ v clipped to each rotor's range for 'clip' (the
+    torques are then what the clipping leaves). Arguments as :func:`allocate`'s; the caller
+    checks ``allocation`` (one of ALLOCATIONS)."""
+    if allocation == 'clip':
+        return np.clip(pseudo_inverse @ v, lower, upper)
+    return allocate(a_hat, pseudo_inverse, v, lower, upper)
 
 
 def allocate(a_hat: np.ndarray, pseudo_inverse: np.ndarray, v: np.ndarray,

@@ -19,7 +19,8 @@ Control law, per step (150 Hz):
    up to snap and the two projections above (so it needs no omega'); then (eqn.controlinput)
        u = A_hat^T (A_hat A_hat^T)^-1 (g_v - h_dot - K s),  K = diag(k_z, k_phi, k_theta, k_psi),
    g_v = [g, 0, 0, 0]. Where that u leaves [min_thrust, max_thrust] the paper clips it; we
-   allocate within the limits through A_hat's null space (core.allocation).
+   allocate within the limits through A_hat's null space (core.allocation; ``allocation='clip'``
+   flies the paper's clipping).
 4. Adaptation (eqn.adaptivelaw, 25 Hz): A_hat' = Lambda s u^T, Lambda = diag(lambda_z, lambda_phi,
    lambda_theta, lambda_psi), integrated over the adaptation period with the mean of s u^T over the
    control steps since the previous update (u the applied thrust, within the limits), then
@@ -94,7 +95,7 @@ from ufo_common.core.arrays import checked_array, read_only_copy
 from ufo_common.core.constants import GRAVITY
 from ufo_common.core.parameters import parameter
 
-from ufo_control.core.allocation import allocate
+from ufo_control.core.allocation import ALLOCATIONS, bounded_thrusts
 from ufo_control.core.trajectory import FlatOutput
 
 GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
@@ -394,7 +395,8 @@ class AdaptiveGeometricController:
     gains: ControllerGains. a_hat: (4, N) the initial configuration-matrix estimate, N >= 4, rows
     [1/m; I^-1 [r_y; -r_x; c]] (1/kg, 1/(kg m), 1/(kg m)) acting on thrusts in N. max_thrust: (N,)
     N, > 0. min_thrust: scalar or (N,) N, below max_thrust. gravity: g, m/s^2. control_period_s:
-    s between control steps (the integral and the observer's differences use it).
+    s between control steps (the integral and the observer's differences use it). allocation:
+    'ours' (core.allocation.allocate) or 'clip' (the paper), for a u out of range.
 
     Raises ControllerInputError naming a bad argument and SingularConfigurationError if
     cond(A_hat A_hat^T) > MAX_CONDITION_NUMBER.
@@ -403,10 +405,13 @@ class AdaptiveGeometricController:
     def __init__(self, gains: ControllerGains, a_hat, max_thrust,
                  min_thrust: Union[float, np.ndarray] = 0.0, gravity: float = GRAVITY,
                  adaptation_bound: float = ADAPTATION_BOUND,
-                 control_period_s: float = DEFAULT_CONTROL_PERIOD):
+                 control_period_s: float = DEFAULT_CONTROL_PERIOD, allocation: str = 'ours'):
         if not isinstance(gains, ControllerGains):
             raise ControllerInputError(
                 f'gains: expected ControllerGains, got {type(gains).__name__}')
+        if allocation not in ALLOCATIONS:
+            raise ControllerInputError(f'allocation: one of {ALLOCATIONS}, got {allocation!r}')
+        self._allocation = allocation
         try:
             gravity = float(gravity)
         except (TypeError, ValueError):
@@ -705,8 +710,9 @@ class AdaptiveGeometricController:
                          or (unbounded > self._max_thrust).any())
         # Our extension: within the limits through the null space (core.allocation) where the
         # paper clips; identical to A_hat^+ rhs whenever that fits.
-        thrust = (allocate(self._a_hat, self._pseudo_inverse, rhs, self._min_thrust,
-                           self._max_thrust) if saturated else unbounded)
+        thrust = (bounded_thrusts(self._allocation, self._a_hat, self._pseudo_inverse, rhs,
+                                   self._min_thrust, self._max_thrust)
+                  if saturated else unbounded)
         # eqn.adaptivelaw consumes the applied (bounded) thrust; with the disturbance terms, the
         # error they hide from s (s_I, or s + d_hat / K; module docstring, item 5).
         adapted = s if disturbance is None else self._after_step(s, saturated, thrust, vz,

@@ -48,6 +48,7 @@ from .controller import (
     SingularConfigurationError,
     VehicleState,
 )
+from .allocation import ALLOCATIONS
 from .position_filter import InertialMocapFilter, NoMocapError
 from .se3_controller import Se3Controller, Se3Gains
 from .state_estimation import MocapTracker
@@ -92,7 +93,9 @@ class FlightConfig:
     calibrated magnitude (AdaptiveGeometricController); supervisor: the SupervisorConfig
     (its off() is the stack before the supervisor); algorithm: 'ufo' (our adaptive controller,
     ``gains``) or 'se3' (the SE(3) baseline of core.se3_controller with ``se3_gains``, on the
-    same A-hat and allocation)."""
+    same A-hat and allocation); allocation: 'ours' (core.allocation.allocate: within the limits
+    through A-hat's null space) or 'clip' (the paper: A-hat^+ v clipped to each rotor's range),
+    for either algorithm."""
     gains: ControllerGains = nested(ControllerGains, prefix='gains.')
     control_rate_hz: float = parameter(
         150.0, name='control_rate', unit='Hz', low=10.0, high=1000.0, read_only=True,
@@ -141,10 +144,17 @@ class FlightConfig:
         description='ufo: our adaptive geometric controller (gains.*); se3: the SE(3) baseline '
                     '(Lee et al. 2010, se3.*) on the same A-hat and allocation')
     se3_gains: Se3Gains = nested(Se3Gains, prefix='se3.')
+    allocation: str = parameter(
+        'ours', choices=ALLOCATIONS,
+        description="thrusts out of a rotor's range: ours: redistributed through A-hat's null "
+                    "space (attitude first when that fails); clip: the paper, A-hat^+ v clipped")
 
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:
             raise FlightConfigError(f'algorithm: one of {ALGORITHMS}, got {self.algorithm!r}')
+        if self.allocation not in ALLOCATIONS:
+            raise FlightConfigError(f'allocation: one of {ALLOCATIONS}, got '
+                                    f'{self.allocation!r}')
         if self.position_source not in POSITION_SOURCES:
             raise FlightConfigError(f"position_source: one of {POSITION_SOURCES}, got "
                                     f"{self.position_source!r}")
@@ -319,12 +329,14 @@ class FlightStack:
     def _build_controller(self, a_hat: np.ndarray, max_thrust: np.ndarray) -> None:
         if self.config.algorithm == 'se3':
             self.controller = Se3Controller(self.config.se3_gains, a_hat, max_thrust,
-                                            control_period_s=1.0 / self.config.control_rate_hz)
+                                            control_period_s=1.0 / self.config.control_rate_hz,
+                                            allocation=self.config.allocation)
         else:
             self.controller = AdaptiveGeometricController(
                 self.config.gains, a_hat, max_thrust,
                 adaptation_bound=self.config.adaptation_bound,
-                control_period_s=1.0 / self.config.control_rate_hz)
+                control_period_s=1.0 / self.config.control_rate_hz,
+                allocation=self.config.allocation)
 
     def add_mocap(self, capture_stamp_s: float, position, quaternion) -> None:
         """One mocap sample: capture time s, position (3,) m world ENU, quaternion (4,)

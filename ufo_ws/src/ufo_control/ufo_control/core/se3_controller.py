@@ -32,7 +32,7 @@ import numpy as np
 from ufo_common.core.arrays import checked_array, read_only_copy
 from ufo_common.core.parameters import parameter
 
-from ufo_control.core.allocation import allocate
+from ufo_control.core.allocation import ALLOCATIONS, bounded_thrusts
 from ufo_control.core.controller import (
     DEFAULT_CONTROL_PERIOD,
     GRAVITY,
@@ -84,15 +84,19 @@ class Se3Controller:
     """The SE(3) tracking law (module docstring) with the flight stack's controller interface
     (that of core.controller.AdaptiveGeometricController: step, adapt, hover_thrust, a_hat, the
     resets). gains: Se3Gains; a_hat (4, N), N >= 4; max_thrust (N,) N > 0; min_thrust scalar
-    or (N,) N below it; gravity m/s^2; control_period_s s. Raises ControllerInputError naming a
+    or (N,) N below it; gravity m/s^2; control_period_s s; allocation 'ours' or 'clip' (as
+    AdaptiveGeometricController's). Raises ControllerInputError naming a
     bad argument, SingularConfigurationError if cond(A_hat A_hat^T) > MAX_CONDITION_NUMBER.
     """
 
     def __init__(self, gains: Se3Gains, a_hat, max_thrust,
                  min_thrust: Union[float, np.ndarray] = 0.0, gravity: float = GRAVITY,
-                 control_period_s: float = DEFAULT_CONTROL_PERIOD):
+                 control_period_s: float = DEFAULT_CONTROL_PERIOD, allocation: str = 'ours'):
         if not isinstance(gains, Se3Gains):
             raise ControllerInputError(f'gains: expected Se3Gains, got {type(gains).__name__}')
+        if allocation not in ALLOCATIONS:
+            raise ControllerInputError(f'allocation: one of {ALLOCATIONS}, got {allocation!r}')
+        self._allocation = allocation
         for name, value in (('gravity', gravity), ('control_period_s', control_period_s)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not math.isfinite(value) or value <= 0.0:
@@ -205,8 +209,9 @@ class Se3Controller:
                                        'overflows (non-finite)')
         saturated = bool((unbounded < self._min_thrust).any()
                          or (unbounded > self._max_thrust).any())
-        thrust = (allocate(self._a_hat, self._pseudo_inverse, rhs, self._min_thrust,
-                           self._max_thrust) if saturated else unbounded)
+        thrust = (bounded_thrusts(self._allocation, self._a_hat, self._pseudo_inverse, rhs,
+                                   self._min_thrust, self._max_thrust)
+                  if saturated else unbounded)
         thrust.setflags(write=False)
         rotation = state.rotation
         yaw = math.atan2(rotation[1, 0], rotation[0, 0])

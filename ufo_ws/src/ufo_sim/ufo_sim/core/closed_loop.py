@@ -25,12 +25,14 @@ from ufo_estimation.core.calibration import (CalibrationInputError, CalibrationO
                                              CalibrationResult, Recording, check_fit,
                                              solve_calibration)
 from ufo_common.core.modules import ModuleSpec
+from ufo_estimation.core.model_error import ModelError
 
 from .engine import SimConfig, SimulationEngine
 from .faults import FaultSchedule
 from .mission import CALIBRATE, LAND, TAKEOFF, Mission, MissionError
 from .platform import RigidBodyModel
 from .summary import flight_summary
+from .variants import DEFAULT_ALGORITHM, algorithm_settings
 
 TRUTH_DIVIDER = 3               # ground truth kept at 50 Hz, as the sim publishes it
 STATE_DIVIDER = 3               # setpoint and V_s kept every 3rd control step, as the controller
@@ -89,7 +91,8 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
                 aligner_tolerance_s: float = ALIGNER_DEFAULTS.tolerance_s,
                 aligner_max_age_s: float = ALIGNER_DEFAULTS.max_age_s,
                 faults: Optional[FaultSchedule] = None,
-                accept_poor_fit: bool = False) -> ClosedLoopRun:
+                accept_poor_fit: bool = False, algorithm: str = DEFAULT_ALGORITHM,
+                model_error: Optional[ModelError] = None) -> ClosedLoopRun:
     """Calibrate ``model`` by hand motion, then fly ``mission`` with the flight stack, seeded by
     ``rng`` (the sim's Generator: the same seed as the demo's gives the same sim). sim_config's
     calibration_seconds is replaced by mission.calibration_s. Raises what the calibration raises
@@ -98,8 +101,16 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
     refuses a calibration the rigid-body model does not fit (PoorFitError) unless
     ``accept_poor_fit``. ``faults``: a FaultSchedule for ``model`` (times from
     mission.takeoff_s), injected by the sim engine. ``mission.helix`` must be the flight
-    config's (MissionError otherwise): the summary's stages are those the stack flies."""
-    flight_config = flight_config or FlightConfig()
+    config's (MissionError otherwise): the summary's stages are those the stack flies.
+    ``algorithm`` ('ufo', 'paper', 'se3': ufo_sim.core.variants) turns flight_config and
+    calibration_options into that algorithm's; ``model_error`` (a ModelError of
+    ufo_estimation.core.model_error) scales the payload guess before the calibration and
+    perturbs the A-hat flown (ClosedLoopRun.calibration is then the perturbed one)."""
+    settings = algorithm_settings(algorithm, flight_config or FlightConfig(),
+                                  calibration_options or CalibrationOptions())
+    flight_config = settings.flight_config
+    model_error = model_error or ModelError()
+    guessed_modules = model_error.modules(modules)
     if mission.helix != flight_config.helix:
         raise MissionError(f'mission.helix: {mission.helix} differs from the flight config\'s '
                            f'{flight_config.helix}')
@@ -145,10 +156,11 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
         while pauses and t >= pauses[0][0] - 1e-9:
             step = pauses.pop(0)[1]
             if step == CALIBRATE:
-                calibration = _solve(sets, t, modules, model, calibration_options,
-                                     aligner.module_counts())
+                calibration = _solve(sets, t, guessed_modules, model,
+                                     settings.calibration_options, aligner.module_counts())
                 if not accept_poor_fit:
                     check_fit(calibration)
+                calibration = model_error.calibration(calibration)
                 stack.set_config_matrix(calibration.config_matrix, calibration.max_thrust)
             elif step in (TAKEOFF, LAND):
                 for name in (('arm', 'takeoff') if step == TAKEOFF else ('land',)):
@@ -171,7 +183,6 @@ def _solve(sets, t_end, modules, model, options, module_counts) -> CalibrationRe
     """The calibration of the sets up to t_end, s. With too few sets for it, the module whose
     samples the aligner could not use (module_counts: its counts of the window) is named, as the
     calibration node names it."""
-    options = options or CalibrationOptions()
     window = [s for s in sets if message_time(s.stamp_s) <= t_end + 1e-9]
     if len(window) < options.min_samples:
         error = missing_sets_error(module_counts, f' ({len(window)} IMU sets in the '
