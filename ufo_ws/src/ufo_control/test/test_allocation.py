@@ -3,7 +3,7 @@ does not, attitude first when nothing fits."""
 
 import numpy as np
 
-from ufo_control.core.allocation import allocate
+from ufo_control.core.allocation import allocate, bounded_thrusts
 
 # A five-module platform whose minimum-norm hover asks module 2 for negative thrust (a random
 # platform that flipped over with clipping: random_platform --seed 1 --modules 5).
@@ -45,3 +45,13 @@ def test_an_impossible_wrench_keeps_roll_and_pitch_before_yaw():
     achieved = A5 @ u
     assert abs(achieved[1]) < 1.0 and abs(achieved[2]) < 1.0
     assert achieved[3] < 40.0
+
+
+def test_clip_is_the_papers_clipped_pseudo_inverse_and_ours_keeps_the_wrench():
+    hover = np.array([9.81, 0.0, 0.0, 0.0])
+    clipped = bounded_thrusts('clip', A5, pinv(A5), hover, LOW, HIGH)
+    assert np.array_equal(clipped, np.clip(pinv(A5) @ hover, LOW, HIGH))
+    assert clipped.min() == 0.0 and np.linalg.norm(A5[1:] @ clipped) > 1.0
+    ours = bounded_thrusts('ours', A5, pinv(A5), hover, LOW, HIGH)
+    assert np.array_equal(ours, allocate(A5, pinv(A5), hover, LOW, HIGH))
+    assert np.allclose(A5 @ ours, hover, atol=1e-9)

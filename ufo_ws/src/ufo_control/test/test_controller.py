@@ -729,3 +729,25 @@ def test_the_attitude_integral_can_run_from_the_take_off_command():
     assert running_step.disturbance[0] == 0.0 and running_step.disturbance[1] != 0.0
     running.reset_disturbance_estimate()
     assert not running.integral.any()
+
+
+def test_allocation_clip_flies_the_papers_clipping_and_is_checked():
+    state = VehicleState(np.zeros(3), np.zeros(3), rot_x(0.2), np.array([0.5, -0.3, 0.2]))
+    setpoint = FlatOutput.hold(np.array([0.3, 0.0, 0.0]), 0.0)
+
+    def step(max_thrust, **kwargs):
+        return AdaptiveGeometricController(ControllerGains.hover(), A_CAD['A'],
+                                           np.full(4, max_thrust), **kwargs).step(state,
+                                                                                  setpoint)
+    unbounded = step(100.0, min_thrust=-100.0).thrust       # A^+ v of the same law
+    ours, paper = step(2.6), step(2.6, allocation='clip')
+    assert ours.saturated and paper.saturated
+    np.testing.assert_array_equal(paper.thrust, np.clip(unbounded, 0.0, 2.6))
+    assert not np.allclose(paper.thrust, ours.thrust)
+    # in range, both are A^+ v bit for bit
+    level = VehicleState(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3))
+    hold = FlatOutput.hold(np.zeros(3), 0.0)
+    assert np.array_equal(controller(allocation='clip').step(level, hold).thrust,
+                          controller().step(level, hold).thrust)
+    with pytest.raises(ControllerInputError, match='allocation'):
+        controller(allocation='clamp')

@@ -102,3 +102,17 @@ def test_the_flight_stack_flies_the_algorithm_it_is_configured_with():
         np.linalg.pinv(A_CAD['A']) @ [G, 0.0, 0.0, 0.0])
     with pytest.raises(FlightConfigError, match='algorithm'):
         FlightConfig(algorithm='pid')
+
+
+def test_the_flight_stack_passes_the_allocation_to_either_algorithm():
+    tilted = state(rotation=rot_x(0.3), rate=(0.8, -0.5, 0.3))
+    setpoint = FlatOutput.hold(np.array([0.4, 0.0, 0.8]), 0.0)
+    thrusts = {}
+    for algorithm in ('ufo', 'se3'):
+        for allocation in ('ours', 'clip'):
+            stack = FlightStack(FlightConfig(algorithm=algorithm, allocation=allocation))
+            stack.set_config_matrix(A_CAD['A'], np.full(4, 2.6))
+            thrusts[algorithm, allocation] = stack.controller.step(tilted, setpoint).thrust
+        assert not np.allclose(thrusts[algorithm, 'clip'], thrusts[algorithm, 'ours'])
+    with pytest.raises(FlightConfigError, match='allocation'):
+        FlightConfig(allocation='clamp')

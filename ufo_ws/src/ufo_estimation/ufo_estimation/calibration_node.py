@@ -17,6 +17,11 @@ and ``spin`` are checked at start-up: a bad one ends the node with one line nami
 
 With ``calibration_file`` set, a stored calibration is published at start-up instead (fly again
 without re-calibrating).
+
+Known model errors, for comparisons (ufo_estimation.core.model_error; 0 = none, the default):
+``payload_guess_error`` scales the modules file's payload-mass guess by 1 + F before every solve;
+``a_hat_error`` multiplies every entry of the solved A-hat by 1 + F or 1 - F (signs from
+``a_hat_error_seed``, the run's seed) before it is published and written.
 """
 
 from dataclasses import dataclass
@@ -40,6 +45,8 @@ from ufo_estimation.core.calibration import (
     check_fit,
     solve_calibration,
 )
+from ufo_estimation.core.model_error import (A_HAT_ERROR_MAX, PAYLOAD_GUESS_ERROR_HIGH,
+                                             PAYLOAD_GUESS_ERROR_LOW, ModelError)
 from ufo_estimation.core.calibration_io import (
     CalibrationFileExistsError,
     read_calibration,
@@ -110,6 +117,18 @@ class CalibrationNodeConfig:
         False, description="publish and write a calibration the rigid-body model does not fit "
                            "(a module's accelerometer residual far above its noise floor), with "
                            "a warning; false: refuse it")
+    a_hat_error: float = parameter(
+        0.0, low=0.0, high=A_HAT_ERROR_MAX, read_only=True,
+        description='fly with a known model error: every entry of the solved A-hat times 1 + F '
+                    'or 1 - F (signs from a_hat_error_seed) before it is published; 0: none')
+    a_hat_error_seed: int = parameter(
+        0, low=0, high=2 ** 31 - 1, read_only=True,
+        description="seed of a_hat_error's signs (the demo gives the run's seed)")
+    # The range's ends are outside the allowed open interval (-1, 10): ModelError refuses them.
+    payload_guess_error: float = parameter(
+        0.0, low=PAYLOAD_GUESS_ERROR_LOW, high=PAYLOAD_GUESS_ERROR_HIGH, read_only=True,
+        description="the modules file's payload-mass guess times 1 + F (-0.4: 40 % low), in "
+                    "(-1, 10); 0: the guess as given")
 
 
 class CalibrationNode(Node):
@@ -122,9 +141,11 @@ class CalibrationNode(Node):
         config = declare_config(self, CalibrationNodeConfig)
         stored = config.calibration_file
         self._modules_file = config.modules_file or default_modules
+        self._model_error = ModelError(config.a_hat_error, config.payload_guess_error,
+                                       config.a_hat_error_seed)
         # Checked now, not at /finish: a typo must not cost a minute of hand motion.
         try:
-            self._modules = load_modules(self._modules_file)
+            self._modules = self._model_error.modules(load_modules(self._modules_file))
         except ModuleSpecError as err:
             raise ModuleSpecError(f'modules_file {self._modules_file}: {err}') from None
         spin = [s for s in config.spin if s]
@@ -282,10 +303,14 @@ class CalibrationNode(Node):
                 if not self._accept_poor_fit:
                     raise
                 poor_fit = err
+            result = self._model_error.calibration(result)
             write_calibration(self._output, result, force=self._overwrite, metadata={
                 'source': 'calibration node', 'sets': len(self._stamps),
                 'fit_ratios': [round(float(ratio), 3) for ratio in result.fit_ratios],
-                'poor_fit_accepted': poor_fit is not None})
+                'poor_fit_accepted': poor_fit is not None,
+                **({} if self._model_error.is_none else {
+                    'a_hat_error': self._model_error.a_hat,
+                    'payload_guess_error': self._model_error.payload_guess})})
         except PoorFitError as err:
             response.message = (f'refused, nothing published: {err} (accept_poor_fit:=true '
                                 f'publishes it anyway)')

@@ -3,7 +3,8 @@
     ./scripts/demo.sh [--platform A..F|FILE.yaml] [--calibration-seconds 60] [--flight-seconds 120]
                       [--trajectory hover|helix] [--seed S] [--out DIR] [--real-time]
                       [--faults FILE.yaml] [--profile ideal|hardware|FILE.yaml]
-                      [--namespace NAME] [--single-process]
+                      [--namespace NAME] [--single-process] [--algorithm ufo|paper|se3]
+                      [--a-hat-error F] [--payload-guess-error F]
 
 Starts recorder, imu_aggregator, calibration, controller and sim as processes talking over DDS
 (ufo_sim.processes; --single-process: all of them in one process on one executor, ufo_sim.graph,
@@ -26,6 +27,10 @@ them beside the flight events and when the motors stopped. --profile picks the s
 sim node's ``profile`` parameter; default ideal; docs/sim_profiles.md). --namespace puts the whole
 graph under /NAME (default /ufo, today's names; every node gets ``-r __ns:=/NAME``), so several
 demos can fly in one ROS_DOMAIN_ID; the summary and the bags name its topics.
+--algorithm (ufo_sim.core.variants: ours, the paper's whole algorithm, our calibration with the
+SE(3) baseline) becomes the controller's and the calibration node's parameters; --a-hat-error
+and --payload-guess-error (ufo_estimation.core.model_error) the calibration node's, seeded by
+--seed: the closed loop and the experiments take the same flags.
 """
 
 import argparse
@@ -51,6 +56,9 @@ from std_srvs.srv import Trigger
 from ufo_msgs.msg import CalibrationProgress, ConfigurationMatrix
 
 from ufo_control.core.flight import FlightConfig
+from ufo_estimation.core.calibration import CalibrationOptions
+from ufo_estimation.core.model_error import (ModelErrorError, check_a_hat_error,
+                                             check_payload_guess_error)
 from ufo_common.bag import BagReadError, read_messages
 from ufo_common.core.modules import ModuleSpecError, load_modules
 from ufo_common.core.stamps import stamp_seconds
@@ -65,6 +73,8 @@ from ufo_sim.core.metrics import calibration_errors, missing_samples
 from ufo_sim.core.mission import LANDING_RESERVE_SECONDS, Mission
 from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
 from ufo_sim.core.summary import flight_summary
+from ufo_sim.core.variants import (ALGORITHM_NAMES, DEFAULT_ALGORITHM, algorithm_settings,
+                                   changed_parameters)
 from ufo_sim.graph import graph_arguments
 from ufo_sim.plots import plot_flight
 from ufo_sim.processes import NodeProcessError, NodeProcesses, StopSignal, raise_on_stop_signals
@@ -186,12 +196,50 @@ def _bringup_config(name: str) -> Path:
     return Path(get_package_share_directory('ufo_bringup')) / 'config' / name
 
 
+def _shipped_flight_config(helix: bool) -> FlightConfig:
+    """What the controller flies with controller.yaml (+ controller_trajectory.yaml)."""
+    values = load_node_parameters(_bringup_config('controller.yaml'), 'controller')
+    if helix:
+        values.update(load_node_parameters(_bringup_config('controller_trajectory.yaml'),
+                                           'controller'))
+    return FlightConfig.from_parameters(values)
+
+
 def _helix_plan():
     """The HelixPlan the controller flies with controller.yaml + controller_trajectory.yaml."""
-    values = {**load_node_parameters(_bringup_config('controller.yaml'), 'controller'),
-              **load_node_parameters(_bringup_config('controller_trajectory.yaml'),
-                                     'controller')}
-    return FlightConfig.from_parameters(values).helix
+    return _shipped_flight_config(helix=True).helix
+
+
+def _ros_value(value) -> str:
+    """``value`` (a config field's: bool, number, str, tuple) as a ``-p name:=value`` text."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, tuple):
+        return '[' + ', '.join(_ros_value(item) for item in value) + ']'
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def variant_parameters(algorithm: str, a_hat_error: float, payload_guess_error: float,
+                       seed: int, helix: bool) -> tuple:
+    """The ``-p name:=value`` arguments (controller's, calibration node's) that make the graph
+    fly ``algorithm`` (ufo_sim.core.variants) with these model errors; empty lists for ours
+    without errors (the shipped parameters files as they are)."""
+    base = _shipped_flight_config(helix)
+    base_options = CalibrationOptions()
+    settings = algorithm_settings(algorithm, base, base_options)
+    controller = [arg for name, value in changed_parameters(settings.flight_config,
+                                                            base).items()
+                  for arg in ('-p', f'{name}:={_ros_value(value)}')]
+    calibration = []
+    # The node's estimate_biases switches between our options and CalibrationOptions.paper().
+    if settings.calibration_options.estimate_biases != base_options.estimate_biases:
+        calibration += ['-p', f'estimate_biases:='
+                              f'{_ros_value(settings.calibration_options.estimate_biases)}']
+    if a_hat_error:
+        calibration += ['-p', f'a_hat_error:={a_hat_error!r}', '-p', f'a_hat_error_seed:={seed}']
+    if payload_guess_error:
+        calibration += ['-p', f'payload_guess_error:={payload_guess_error!r}']
+    return controller, calibration
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -208,6 +256,16 @@ def _finite_seconds(text: str) -> float:
         raise argparse.ArgumentTypeError(f'expected seconds, got {text!r}') from None
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f'expected a finite number of seconds, got {text!r}')
+    return value
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a number, got {text!r}') from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f'expected a finite number, got {text!r}')
     return value
 
 
@@ -262,7 +320,21 @@ def _parse_args(argv):
                         metavar='NAME', help=f'the ROS namespace of the whole graph (default '
                                              f'{DEFAULT_NAMESPACE}); demos of different '
                                              f'namespaces fly apart in one ROS_DOMAIN_ID')
+    parser.add_argument('--algorithm', choices=ALGORITHM_NAMES, default=DEFAULT_ALGORITHM,
+                        help="ufo (ours, default), paper (the paper's whole algorithm) or se3 "
+                             "(our calibration, the SE(3) baseline)")
+    parser.add_argument('--a-hat-error', type=_fraction, default=0.0, metavar='F',
+                        help='fly with every A-hat entry times 1 + F or 1 - F (signs from the '
+                             'seed), F in [0, 0.9] (default 0)')
+    parser.add_argument('--payload-guess-error', type=_fraction, default=0.0, metavar='F',
+                        help='calibrate with the payload-mass guess times 1 + F, F in (-1, 10) '
+                             '(-0.4: 40 %% low; default 0)')
     args = parser.parse_args(argv)
+    try:
+        check_a_hat_error(args.a_hat_error, '--a-hat-error')
+        check_payload_guess_error(args.payload_guess_error, '--payload-guess-error')
+    except ModelErrorError as err:
+        parser.error(str(err))
     if args.flight_seconds is None:
         args.flight_seconds = Mission.default_flight_s(
             _helix_plan() if args.trajectory == 'helix' else None)
@@ -376,6 +448,8 @@ def run(args) -> int:
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     summary = {'platform': platform.name, 'seed': args.seed, 'profile': args.profile,
+               'algorithm': args.algorithm, 'a_hat_error': args.a_hat_error,
+               'payload_guess_error': args.payload_guess_error,
                'namespace': args.namespace, 'crashed': False,
                'mode': 'real time' if args.real_time else 'lockstep',
                'single_process': args.single_process,
@@ -472,6 +546,9 @@ def _start_graph(procs: NodeProcesses, node: DemoNode, args, mission: Mission, p
                else str(Path(args.profile).resolve()))
     fault_params = ['-p', f'faults_file:={args.faults.resolve()}'] if args.faults else []
     pause_times = '[' + ', '.join(str(t) for t, _ in mission.timeline()) + ']'
+    controller_variant, calibration_variant = variant_parameters(
+        args.algorithm, args.a_hat_error, args.payload_guess_error, args.seed,
+        helix=mission.helix is not None)
     graph = {   # name: (package, executable, ROS arguments), in start order
         'recorder': ('ufo_sim', 'recorder', [
             *sim_time, '-p', f'output:={(out / "flight.mcap").resolve()}', '-p',
@@ -487,10 +564,12 @@ def _start_graph(procs: NodeProcesses, node: DemoNode, args, mission: Mission, p
         'calibration': ('ufo_estimation', 'calibration', [
             '--params-file', str(_bringup_config('calibration.yaml')),
             *sim_time, '-p', f'spin:={spin}', '-p', f'modules_file:={modules_path}',
-            '-p', f'output_file:={(out / "calibration.yaml").resolve()}']),
+            '-p', f'output_file:={(out / "calibration.yaml").resolve()}',
+            *calibration_variant]),
         'controller': ('ufo_control', 'controller', [
             '--params-file', str(_bringup_config('controller.yaml')),
-            *trajectory_params, *sim_time, '-p', 'sensor_reliability:=reliable']),
+            *trajectory_params, *sim_time, '-p', 'sensor_reliability:=reliable',
+            *controller_variant]),
         'sim': ('ufo_sim', 'sim', [
             '--params-file', str(_bringup_config('sim.yaml')),
             '-p', f'platform:={platform_path.resolve()}', '-p', f'seed:={args.seed}',

@@ -1,7 +1,8 @@
 """experiments: the paper's flights, and platforms nobody has seen, in the ROS-free closed loop.
 
     ./scripts/experiments.sh [--quick] [--workers N] [--out DIR] [--faults FILE.yaml]
-                             [--profile ideal|hardware|FILE.yaml]
+                             [--profile ideal|hardware|FILE.yaml] [--algorithm ufo|paper|se3]
+                             [--a-hat-error F] [--payload-guess-error F]
 
 Runs, in parallel across cores (ufo_sim.core.closed_loop: the nodes' cores without DDS, the same
 config files; a lockstep ROS run of the same seed gives the same commands):
@@ -17,7 +18,11 @@ Writes DIR/experiments.md (tables beside the paper's figures) and DIR/figures/*.
 progress with an ETA. --quick: a few short flights, to try the pipeline. --faults: every flight
 with the faults of a fault file (ufo_sim.core.faults); each result then has the summary's
 faults, events and motors_stopped_s. --profile: the sim profile (ufo_sim.core.profiles,
-docs/sim_profiles.md; default ideal, the one the tables' thresholds are for).
+docs/sim_profiles.md; default ideal, the one the tables' thresholds are for). --algorithm,
+--a-hat-error, --payload-guess-error: every flight with that algorithm (ufo_sim.core.variants:
+ours, the paper's whole algorithm, our calibration with the SE(3) baseline; 'paper' jobs then
+differ from 'hover' only by the gains) and those model errors (ufo_estimation.core.model_error:
+A-hat entries times 1 +- F, signs from the seed; the payload guess times 1 + F).
 """
 
 import argparse
@@ -39,6 +44,8 @@ from ufo_common.core.modules import load_modules
 from ufo_common.core.parameters import parameter_values
 from ufo_common.core.yaml_files import load_node_parameters
 from ufo_estimation.core.aggregator import AlignerConfig
+from ufo_estimation.core.model_error import (ModelError, ModelErrorError, check_a_hat_error,
+                                             check_payload_guess_error)
 
 from ufo_sim.core.closed_loop import fly_mission
 from ufo_sim.core.engine import sim_config_from_parameters
@@ -49,6 +56,7 @@ from ufo_sim.core.platform import PlatformError, build_model, load_platform, pap
 from ufo_sim.core.profiles import (DEFAULT_PROFILE, PROFILE_NAMES, SimProfileError,
                                    load_sim_profile)
 from ufo_sim.core.random_platform import random_platform
+from ufo_sim.core.variants import ALGORITHM_NAMES, DEFAULT_ALGORITHM
 from ufo_sim.experiment_report import TRACE_STEP_S, write_report
 
 
@@ -63,7 +71,8 @@ class Job:
     """One flight: kind ('hover', 'ablation', 'random'), platform 'A'..'F' or None (random),
     seed (sim and, for 'random', the platform draw), num_modules (random platforms),
     calibration_s and flight_s (s), faults_file: a fault file to inject ('' none), profile: the
-    sim profile's name or file."""
+    sim profile's name or file; algorithm: 'ufo', 'paper' or 'se3' (ufo_sim.core.variants);
+    a_hat_error, payload_guess_error: the model errors' F (0: none; seeded by ``seed``)."""
     kind: str
     platform: Optional[str]
     seed: int
@@ -72,6 +81,9 @@ class Job:
     num_modules: int = 0
     faults_file: str = ''
     profile: str = DEFAULT_PROFILE
+    algorithm: str = DEFAULT_ALGORITHM
+    a_hat_error: float = 0.0
+    payload_guess_error: float = 0.0
 
     @property
     def label(self) -> str:
@@ -127,7 +139,10 @@ def fly(job: Job) -> dict:
         run = fly_mission(model, modules, mission, np.random.default_rng(job.seed), sim_config,
                           flight_config, aligner_period_s=aggregator['period'],
                           aligner_tolerance_s=aggregator['tolerance'],
-                          aligner_max_age_s=aggregator['max_age'], faults=faults)
+                          aligner_max_age_s=aggregator['max_age'], faults=faults,
+                          algorithm=job.algorithm,
+                          model_error=ModelError(job.a_hat_error, job.payload_guess_error,
+                                                 job.seed))
     except (PlatformError, CalibrationInputError, ConfigMatrixRejected) as err:
         result.update(crashed=True, crash_reason=f'{type(err).__name__}: {err}')
         return result
@@ -225,6 +240,13 @@ def main(argv=None) -> int:
                         help='inject the faults of this fault file in every flight')
     parser.add_argument('--profile', default=DEFAULT_PROFILE, metavar='ideal|hardware|FILE',
                         help=f'the sim profile (default {DEFAULT_PROFILE}; docs/sim_profiles.md)')
+    parser.add_argument('--algorithm', choices=ALGORITHM_NAMES, default=DEFAULT_ALGORITHM,
+                        help="ufo (ours), paper (the paper's whole algorithm) or se3 (our "
+                             "calibration, the SE(3) baseline)")
+    parser.add_argument('--a-hat-error', type=float, default=0.0, metavar='F',
+                        help='every A-hat entry times 1 + F or 1 - F (signs from the seed)')
+    parser.add_argument('--payload-guess-error', type=float, default=0.0, metavar='F',
+                        help='the payload-mass guess times 1 + F (-0.4: 40 %% low)')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     if args.workers < 1:
         print(f'experiments: --workers must be >= 1, got {args.workers}', file=sys.stderr)
@@ -236,7 +258,15 @@ def main(argv=None) -> int:
         return 2
     profile = (args.profile if args.profile in PROFILE_NAMES
                else str(Path(args.profile).resolve()))   # the workers may not share the cwd
-    jobs = [replace(job, profile=profile) for job in plan(args.quick)]
+    try:
+        check_a_hat_error(args.a_hat_error, '--a-hat-error')
+        check_payload_guess_error(args.payload_guess_error, '--payload-guess-error')
+    except ModelErrorError as err:
+        print(f'experiments: {err}', file=sys.stderr)
+        return 2
+    jobs = [replace(job, profile=profile, algorithm=args.algorithm,
+                    a_hat_error=args.a_hat_error, payload_guess_error=args.payload_guess_error)
+            for job in plan(args.quick)]
     if args.faults is not None:
         jobs = [replace(job, faults_file=str(args.faults.resolve())) for job in jobs]
         try:

@@ -70,6 +70,11 @@ class ModelError:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ModelErrorError(f'seed: expected an integer >= 0, got {self.seed!r}')
 
+    @property
+    def is_none(self) -> bool:
+        """Whether this is no error at all (both fractions 0)."""
+        return self.a_hat == 0.0 and self.payload_guess == 0.0
+
     def modules(self, modules: ModuleSpec) -> ModuleSpec:
         """``modules`` with the payload guess of this error (with_payload_guess_error)."""
         return with_payload_guess_error(modules, self.payload_guess)
