@@ -235,6 +235,8 @@ def variant_parameters(algorithm: str, a_hat_error: float, payload_guess_error: 
     if settings.calibration_options.estimate_biases != base_options.estimate_biases:
         calibration += ['-p', f'estimate_biases:='
                               f'{_ros_value(settings.calibration_options.estimate_biases)}']
+    if settings.accept_poor_fit:
+        calibration += ['-p', 'accept_poor_fit:=true']
     if a_hat_error:
         calibration += ['-p', f'a_hat_error:={a_hat_error!r}', '-p', f'a_hat_error_seed:={seed}']
     if payload_guess_error:

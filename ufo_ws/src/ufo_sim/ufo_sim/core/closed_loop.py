@@ -158,7 +158,7 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
             if step == CALIBRATE:
                 calibration = _solve(sets, t, guessed_modules, model,
                                      settings.calibration_options, aligner.module_counts())
-                if not accept_poor_fit:
+                if not (accept_poor_fit or settings.accept_poor_fit):
                     check_fit(calibration)
                 calibration = model_error.calibration(calibration)
                 stack.set_config_matrix(calibration.config_matrix, calibration.max_thrust)

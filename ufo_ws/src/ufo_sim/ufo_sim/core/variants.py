@@ -6,7 +6,9 @@ the experiments alike: what each changes in the flight config and the calibratio
   its hover gains (ControllerGains.hover(); a helix flight keeps the trajectory file's gains,
   the paper's trajectory gains, with our disturbance rejection off),
   A-hat^+ v clipped instead of our allocation, and no position filter (position_source 'mocap':
-  the paper's line fit through the delayed mocap, without latency compensation);
+  the paper's line fit through the delayed mocap, without latency compensation); its
+  calibration is flown whatever its fit (the paper has no fit check, and its equations, without
+  bias terms, leave the IMU biases in the residual);
 - 'se3': our calibration with the SE(3) baseline (FlightConfig.algorithm 'se3').
 
 The model errors (``--a-hat-error``, ``--payload-guess-error``) are
@@ -31,9 +33,10 @@ class AlgorithmError(ValueError):
 @dataclass(frozen=True)
 class AlgorithmSettings:
     """What one algorithm flies: flight_config (FlightConfig), calibration_options
-    (CalibrationOptions)."""
+    (CalibrationOptions), accept_poor_fit: fly a calibration that check_fit refuses."""
     flight_config: FlightConfig
     calibration_options: CalibrationOptions
+    accept_poor_fit: bool = False
 
 
 def check_algorithm(name: str) -> str:
@@ -50,8 +53,8 @@ def algorithm_settings(name: str, flight_config: FlightConfig,
     the others change only what makes them that algorithm (mission, rates and supervisor stay)."""
     check_algorithm(name)
     if name == 'se3':
-        flight_config = replace(flight_config, algorithm='se3')
-    elif name == 'paper':
+        return AlgorithmSettings(replace(flight_config, algorithm='se3'), calibration_options)
+    if name == 'paper':
         flight_config = replace(
             flight_config, algorithm='ufo', allocation='clip', position_source='mocap',
             mocap_latency_compensation=False,
@@ -60,6 +63,7 @@ def algorithm_settings(name: str, flight_config: FlightConfig,
         calibration_options = CalibrationOptions.paper(
             gyro_lowpass_hz=calibration_options.gyro_lowpass_hz,
             min_excitation_rad_s=calibration_options.min_excitation_rad_s)
+        return AlgorithmSettings(flight_config, calibration_options, accept_poor_fit=True)
     return AlgorithmSettings(flight_config, calibration_options)
 
 
