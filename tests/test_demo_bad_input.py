@@ -222,3 +222,52 @@ def test_a_stop_signal_ends_the_demo_and_every_node(tmp_path, stop_signal):
     assert sorted(p.name for p in (out / 'logs').iterdir()) == [
         'calibration.log', 'calibration_recorder.log', 'controller.log', 'imu_aggregator.log',
         'recorder.log', 'sim.log']
+
+
+@pytest.mark.parametrize('args, reason', [
+    (['--algorithm', 'pid'], "invalid choice: 'pid'"),
+    (['--a-hat-error', '0.95'], '--a-hat-error: must be in [0, 0.9], got 0.95'),
+    (['--a-hat-error=-0.1'], '--a-hat-error: must be in [0, 0.9], got -0.1'),
+    (['--a-hat-error', 'nan'], 'expected a finite number'),
+    (['--payload-guess-error=-1'], '--payload-guess-error: must be in (-1, 10), got -1'),
+    (['--payload-guess-error', '10'], '--payload-guess-error: must be in (-1, 10), got 10'),
+    (['--payload-guess-error', 'low'], "expected a number, got 'low'"),
+], ids=['algorithm', 'a-hat high', 'a-hat negative', 'a-hat nan', 'guess -1', 'guess 10',
+        'guess text'])
+def test_bad_algorithm_and_model_error_flags_are_refused_in_one_line(capsys, args, reason):
+    with pytest.raises(SystemExit) as exit_:
+        _parse_args(args)
+    assert exit_.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('demo: '), lines
+    assert reason in lines[0], lines
+
+
+def test_the_flags_become_the_nodes_parameters():
+    """--algorithm and the model errors as the controller's and the calibration node's -p
+    arguments: nothing by default; ROS's reading of them gives the closed loop's config."""
+    from ufo_control.core.flight import FlightConfig
+    from ufo_common.core.yaml_files import load_node_parameters
+    from ufo_estimation.core.calibration import CalibrationOptions
+    from ufo_sim.core.variants import algorithm_settings
+    from ufo_sim.demo import variant_parameters
+    assert _parse_args([]).algorithm == 'ufo'
+    assert variant_parameters('ufo', 0.0, 0.0, 5, helix=False) == ([], [])
+    controller, calibration = variant_parameters('se3', 0.2, -0.4, 5, helix=False)
+    assert controller == ['-p', 'algorithm:=se3']
+    assert calibration == ['-p', 'a_hat_error:=0.2', '-p', 'a_hat_error_seed:=5',
+                           '-p', 'payload_guess_error:=-0.4']
+    config = ROOT / 'ufo_ws' / 'src' / 'ufo_bringup' / 'config'
+    for helix in (False, True):
+        shipped = load_node_parameters(config / 'controller.yaml', 'controller')
+        if helix:
+            shipped.update(load_node_parameters(config / 'controller_trajectory.yaml',
+                                                'controller'))
+        controller, calibration = variant_parameters('paper', 0.0, 0.0, 5, helix=helix)
+        assert calibration == ['-p', 'estimate_biases:=false', '-p', 'accept_poor_fit:=true']
+        # -p NAME:=VALUE values are YAML, as ROS reads them
+        given = {name: yaml.safe_load(text)
+                 for name, text in (arg.split(':=') for arg in controller[1::2])}
+        assert given['allocation'] == 'clip' and given['position_source'] == 'mocap'
+        assert FlightConfig.from_parameters({**shipped, **given}) == algorithm_settings(
+            'paper', FlightConfig.from_parameters(shipped), CalibrationOptions()).flight_config

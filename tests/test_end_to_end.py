@@ -115,9 +115,9 @@ def test_a_second_run_with_the_same_seed_repeats(short_demo, tmp_path):
     assert abs(first['max_error_cm'] - second['max_error_cm']) < 0.05
 
 
-def fly_closed_loop(calibration_s: float, flight_s: float, seed: int):
+def fly_closed_loop(calibration_s: float, flight_s: float, seed: int, **kwargs):
     """The demo's mission for platform A in ufo_sim.core.closed_loop (the nodes' cores without
-    DDS), from the demo's config files."""
+    DDS), from the demo's config files; kwargs: fly_mission's (algorithm, model_error)."""
     from ufo_control.core.flight import FlightConfig
     from ufo_common.core.modules import load_modules
     from ufo_common.core.parameters import parameter_values
@@ -138,7 +138,7 @@ def fly_closed_loop(calibration_s: float, flight_s: float, seed: int):
         FlightConfig.from_parameters(load_node_parameters(
             src / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller')),
         aligner_period_s=aggregator['period'], aligner_tolerance_s=aggregator['tolerance'],
-        aligner_max_age_s=aggregator['max_age'])
+        aligner_max_age_s=aggregator['max_age'], **kwargs)
 
 
 def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
@@ -212,3 +212,32 @@ def test_the_single_process_graph_flies_like_the_multi_process_one(tmp_path):
     assert np.max(np.abs(run.thrust[loop_rows, 1:] - thrusts[bag_rows])) < 0.05
     published = read_messages(out / 'flight.mcap', ['/ufo/config_matrix'])['/ufo/config_matrix']
     assert_within_a_per_cent_per_row(published[0][1].matrix, run.calibration.config_matrix)
+
+
+def test_the_demo_flies_the_algorithm_and_model_error_flags_as_the_closed_loop(tmp_path):
+    """demo --algorithm se3 --a-hat-error 0.2 (single process): the calibration node publishes
+    the A-hat the closed loop perturbs for the seed, and the controller flies the SE(3)
+    baseline's commands of the closed loop with the same flags within 0.05 N."""
+    from ufo_common.bag import read_messages
+    from ufo_estimation.core.model_error import ModelError
+    calibration_s, flight_s, seed = 10.0, 20.0, 3
+    out = tmp_path / 'run'
+    result = subprocess.run(
+        [str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', '--platform', 'A',
+         '--calibration-seconds', str(calibration_s), '--flight-seconds', str(flight_s),
+         '--seed', str(seed), '--single-process', '--algorithm', 'se3', '--a-hat-error', '0.2',
+         '--out', str(out)],
+        capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert (summary['algorithm'], summary['a_hat_error']) == ('se3', 0.2)
+    assert summary['crashed'] is False
+    run = fly_closed_loop(calibration_s, flight_s, seed, algorithm='se3',
+                          model_error=ModelError(a_hat=0.2, seed=seed))
+    published = read_messages(out / 'flight.mcap', ['/ufo/config_matrix'])['/ufo/config_matrix']
+    assert_within_a_per_cent_per_row(published[0][1].matrix, run.calibration.config_matrix)
+    stamps, thrusts = rotor_thrusts(out / 'flight.mcap')
+    loop_stamps = np.round(run.thrust[:, 0] * 1e9).astype(np.int64)
+    common, loop_rows, bag_rows = np.intersect1d(loop_stamps, stamps, return_indices=True)
+    assert common.size > 0.95 * loop_stamps.size
+    assert np.max(np.abs(run.thrust[loop_rows, 1:] - thrusts[bag_rows])) < 0.05
