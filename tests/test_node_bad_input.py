@@ -33,8 +33,12 @@ def run_node(package, executable, *ros_args):
     ('ufo_hardware', 'mavlink_bridge', ['-p', 'fcu_url:='],
      "mavlink_bridge: bad command line: Couldn't parse parameter override rule: "
      "'-p fcu_url:=' (an empty string is written NAME:=\"''\")"),
+    ('ufo_estimation', 'calibration', ['-p', 'payload_guess_error:=-1.0'],
+     'calibration: payload_guess_error: must be in (-1, 10), got -1'),
+    ('ufo_control', 'controller', ['-p', 'allocation:=clamp'],
+     "controller: allocation: one of ('ours', 'clip'), got 'clamp'"),
 ], ids=['out of range', 'mistyped', 'integer for a float', 'integer out of range',
-        'empty fcu_url', 'fcu_url:= with nothing'])
+        'empty fcu_url', 'fcu_url:= with nothing', 'payload guess -100 %', 'unknown allocation'])
 def test_a_bad_parameter_is_one_line_and_exit_code_2(package, executable, ros_args, expected):
     result = run_node(package, executable, *ros_args)
     assert result.returncode == 2, result.stderr
