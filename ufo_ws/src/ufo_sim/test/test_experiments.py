@@ -62,3 +62,25 @@ def test_a_bad_fault_file_stops_the_experiments_before_any_flight(tmp_path, caps
     assert error == (f'experiments: --faults {path}: faults[0].mass_factor: must be > 0 and '
                      f'<= 10, got -1')
     assert not (tmp_path / 'out').exists()
+
+
+def test_bad_model_errors_stop_the_experiments_before_any_flight(tmp_path, capsys):
+    for args, expected in ((['--a-hat-error', '1.5'], '--a-hat-error: must be in [0, 0.9], got '
+                                                       '1.5'),
+                           (['--payload-guess-error', '-1'], '--payload-guess-error: must be in '
+                                                             '(-1, 10), got -1')):
+        assert main(['--quick', *args, '--out', str(tmp_path / 'out')]) == 2
+        assert capsys.readouterr().err.strip() == f'experiments: {expected}'
+    assert not (tmp_path / 'out').exists()
+
+
+def test_a_flight_takes_the_algorithm_and_model_error_of_its_job():
+    job = Job('hover', 'A', 1, calibration_s=12.0, flight_s=16.0, algorithm='se3',
+              a_hat_error=0.2, payload_guess_error=-0.4)
+    result = fly(job)
+    assert result['job']['algorithm'] == 'se3' and not result['crashed']
+    ours = fly(Job('hover', 'A', 1, calibration_s=12.0, flight_s=16.0))
+    calibrated = result['mass_kg']['calibrated']       # the mass the A-hat flown says
+    assert abs(calibrated / ours['mass_kg']['calibrated'] - 1.0) > 0.01
+    # SE(3) does not adapt: the A-hat flown stays the perturbed calibration
+    assert result['mass_kg']['after_flight'] == calibrated
