@@ -37,7 +37,7 @@ from std_srvs.srv import Trigger
 from ufo_common.core.rotation import quaternion_to_matrix
 from ufo_common.core.modules import load_modules
 from ufo_common.core.parameters import nested, parameter
-from ufo_common.core.stamps import stamp_seconds
+from ufo_common.core.stamps import seconds_to_fields, stamp_seconds
 from ufo_common.node_support import declare_config, node_values, run_node, watch_config
 from ufo_common.qos import topic_qos
 from ufo_common.stamps import time_msg
@@ -206,6 +206,7 @@ class SimNode(Node):
             topic_qos(ROTOR_THRUSTS, depth=COMMAND_DEPTH))
         self.create_service(Trigger, SIM_RESUME.name, self._on_resume)
         self._zero = np.zeros(n)
+        self._build_messages(n)
         self.get_logger().info(
             f'platform {platform.name}: {n} rotors, {self.model.mass:.3f} kg, '
             f'{"lockstep" if self._lockstep else f"real time x{self._rtf}"}, sim profile '
@@ -237,40 +238,53 @@ class SimNode(Node):
         return response
 
     # --- publishing ---------------------------------------------------------------------------
+    def _build_messages(self, n: int) -> None:
+        """One message object per published stream, filled anew each tick: publish serialises
+        it at once, and building an Imu (three 9-element covariance arrays) per sample was a
+        large part of the sim node's share of a lockstep tick."""
+        self._clock_msg = Clock()
+        self._mocap_msg = PoseStamped()
+        self._mocap_msg.header.frame_id = 'world'
+        self._module_msgs = []
+        for module_id in range(n + 1):
+            msg = Imu()
+            msg.header.frame_id = f'module_{module_id}'
+            msg.orientation_covariance[0] = -1.0
+            self._module_msgs.append(msg)
+        self._attitude_msg = Imu()
+        self._attitude_msg.header.frame_id = 'module_0'
+        self._odom_msg = Odometry()
+        self._odom_msg.header.frame_id = 'world'
+        self._odom_msg.child_frame_id = 'base_link'
+
     def publish(self, out) -> None:
-        stamp = time_msg(out.time_s)
         # Mocap delivered in (t_{k-1}, t_k] goes out before /ufo/imu at t_k: one participant's
         # samples reach the controller in the order sent, so step k always sees them (a lockstep
         # run repeats exactly). /ufo/imu then goes out before the rest: its answer is what the
         # lockstep waits for.
+        msg = self._mocap_msg
         for sample in out.mocap:
-            msg = PoseStamped()
-            msg.header.stamp = time_msg(sample.stamp_s)
-            msg.header.frame_id = 'world'
+            _fill_stamp(msg.header.stamp, sample.stamp_s)
             _fill_vector(msg.pose.position, sample.position)
             _fill_quaternion(msg.pose.orientation, sample.quaternion)
             self._mocap_pub.publish(msg)
         if out.attitude is not None:
-            self._publish_attitude(out.attitude, stamp)
+            self._publish_attitude(out.attitude)
         # At a pause tick /clock waits for the pause itself (see _pause_if_due).
         if self._ticks % self._clock_divider == 0 and not self._pause_due(out.time_s):
-            self._clock_pub.publish(Clock(clock=stamp))
+            self._publish_clock(out.time_s)
         module_imu = out.module_imu if (out.phase == 'calibration'
                                         or self._module_imus_in_flight) else ()
         for sample in module_imu:
-            msg = Imu()
-            msg.header.stamp = time_msg(sample.stamp_s)
-            msg.header.frame_id = f'module_{sample.module_id}'
-            msg.orientation_covariance[0] = -1.0
+            msg = self._module_msgs[sample.module_id]
+            _fill_stamp(msg.header.stamp, sample.stamp_s)
             _fill_vector(msg.angular_velocity, sample.gyro)
             _fill_vector(msg.linear_acceleration, sample.accel)
             self._module_pubs[sample.module_id].publish(msg)
         if self._ticks % self._gt_divider == 0:
             truth = out.truth
-            odom = Odometry()
-            odom.header.stamp = stamp
-            odom.header.frame_id = 'world'
-            odom.child_frame_id = 'base_link'
+            odom = self._odom_msg
+            _fill_stamp(odom.header.stamp, out.time_s)
             _fill_vector(odom.pose.pose.position, truth.position)
             _fill_quaternion(odom.pose.pose.orientation, truth.quaternion)
             # nav_msgs/Odometry twist is in child_frame_id: body axes
@@ -279,15 +293,17 @@ class SimNode(Node):
             _fill_vector(odom.twist.twist.angular, truth.angular_velocity)
             self._truth_pub.publish(odom)
 
-    def _publish_attitude(self, attitude, stamp) -> None:
-        msg = Imu()
-        msg.header.stamp = stamp
-        msg.header.frame_id = 'module_0'
+    def _publish_attitude(self, attitude) -> None:
+        msg = self._attitude_msg        # kept: _wait_for_command sends it again
+        _fill_stamp(msg.header.stamp, attitude.stamp_s)
         _fill_quaternion(msg.orientation, attitude.quaternion)
         _fill_vector(msg.angular_velocity, attitude.gyro)
         _fill_vector(msg.linear_acceleration, attitude.accel)
-        self._attitude_msg = msg
         self._imu_pub.publish(msg)
+
+    def _publish_clock(self, t: float) -> None:
+        _fill_stamp(self._clock_msg.clock, t)
+        self._clock_pub.publish(self._clock_msg)
 
     # --- the loop -----------------------------------------------------------------------------
     def wait_for_graph(self, executor) -> None:
@@ -345,7 +361,7 @@ class SimNode(Node):
         self._resumed = False
         # /clock reaches t only now, once the controller has answered tick t: a mission script
         # acting on it finds every node's state at t, however loaded the machine.
-        self._clock_pub.publish(Clock(clock=time_msg(t)))
+        self._publish_clock(t)
         self.get_logger().info(f'paused at {t:.3f} s: waiting for '
                                f'{self.resolve_topic_name(SIM_RESUME.name)}')
         self._wait_for_resume(executor)
@@ -415,14 +431,18 @@ def _default_modules_file() -> str:
     return f'{get_package_share_directory("ufo_bringup")}/config/modules_paper.yaml'
 
 
+def _fill_stamp(target, seconds: float) -> None:
+    """Sets a builtin_interfaces/Time to ``seconds`` s, as time_msg does."""
+    target.sec, target.nanosec = seconds_to_fields(seconds)
+
+
 def _fill_vector(target, values) -> None:
     """Sets x, y, z of a Vector3 or Point from a 3-sequence."""
-    target.x, target.y, target.z = float(values[0]), float(values[1]), float(values[2])
+    target.x, target.y, target.z = np.asarray(values, dtype=float).tolist()
 
 
 def _fill_quaternion(target, values) -> None:
-    target.x, target.y, target.z, target.w = (float(values[0]), float(values[1]),
-                                              float(values[2]), float(values[3]))
+    target.x, target.y, target.z, target.w = np.asarray(values, dtype=float).tolist()
 
 
 def main(args=None):
