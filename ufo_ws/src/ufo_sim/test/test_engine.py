@@ -1,6 +1,7 @@
 """The simulation core: PyBullet force semantics, hover, IMUs at rest and during the hand motion
 (eqn.modulerationmatrix, eqn.imu0), mocap timing, IMU error statistics, determinism."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from ufo_common.core.rotation import quaternion_multiply, quaternion_to_matrix
 from ufo_sim.core.hand_motion import HandMotion, HandMotionError
 from ufo_sim.core.physics import RigidBodySim
 from ufo_sim.core.platform import build_model, hover_thrust, load_platform, paper_platform_path
+from ufo_sim.core.profiles import load_sim_profile
 from ufo_sim.core.sensors import ImuErrorConfig, ImuSensor, MocapModel, SensorConfigError
 
 MODULES = load_modules(Path(__file__).resolve().parents[2]
@@ -327,6 +329,32 @@ def test_the_same_seed_gives_identical_outputs():
     for a, b in zip(first, again):
         np.testing.assert_array_equal(a, b)
     assert any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(first, other))
+
+
+@pytest.mark.parametrize('profile', [None, 'hardware'])
+def test_without_module_imus_in_flight_the_rest_of_a_run_is_the_same(profile):
+    """module_imus_in_flight off (the sim node's default) drops exactly the module samples
+    released in flight; the calibration's samples, /ufo/imu, mocap and truth are bit for bit
+    those of a run that computes them all (under the hardware profile too, whose module and
+    /ufo/imu vibration share a stream)."""
+    model = MODELS['C']
+    config = SimConfig(calibration_seconds=1.0, calibration_still_seconds=0.2,
+                       imu_errors=ImuErrorConfig(read_delay_max_s=0.004),
+                       profile=load_sim_profile(profile) if profile else None)
+
+    def outputs(module_imus_in_flight):
+        with SimulationEngine(model, config, np.random.default_rng(3)) as engine:
+            engine.module_imus_in_flight = module_imus_in_flight
+            ticks = [engine.start()] + run(engine, 1.1 * hover_thrust(model), 1.5)
+        return ticks
+
+    every, calibration_only = outputs(True), outputs(False)
+    assert sum(len(t.module_imu) for t in every if t.phase == PHASE_FLIGHT) > 0
+    for full, lean in zip(every, calibration_only, strict=True):
+        if full.phase == PHASE_FLIGHT:
+            assert lean.module_imu == ()
+            full = replace(full, module_imu=())
+        np.testing.assert_array_equal(_flatten(full), _flatten(lean))
 
 
 def test_bad_commands_and_configs_are_named():

@@ -217,6 +217,7 @@ class SimNode(Node):
         self._gt_divider = config.ground_truth_divider
         self._clock_divider = config.clock_divider
         self._module_imus_in_flight = config.module_imus_in_flight
+        self.engine.module_imus_in_flight = config.module_imus_in_flight
 
     def _reconfigure(self, config: 'SimNodeConfig', names: tuple):
         """A runtime parameter change: the output settings are taken at once; the rest built

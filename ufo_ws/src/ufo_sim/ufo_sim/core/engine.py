@@ -245,6 +245,9 @@ class SimulationEngine:
     Exposes ``model`` (the truth flown: under a hardware profile the payload-perturbed one),
     ``config``, ``time_s``, ``phase``, ``calibration_end_s``, ``tick_s``, ``hand_motion``,
     ``hardware_draw`` (the hardware profile's per-run draws, or None).
+    ``module_imus_in_flight`` (default True): False delivers no module IMU sample released in
+    the flight phase and spends no time on them (the sim node, which publishes none then);
+    the rest of a run is the same either way.
     Call :meth:`start` once, then :meth:`advance` per tick; :meth:`close` frees PyBullet.
     """
 
@@ -347,6 +350,7 @@ class SimulationEngine:
         self._command = np.zeros(model.num_rotors)
         self._gust = np.zeros(3)
         self._knock = np.zeros(3)        # N m, body FLU: a torque fault
+        self.module_imus_in_flight = True
 
     # --- public state -------------------------------------------------------------------------
     @property
@@ -538,7 +542,12 @@ class SimulationEngine:
             self._next_imu_stamp_index += 1
 
     def _measure_modules(self, measurements: list, kinematics: _Kinematics) -> None:
-        """Module IMU samples of ``measurements`` (one instant) held until their release."""
+        """Module IMU samples of ``measurements`` (one instant) held until their release; with
+        ``module_imus_in_flight`` off, only those released in the calibration phase."""
+        if not self.module_imus_in_flight:
+            measurements = self._skip_flight_releases(measurements)
+            if not measurements:
+                return
         ids = [pending.module_id for pending in measurements]
         forces = self._specific_force_body(kinematics, self._imu_from_cm[ids])
         to_module = self._imu_rotations_t[ids]                         # (K, 3, 3)
@@ -563,6 +572,20 @@ class SimulationEngine:
             sample = ModuleImuSample(pending.module_id, pending.stamp_s, gyro, accel)
             release = max(pending.stamp_s, pending.measure_s)
             self._measured_imu.append((release, pending.stamp_s, pending.module_id, sample))
+
+    def _skip_flight_releases(self, measurements: list) -> list:
+        """The measurements released in the calibration phase (a tick that ends by
+        calibration_end_s). A skipped one still takes its vibration draw, which shares its
+        stream with the /ufo/imu sensor's: everything else a run delivers stays the same."""
+        kept = []
+        rotor_thrust = self._physics.applied_thrust if self._vibration is not None else None
+        for pending in measurements:
+            if self._is_calibration_time(max(pending.stamp_s, pending.measure_s)):
+                kept.append(pending)
+            elif rotor_thrust is not None and not self._is_calibration_time(pending.stamp_s):
+                self._vibration.sample(rotor_thrust[pending.module_id - 1] if pending.module_id
+                                       else float(rotor_thrust.mean()))
+        return kept
 
     def _release_imu(self, end_s: float) -> tuple:
         ready = [entry for entry in self._measured_imu if entry[0] <= end_s + _TIME_EPS]
