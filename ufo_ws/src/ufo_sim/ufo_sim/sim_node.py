@@ -188,6 +188,8 @@ class SimNode(Node):
         self._resumed = False
         self._ticks = 0
         self._command = None            # newest RotorThrusts
+        self._awaited_stamp = None      # the stamp _wait_for_command waits for an answer to
+        self._answer = None             # the RotorThrusts stamped with it, once arrived
         self.commands_received = 0
 
         n = self.model.num_rotors
@@ -232,6 +234,9 @@ class SimNode(Node):
     def _on_command(self, msg: RotorThrusts) -> None:
         self._command = msg
         self.commands_received += 1
+        if self._answer is None and self._awaited_stamp is not None \
+                and msg.header.stamp == self._awaited_stamp:
+            self._answer = msg              # the lockstep's: _wait_for_command returns it
 
     def _on_resume(self, _request, response):
         self._resumed = True
@@ -333,11 +338,16 @@ class SimNode(Node):
                 last_log = time.monotonic()
 
     def _wait_for_command(self, executor, stamp) -> np.ndarray:
+        # _on_command compares each command's stamp with the awaited one, so this loop, which
+        # runs once per event of the tick (every node's callbacks in sim_graph), does not.
+        command = self._command
+        if command is not None and command.header.stamp == stamp:
+            return np.asarray(command.thrust, dtype=float)
+        self._awaited_stamp, self._answer = stamp, None
         sent = time.monotonic()
         while rclpy.ok():
-            command = self._command
-            if command is not None and command.header.stamp == stamp:
-                return np.asarray(command.thrust, dtype=float)
+            if self._answer is not None:
+                return np.asarray(self._answer.thrust, dtype=float)
             executor.spin_once(timeout_sec=self._resend_timeout)
             if time.monotonic() - sent > self._resend_timeout:
                 self.get_logger().warning(

@@ -61,7 +61,9 @@ def rotation_vector_quaternion(rotation_vector: np.ndarray) -> np.ndarray:
     angle = float(np.linalg.norm(rotation_vector))
     if angle < 1e-12:
         return np.array([*(0.5 * np.asarray(rotation_vector)), 1.0])
-    return np.r_[np.sin(angle / 2.0) / angle * np.asarray(rotation_vector), np.cos(angle / 2.0)]
+    # np.append, not np.r_: the same values without np.r_'s parsing, once per control tick
+    return np.append(np.sin(angle / 2.0) / angle * np.asarray(rotation_vector),
+                     np.cos(angle / 2.0))
 
 
 def euler_zyx_body_rates(angles, rates, accels) -> Tuple[np.ndarray, np.ndarray]:
