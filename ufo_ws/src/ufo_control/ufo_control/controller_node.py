@@ -88,6 +88,8 @@ class ControllerNode(Node):
         self._flight = FlightStack(config.flight)
         watch_config(self, ControllerNodeConfig, self._reconfigure)
         self._last_command = None        # RotorThrusts answering the newest /ufo/imu sample
+        self._command_msg = RotorThrusts()
+        self._command_msg.header.frame_id = 'base_link'
         self._imu_arrival_ns = None      # node clock when the newest /ufo/imu sample was taken
 
         self._thrust_pub = self.create_publisher(RotorThrusts, ROTOR_THRUSTS.name,
@@ -160,7 +162,7 @@ class ControllerNode(Node):
             rotation = None
         omega = np.array([w.x, w.y, w.z])
         accel = np.array([a.x, a.y, a.z])
-        if rotation is None or not np.all(np.isfinite(omega)) or not np.all(np.isfinite(accel)):
+        if rotation is None or not all(map(math.isfinite, (*omega, *accel))):
             self.get_logger().warning(f'{self._imu_sub.topic_name} sample with a non-finite or '
                                       f'invalid value dropped', throttle_duration_sec=1.0)
             return
@@ -168,9 +170,8 @@ class ControllerNode(Node):
         self._imu_arrival_ns = self.get_clock().now().nanoseconds
         for event in out.events:
             self._report(event, msg.header.stamp)
-        command = RotorThrusts()
+        command = self._command_msg     # publish serialises it: one object, refilled
         command.header.stamp = msg.header.stamp
-        command.header.frame_id = 'base_link'
         command.thrust = out.thrust.tolist()
         self._thrust_pub.publish(command)
         self._last_command = command
