@@ -137,6 +137,22 @@ def test_answers_every_sample_with_zero_thrust_while_disarmed(graph):
     assert all(np.all(harness.thrusts[s] == 0.0) for s in stamps)
 
 
+@pytest.mark.parametrize('field', ['angular_velocity', 'linear_acceleration'])
+def test_a_non_finite_imu_sample_is_dropped_and_the_next_one_answered(graph, field):
+    controller, harness, executor = graph
+    publish_config(harness)
+    feed(executor, harness, 10.0, 5)
+    bad = Imu()
+    bad.header.stamp.sec, bad.header.stamp.nanosec = 10, 500_000_000
+    bad.orientation.w = 1.0
+    bad.linear_acceleration.z = 9.81
+    getattr(bad, field).y = float('nan')
+    harness.imu_pub.publish(bad)
+    assert not spin_until(executor, lambda: 10_500_000_000 in harness.thrusts, timeout=0.5)
+    good = publish_imu(harness, 10.6)
+    assert spin_until(executor, lambda: good in harness.thrusts)
+
+
 def test_arm_takeoff_commands_finite_thrusts_near_hover(graph):
     controller, harness, executor = graph
     publish_config(harness)
