@@ -14,6 +14,7 @@ import os
 import re
 import sys
 import tempfile
+import threading
 from typing import Callable, Iterable, Optional
 
 import rclpy
@@ -25,6 +26,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.qos import DurabilityPolicy, QoSHistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
 
 from ufo_common.core.parameters import Parameter, config_from_parameters, parameter_table
 
@@ -256,3 +258,22 @@ def run_node(name: str, make_node: Callable, args=None,
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def call_trigger(client, service: str, timeout_s: float, error: type,
+                 unavailable_hint: str = '') -> str:
+    """Call a std_srvs/Trigger ``client`` (its server ``service``, the name in messages) from a
+    thread that does not spin its node (an executor spins it elsewhere) and wait for the answer;
+    its message on success, else ``error`` (an Exception class) naming the service: not
+    available (with ``unavailable_hint``) or no answer within ``timeout_s`` s, or the refusal."""
+    if not client.wait_for_service(timeout_sec=timeout_s):
+        raise error(f'service {service} not available after {timeout_s:.0f} s{unavailable_hint}')
+    done = threading.Event()
+    future = client.call_async(Trigger.Request())
+    future.add_done_callback(lambda _: done.set())
+    if not done.wait(timeout_s):
+        raise error(f'service {service} did not answer within {timeout_s:.0f} s')
+    response = future.result()
+    if not response.success:
+        raise error(f'{service}: {response.message}')
+    return response.message

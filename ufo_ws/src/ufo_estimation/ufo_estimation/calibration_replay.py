@@ -37,6 +37,7 @@ from rosbags.rosbag2 import Reader, ReaderError
 from std_srvs.srv import Trigger
 from ufo_msgs.msg import CalibrationProgress
 
+from ufo_common.node_support import call_trigger
 from ufo_common.topics import absolute, module_imu_topic
 from ufo_estimation.calibrate_bag import module_topics
 from ufo_estimation.core.aggregator import (AGGREGATOR_STATUS_NAME, ImuAlignerError,
@@ -99,19 +100,8 @@ class ReplayNode(Node):
 
     def call(self, name: str) -> str:
         """Call a Trigger service; ReplayError with its answer when it fails."""
-        client = self._triggers[name]
-        if not client.wait_for_service(timeout_sec=SERVICE_TIMEOUT_S):
-            raise ReplayError(f'service {name} not available after {SERVICE_TIMEOUT_S:.0f} s '
-                              f'(is the calibration node running?)')
-        done = threading.Event()
-        future = client.call_async(Trigger.Request())
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(SERVICE_TIMEOUT_S):
-            raise ReplayError(f'service {name} did not answer within {SERVICE_TIMEOUT_S:.0f} s')
-        response = future.result()
-        if not response.success:
-            raise ReplayError(f'{name}: {response.message}')
-        return response.message
+        return call_trigger(self._triggers[name], name, SERVICE_TIMEOUT_S, ReplayError,
+                            unavailable_hint=' (is the calibration node running?)')
 
     def wait_for_aggregator(self, topics: Sequence[str]) -> None:
         deadline = time.monotonic() + SUBSCRIBER_TIMEOUT_S

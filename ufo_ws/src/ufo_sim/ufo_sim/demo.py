@@ -63,6 +63,7 @@ from ufo_common.bag import BagReadError, read_messages
 from ufo_common.core.modules import ModuleSpecError, load_modules
 from ufo_common.core.stamps import stamp_seconds
 from ufo_common.core.yaml_files import load_node_parameters
+from ufo_common.node_support import call_trigger
 from ufo_common import topics
 from ufo_common.qos import topic_qos
 from ufo_common.topics import DEFAULT_NAMESPACE, absolute, module_imu_topic
@@ -177,18 +178,7 @@ class DemoNode(Node):
     def call(self, name: str, timeout_s: float = 30.0) -> str:
         """Call the Trigger service ``name`` (one of SERVICES); DemoError with its message when
         it fails."""
-        client, service = self.clients_[name], self.graph_name(name)
-        if not client.wait_for_service(timeout_sec=timeout_s):
-            raise DemoError(f'service {service} not available after {timeout_s:.0f} s')
-        done = threading.Event()
-        future = client.call_async(Trigger.Request())
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(timeout_s):
-            raise DemoError(f'service {service} did not answer within {timeout_s:.0f} s')
-        response = future.result()
-        if not response.success:
-            raise DemoError(f'{service}: {response.message}')
-        return response.message
+        return call_trigger(self.clients_[name], self.graph_name(name), timeout_s, DemoError)
 
 
 def _bringup_config(name: str) -> Path:
@@ -251,24 +241,21 @@ class _OneLineParser(argparse.ArgumentParser):
         self.exit(2, f'demo: {message}\n')
 
 
-def _finite_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected seconds, got {text!r}') from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f'expected a finite number of seconds, got {text!r}')
-    return value
+def _finite_number(what: str, finite: str):
+    """An argparse type: a finite float; the errors say 'expected WHAT' and 'expected FINITE'."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'expected {what}, got {text!r}') from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f'expected {finite}, got {text!r}')
+        return value
+    return parse
 
 
-def _fraction(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected a number, got {text!r}') from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f'expected a finite number, got {text!r}')
-    return value
+_finite_seconds = _finite_number('seconds', 'a finite number of seconds')
+_fraction = _finite_number('a number', 'a finite number')
 
 
 def _seed(text: str) -> int:
