@@ -272,12 +272,14 @@ def shipped_flight_config(*names) -> FlightConfig:
     return FlightConfig.from_parameters(values)
 
 
-# Settings added since FLOWN_HOVER was recorded, at the values that fly the law as it was then.
+# Settings added since FLOWN_HOVER was recorded, at their shipped values: the first three fly
+# the law as it was then; item 6's four switches are on (they change the take-off, not the hover:
+# docs/sim_profiles.md).
 ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'allocation': 'ours'}
-ADDED_GAINS_SINCE = {'tilt_compensation': False, 'adaptation_from_liftoff': False,
+ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
-                     'liftoff_thrust_ramp': 0.0, 'attitude_integral_from_takeoff': False}
+                     'liftoff_thrust_ramp': 0.3, 'attitude_integral_from_takeoff': True}
 
 
 def flown_part(config) -> dict:

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from ufo_control.core.controller import (GAIN_NAMES, OPTIONAL_GAIN_NAMES,
+from ufo_control.core.controller import (GAIN_NAMES, ITEM_6_OFF, OPTIONAL_GAIN_NAMES,
                                          AdaptiveGeometricController,
                                          ControllerGains, ControllerInputError,
                                          SingularConfigurationError, VehicleState)
@@ -35,7 +35,7 @@ MAX_THRUST = 6.5  # N, paper Table "modules"
 # (the deployed values are ufo_bringup's controller_trajectory.yaml).
 TRAJECTORY_GAINS = ControllerGains(
     k_d=4.0, k_p=8.0, k=4.0, k_z=2.0, k_phi=10.0, k_theta=10.0, k_psi=10.0,
-    lambda_z=3.5e-2, lambda_phi=1.1e-1, lambda_theta=1.3e-1, lambda_psi=1.0e-2)
+    lambda_z=3.5e-2, lambda_phi=1.1e-1, lambda_theta=1.3e-1, lambda_psi=1.0e-2, **ITEM_6_OFF)
 
 
 def rot_z(angle):

@@ -57,7 +57,10 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    step after :meth:`reset_disturbance_estimate` (the flight stack calls it on arming) found it,
    since a vehicle on the ground sees its ground reaction as a disturbance.
 
-6. Our extension for a real vehicle (issue 9; each off by default: the law above bit for bit):
+6. Our extension for a real vehicle (issue 9). On by default: tilt compensation, adaptation from
+   lift-off, the weight found at lift-off (0.3 /s) and the attitude integral from the take-off
+   command (they cut the take-off peaks 3-5x under the hardware profile and change no hover
+   figure; docs/sim_profiles.md); the ramp and the normalised rates are off (0):
    - tilt compensation: eqn.dynamicmodel2 writes z'' + g = A_0 u, but the thrust acts along
      k_hat, so z'' + g = cos(tilt) (1/m) sum u; the altitude row's command (g - h_1' - k_z s_1,
      less its disturbance term) is divided by k_hat_z = cos(tilt) (floored at MIN_TILT_COSINE),
@@ -105,7 +108,10 @@ GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
               'integral_xy', 'observer_xy', 'disturbance_limit_xy')
 # Our extension (module docstring, item 5): gains that may be 0 (0 switches the term off).
 DISTURBANCE_GAIN_NAMES = GAIN_NAMES[11:]
-EXTENSION_OFF = {name: 0.0 for name in DISTURBANCE_GAIN_NAMES}   # the paper's law
+# Item 6's switches that are on by default, off.
+ITEM_6_OFF = {'tilt_compensation': False, 'adaptation_from_liftoff': False,
+              'liftoff_thrust_ramp': 0.0, 'attitude_integral_from_takeoff': False}
+EXTENSION_OFF = {**{name: 0.0 for name in DISTURBANCE_GAIN_NAMES}, **ITEM_6_OFF}  # the paper's law
 GAIN_LIMIT = 1000.0     # upper bound of every gain parameter (a typo guard, not a stability one)
 
 
@@ -223,22 +229,22 @@ class ControllerGains:
                                'observer (0: off)', 'rad/s')
     disturbance_limit_xy: float = _gain(4.0, 'disturbance_limit_xy: bound of the horizontal '
                                         'corrections (a 2 N push on A: 2)', 'm/s^2')
-    # Our extension for a real vehicle (module docstring, item 6); off: the law without it.
+    # Our extension for a real vehicle (module docstring, item 6).
     tilt_compensation: bool = parameter(
-        False, description="tilt_compensation: the altitude row's command divided by cos(tilt) "
+        True, description="tilt_compensation: the altitude row's command divided by cos(tilt) "
                            "(thrust acts along the tilted body z)")
     adaptation_from_liftoff: bool = parameter(
-        False, description='adaptation_from_liftoff: no adaptation until lift-off')
+        True, description='adaptation_from_liftoff: no adaptation until lift-off')
     adaptation_ramp_s: float = _gain(0.0, 'adaptation_ramp_s: after lift-off, Lambda ramped from 0 '
                                      'to its value over this long (0: at once)', 's')
     adaptation_reference_thrust_sq: float = _gain(
         0.0, "adaptation_reference_thrust_sq: when > 0, Lambda scaled by this over the calibrated "
              "A-hat's |u_hover|^2 (one config for light and heavy vehicles)", 'N^2')
     liftoff_thrust_ramp: float = _gain(
-        0.0, 'liftoff_thrust_ramp: when > 0, the collective grows by this fraction per s while '
+        0.3, 'liftoff_thrust_ramp: when > 0, the collective grows by this fraction per s while '
              'the vehicle is still on the ground; the weight is taken at lift-off', '1/s')
     attitude_integral_from_takeoff: bool = parameter(
-        False, description="attitude_integral_from_takeoff: the roll, pitch and yaw integrals run "
+        True, description="attitude_integral_from_takeoff: the roll, pitch and yaw integrals run "
                            "on the ground from the take-off command")
 
     def __post_init__(self):
