@@ -58,7 +58,7 @@ def test_demo_calibrates_and_stays_near_the_setpoint(short_demo):
     assert summary['calibration']['position_rmse_cm'] < 0.15
     assert summary['calibration']['rotation_rmse_deg'] < 0.03
     # 8 s after the take-off command until landing: within 3 cm of the setpoint throughout
-    # (platform A flies within about 0.7 cm here)
+    # (platform A under the default hardware profile: 1.6 cm here; 0.7 cm under ideal)
     assert summary['max_error_cm'] < 3.0
 
 

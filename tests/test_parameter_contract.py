@@ -205,7 +205,7 @@ def test_the_params_file_check_fails_on_a_hand_edit(tmp_path, old, new, expected
 
 def test_a_default_in_a_params_file_fails_the_check(tmp_path):
     path = edited_copy(tmp_path, 'sim.yaml', 'imu.gyro_bias_sigma: 8.7e-3',
-                       'imu.gyro_bias_sigma: 8.7e-3\n    seed: 0\n    profile: ideal')
+                       'imu.gyro_bias_sigma: 8.7e-3\n    seed: 0\n    profile: hardware')
     assert [v.split(':')[1].strip() for v in params_file_violations(
         path, 'sim', SimNodeConfig)] == ['seed', 'profile']
 

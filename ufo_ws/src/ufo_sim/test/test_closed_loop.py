@@ -16,8 +16,9 @@ from ufo_sim.core.platform import build_model, load_platform, paper_platform_pat
 
 SRC = Path(__file__).resolve().parents[2]
 MODULES = load_modules(SRC / 'ufo_bringup' / 'config' / 'modules_paper.yaml')
-SIM = sim_config_from_parameters(load_node_parameters(SRC / 'ufo_bringup' / 'config' / 'sim.yaml',
-                                                      'sim'))
+# The ideal profile: the figures asserted here are its own.
+SIM = sim_config_from_parameters({**load_node_parameters(
+    SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim'), 'profile': 'ideal'})
 FLIGHT = FlightConfig.from_parameters(load_node_parameters(
     SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller'))
 MISSION = Mission(calibration_s=12.0, flight_s=22.0)

@@ -280,9 +280,10 @@ def test_a_dead_module_imu_refuses_the_calibration_naming_the_module(mode, probl
 
 
 def shipped_configs():
-    """The sim's and the controller's settings from their shipped config files."""
-    return (sim_config_from_parameters(load_node_parameters(
-                SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim')),
+    """The sim's and the controller's settings from their shipped config files, under the
+    ideal profile (the fault campaign's, whose outcomes these tests check)."""
+    return (sim_config_from_parameters({**load_node_parameters(
+                SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim'), 'profile': 'ideal'}),
             FlightConfig.from_parameters(load_node_parameters(
                 SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller')))
 

@@ -153,11 +153,12 @@ def test_the_profile_parameter_picks_the_sim_profile_and_a_bad_file_is_refused(t
     rclpy.init()
     try:
         default = SimNode(parameter_overrides=[Parameter('platform', value='A')])
-        hardware = SimNode(parameter_overrides=[Parameter('platform', value='A'),
-                                                Parameter('profile', value='hardware')])
-        assert default.engine.config.profile.name == 'ideal'
-        assert not default.engine.config.hardware
-        assert hardware.engine.config.hardware and hardware.engine.hardware_draw is not None
+        ideal = SimNode(parameter_overrides=[Parameter('platform', value='A'),
+                                             Parameter('profile', value='ideal')])
+        assert default.engine.config.profile.name == 'hardware'
+        assert default.engine.config.hardware and default.engine.hardware_draw is not None
+        assert ideal.engine.config.profile.name == 'ideal' and not ideal.engine.config.hardware
+        assert ideal.engine.hardware_draw is None
         with pytest.raises(SimProfileError,
                            match=r"windy.yaml: wind: unknown key\(s\) \['steady'\]"):
             SimNode(parameter_overrides=[Parameter('platform', value='A'),

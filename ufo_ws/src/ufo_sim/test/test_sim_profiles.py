@@ -262,9 +262,9 @@ def test_the_hardware_engine_repeats_for_a_seed_and_its_draws_come_from_it(model
 def test_the_ideal_profile_flies_bit_for_bit_as_the_sim_without_profiles(model):
     from ufo_common.core.parameters import parameter_values
     from ufo_sim.sim_node import SimNodeConfig
-    # what the sim node runs with: sim.yaml over its defaults (the profile: DEFAULT_PROFILE)
-    sim = sim_config_from_parameters(parameter_values(SimNodeConfig, load_node_parameters(
-        SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim')))
+    # what the sim node runs with: sim.yaml over its defaults, with profile:=ideal
+    sim = sim_config_from_parameters({**parameter_values(SimNodeConfig, load_node_parameters(
+        SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim')), 'profile': 'ideal'})
     assert sim.profile is not None and sim.profile.name == 'ideal' and not sim.hardware
     flight = FlightConfig.from_parameters(load_node_parameters(
         SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller'))

@@ -29,8 +29,8 @@ GROUND_M = 0.05         # truth within this of its take-off height: on the groun
 
 
 def fly(*entries):
-    sim = sim_config_from_parameters(load_node_parameters(
-        SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim'))
+    sim = sim_config_from_parameters({**load_node_parameters(
+        SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim'), 'profile': 'ideal'})
     flight = FlightConfig.from_parameters(load_node_parameters(
         SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller'))
     return fly_mission(MODEL, MODULES, MISSION, np.random.default_rng(2), sim, flight,
@@ -72,8 +72,9 @@ def test_an_upset_in_the_hover_stops_the_motors_within_a_second(fault, rule):
 
 
 def test_a_take_off_that_tips_over_is_aborted_within_a_second():
-    # module 1 at 10 % from the start (at 30 % the integral action flies it out)
-    run = fly({'type': 'rotor_degradation', 'start': 0.0, 'module': 1, 'factor': 0.1})
+    # module 1 dead from the start (at 10 % the attitude integral, which runs from the take-off
+    # command, flies it out)
+    run = fly({'type': 'rotor_degradation', 'start': 0.0, 'module': 1, 'factor': 0.0})
     upset = upset_s(run, 0.0, contact=False)     # it starts on the ground
     stopped = run.summary()['motors_stopped_s']
     assert upset is not None and upset < 5.0             # tipped in the take-off

@@ -23,7 +23,9 @@ from ufo_sim.core.variants import AlgorithmError, algorithm_settings, changed_pa
 
 CONFIG = Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config'
 MODULES = load_modules(CONFIG / 'modules_paper.yaml')
-SIM = sim_config_from_parameters(load_node_parameters(CONFIG / 'sim.yaml', 'sim'))
+# The ideal profile: the figures asserted here are its own.
+SIM = sim_config_from_parameters({**load_node_parameters(CONFIG / 'sim.yaml', 'sim'),
+                                  'profile': 'ideal'})
 FLIGHT = FlightConfig.from_parameters(load_node_parameters(CONFIG / 'controller.yaml',
                                                            'controller'))
 MISSION = Mission(calibration_s=10.0, flight_s=20.0)

@@ -24,9 +24,9 @@ Writes summary.json, flight.mcap/ (rosbag2, MCAP), calibration.yaml, the PNG plo
 the output directory; the figures are computed from the bag. --faults injects a fault file's
 faults in the sim (ufo_sim.core.faults; times from the take-off command); summary.json lists
 them beside the flight events and when the motors stopped. --profile picks the sim profile (the
-sim node's ``profile`` parameter; default ideal; docs/sim_profiles.md). --namespace puts the whole
-graph under /NAME (default /ufo, today's names; every node gets ``-r __ns:=/NAME``), so several
-demos can fly in one ROS_DOMAIN_ID; the summary and the bags name its topics.
+sim node's ``profile`` parameter; default hardware; docs/sim_profiles.md). --namespace puts the
+whole graph under /NAME (default /ufo, today's names; every node gets ``-r __ns:=/NAME``), so
+several demos can fly in one ROS_DOMAIN_ID; the summary and the bags name its topics.
 --algorithm (ufo_sim.core.variants: ours, the paper's whole algorithm, our calibration with the
 SE(3) baseline) becomes the controller's and the calibration node's parameters; --a-hat-error
 and --payload-guess-error (ufo_estimation.core.model_error) the calibration node's, seeded by

@@ -18,7 +18,7 @@ Writes DIR/experiments.md (tables beside the paper's figures) and DIR/figures/*.
 progress with an ETA. --quick: a few short flights, to try the pipeline. --faults: every flight
 with the faults of a fault file (ufo_sim.core.faults); each result then has the summary's
 faults, events and motors_stopped_s. --profile: the sim profile (ufo_sim.core.profiles,
-docs/sim_profiles.md; default ideal, the one the tables' thresholds are for). --algorithm,
+docs/sim_profiles.md; default hardware). --algorithm,
 --a-hat-error, --payload-guess-error: every flight with that algorithm (ufo_sim.core.variants:
 ours, the paper's whole algorithm, our calibration with the SE(3) baseline; 'paper' jobs then
 differ from 'hover' only by the gains) and those model errors (ufo_estimation.core.model_error:

@@ -131,8 +131,9 @@ def fly(job: FaultJob) -> dict:
         config_file('controller.yaml'), 'controller'))
     aggregator = parameter_values(AlignerConfig, load_node_parameters(
         config_file('imu_aggregator.yaml'), 'imu_aggregator'))
+    # The ideal profile, as the campaign's record of outcomes before (docs/faults.md).
     sim_config = sim_config_from_parameters(
-        load_node_parameters(config_file('sim.yaml'), 'sim'))
+        {**load_node_parameters(config_file('sim.yaml'), 'sim'), 'profile': 'ideal'})
     model = build_model(load_platform(paper_platform_path(job.platform)), modules)
     entries = CASES[job.case][1]
     faults = load_faults({'faults': entries}, model.num_rotors)

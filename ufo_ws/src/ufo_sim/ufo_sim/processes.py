@@ -36,7 +36,10 @@ def _raise_stop_signal(signum, _frame) -> None:
 
 
 def raise_on_stop_signals() -> None:
-    """From now on SIGTERM and SIGHUP raise StopSignal in the main thread."""
+    """From now on SIGTERM and SIGHUP raise StopSignal in the main thread, and SIGINT raises
+    KeyboardInterrupt even when the process started with it ignored (a shell without job control
+    starts a `cmd &` so, and Python then leaves it ignored: `kill -INT` did nothing)."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     for stop_signal in STOP_SIGNALS:
         signal.signal(stop_signal, _raise_stop_signal)
 

@@ -5,11 +5,11 @@ lockstep (the default) it advances one control tick only once /ufo/rotor_thrusts
 tick's /ufo/imu sample has arrived, so a run repeats for a seed and is as fast as the graph
 allows. With ``lockstep:=false`` it runs paced at ``real_time_factor`` with the newest command.
 
-``profile`` picks the sim profile (ideal, the default, or hardware: aerodynamics, wind, per-module
-rotors and batteries; docs/sim_profiles.md). ``faults_file`` injects the faults of a fault file
-(ufo_sim.core.faults; flight faults count from ``takeoff_time``, the sim time of the take-off
-command). On a tick whose /ufo/imu an imu_stale fault withholds, it publishes no /ufo/imu, waits
-for no answer and applies the newest command it has.
+``profile`` picks the sim profile (hardware, the default: aerodynamics, wind, per-module rotors and
+batteries; or ideal, the controller's own model; docs/sim_profiles.md). ``faults_file`` injects the
+faults of a fault file (ufo_sim.core.faults; flight faults count from ``takeoff_time``, the sim time
+of the take-off command). On a tick whose /ufo/imu an imu_stale fault withholds, it publishes no
+/ufo/imu, waits for no answer and applies the newest command it has.
 
 It stops advancing at each of ``pause_times`` (sim seconds) until /ufo/sim/resume is called, so a
 mission script can act on exact ticks; ``start_paused`` waits for it before the first tick too.

@@ -36,7 +36,7 @@ from ufo_sim.core.hand_motion import HandMotion, rotation_vector_quaternion
 from ufo_sim.core.hardware import HardwareRigidBodySim, draw_hardware, perturb_payload
 from ufo_sim.core.physics import RigidBodySim
 from ufo_sim.core.platform import RigidBodyModel
-from ufo_sim.core.profiles import SimProfile, load_sim_profile
+from ufo_sim.core.profiles import DEFAULT_PROFILE, SimProfile, load_sim_profile
 from ufo_sim.core.sensors import ImuErrorConfig, ImuSensor, MocapModel, VibrationNoise
 from ufo_sim.core.wind import DrydenWind
 
@@ -152,7 +152,8 @@ def sim_config_from_parameters(values: Mapping) -> SimConfig:
     'still_seconds', 'mocap.latency_min', 'imu.accel_bias_sigma', ...); keys it does not name are
     node settings and ignored, missing ones keep SimConfig's defaults. The sim node and the
     ROS-free closed loop both build their engine this way. 'profile': a profile name or file
-    (profiles.load_sim_profile; SimProfileError naming the key of a bad file)."""
+    (profiles.load_sim_profile; SimProfileError naming the key of a bad file); missing, the sim
+    node's default (profiles.DEFAULT_PROFILE, 'hardware')."""
     defaults = SimConfig()
     imu_errors = config_from_parameters(ImuErrorConfig, values, prefix='imu.')
     return SimConfig(
@@ -164,7 +165,7 @@ def sim_config_from_parameters(values: Mapping) -> SimConfig:
         mocap_drop_probability=values.get('mocap.drop_probability',
                                           defaults.mocap_drop_probability),
         motor_time_constant_s=values.get('motor_time_constant', defaults.motor_time_constant_s),
-        profile=load_sim_profile(values['profile']) if values.get('profile') else None)
+        profile=load_sim_profile(values.get('profile', DEFAULT_PROFILE)))
 
 
 @dataclass(frozen=True, eq=False)

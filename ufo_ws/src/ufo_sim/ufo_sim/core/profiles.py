@@ -19,7 +19,7 @@ from ufo_common.core.yaml_files import load_yaml
 from ufo_sim.core.platform import shipped_file
 
 PROFILE_NAMES = ('ideal', 'hardware')
-DEFAULT_PROFILE = 'ideal'    # the controller is not yet made for 'hardware': it is opt-in
+DEFAULT_PROFILE = 'hardware'    # the demo's, the sim node's and the experiments' (issue 9)
 
 
 class SimProfileError(ValueError):
