@@ -9,4 +9,5 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 # A private DDS domain per run keeps a developer's running graph out of the tests.
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 90) + 10 ))}"
-exec python -m pytest -ra "$@"
+# One worker per core, a test file per worker at a time (a file's module fixtures run once).
+exec python -m pytest -ra -n auto --dist loadfile "$@"

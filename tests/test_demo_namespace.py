@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.node import Node
+from graph_checks import fly_closed_loop
 from rosbags.rosbag2 import Reader
 
 from ufo_common.bag import read_messages
@@ -67,32 +68,6 @@ def child_command_lines(pid):
     return lines
 
 
-def lone_run_commands(platform, seed):
-    """The rotor commands (J, 1 + N) of the demo's mission for ``seed`` in the ROS-free closed
-    loop, which repeats a lone lockstep demo within 0.05 N (tests/test_end_to_end.py)."""
-    from ufo_control.core.flight import FlightConfig
-    from ufo_common.core.modules import load_modules
-    from ufo_common.core.parameters import parameter_values
-    from ufo_common.core.yaml_files import load_node_parameters
-    from ufo_estimation.core.aggregator import AlignerConfig
-    from ufo_sim.core.closed_loop import fly_mission
-    from ufo_sim.core.engine import sim_config_from_parameters
-    from ufo_sim.core.mission import Mission
-    from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
-    modules = load_modules(CONFIG / 'modules_paper.yaml')
-    aggregator = parameter_values(AlignerConfig, load_node_parameters(
-        CONFIG / 'imu_aggregator.yaml', 'imu_aggregator'))
-    run = fly_mission(
-        build_model(load_platform(paper_platform_path(platform)), modules), modules,
-        Mission(calibration_s=CALIBRATION_S, flight_s=FLIGHT_S), np.random.default_rng(seed),
-        sim_config_from_parameters(load_node_parameters(CONFIG / 'sim.yaml', 'sim')),
-        FlightConfig.from_parameters(load_node_parameters(CONFIG / 'controller.yaml',
-                                                          'controller')),
-        aligner_period_s=aggregator['period'], aligner_tolerance_s=aggregator['tolerance'],
-        aligner_max_age_s=aggregator['max_age'])
-    return run.thrust
-
-
 def bag_commands(bag, topic):
     """Stamps (K,) ns and thrusts (K, N) of ``topic``, one row per tick, the commands of the
     flight (no empty command from before the A-hat)."""
@@ -147,7 +122,8 @@ def test_two_namespaced_demos_in_one_domain_fly_apart(tmp_path):
         assert set(counts) == {f'/{namespace}/{topic}' for topic in RECORDED}, counts
         with Reader(out / 'calibration.mcap') as reader:
             imus = {c.topic for c in reader.connections}
-        lone = lone_run_commands(platform, seed)
+        # the ROS-free closed loop repeats a lone lockstep demo within 0.05 N (test_end_to_end)
+        lone = fly_closed_loop(CALIBRATION_S, FLIGHT_S, seed, platform).thrust
         num_rotors = lone.shape[1] - 1
         assert imus == {f'/{namespace}/module_{i}/imu' for i in range(num_rotors + 1)}
         # the commands of a lone run of this seed: nothing of the other graph reached it

@@ -1,5 +1,5 @@
-"""Sim in the loop: the real demo (four node processes over DDS, PyBullet) on a short mission, and
-one short run of the demo with --single-process (every node in one process, still over DDS)."""
+"""Sim in the loop: the real demo (its node processes over DDS, PyBullet) on a short mission
+(tests/test_single_process.py: the demo with every node in one process)."""
 
 import json
 import os
@@ -8,23 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from graph_checks import assert_within_a_per_cent_per_row, fly_closed_loop, rotor_thrusts
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 DEMO_ARGS = ['--platform', 'A', '--calibration-seconds', '20', '--flight-seconds', '30',
              '--seed', '3']
-
-
-def assert_within_a_per_cent_per_row(config_matrix, reference):
-    """Every entry of a configuration matrix (4, N) within 1 % of its row's largest magnitude in
-    ``reference``: A's rows differ 25-fold in scale (A: the mass row about 1, the torque rows
-    about 26), so one absolute tolerance would be loose on one and tight on another."""
-    config_matrix = np.asarray(config_matrix, dtype=float).reshape(4, -1)
-    reference = np.asarray(reference, dtype=float).reshape(4, -1)
-    scale = np.abs(reference).max(axis=1, keepdims=True)
-    relative = np.abs(config_matrix - reference) / scale
-    assert np.all(relative <= 0.01), relative
 
 
 def run_demo(out):
@@ -45,7 +35,7 @@ def test_demo_exits_cleanly_and_reports(short_demo):
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['platform'] == 'A'
     assert summary['crashed'] is False
-    assert summary['real_time_factor'] > 1.0
+    assert summary['real_time_factor'] > 0.0       # reported (its size is the benchmarks')
     for name in ('position.png', 'error.png', 'lyapunov.png', 'calibration.yaml'):
         assert (out / name).stat().st_size > 0, name
 
@@ -75,18 +65,6 @@ def test_demo_bag_is_complete(short_demo):
                                                '/ufo/sim/ground_truth': 0}
 
 
-def rotor_thrusts(bag):
-    """Stamps (K,) in ns and thrusts (K, N) of /ufo/rotor_thrusts, one row per tick (a repeated
-    answer to a resent tick is equal to the first)."""
-    from ufo_common.bag import read_messages
-    rows = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m.thrust
-            for _, m in read_messages(bag, ['/ufo/rotor_thrusts'])['/ufo/rotor_thrusts']}
-    stamps = sorted(rows)
-    width = max(len(t) for t in rows.values())
-    return np.array(stamps), np.array([np.pad(rows[k], (0, width - len(rows[k])))
-                                       for k in stamps])
-
-
 def test_a_second_run_with_the_same_seed_repeats(short_demo, tmp_path):
     out, _ = short_demo
     again = tmp_path / 'again'
@@ -113,32 +91,6 @@ def test_a_second_run_with_the_same_seed_repeats(short_demo, tmp_path):
     for key in ('platform', 'seed', 'crashed', 'calibration', 'num_rotors', 'mass_kg'):
         assert first[key] == second[key], key
     assert abs(first['max_error_cm'] - second['max_error_cm']) < 0.05
-
-
-def fly_closed_loop(calibration_s: float, flight_s: float, seed: int, **kwargs):
-    """The demo's mission for platform A in ufo_sim.core.closed_loop (the nodes' cores without
-    DDS), from the demo's config files; kwargs: fly_mission's (algorithm, model_error)."""
-    from ufo_control.core.flight import FlightConfig
-    from ufo_common.core.modules import load_modules
-    from ufo_common.core.parameters import parameter_values
-    from ufo_common.core.yaml_files import load_node_parameters
-    from ufo_estimation.core.aggregator import AlignerConfig
-    from ufo_sim.core.closed_loop import Mission, fly_mission
-    from ufo_sim.core.engine import sim_config_from_parameters
-    from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
-    src = ROOT / 'ufo_ws' / 'src'
-    modules = load_modules(src / 'ufo_bringup' / 'config' / 'modules_paper.yaml')
-    aggregator = parameter_values(AlignerConfig, load_node_parameters(
-        src / 'ufo_bringup' / 'config' / 'imu_aggregator.yaml', 'imu_aggregator'))
-    return fly_mission(
-        build_model(load_platform(paper_platform_path('A')), modules), modules,
-        Mission(calibration_s=calibration_s, flight_s=flight_s), np.random.default_rng(seed),
-        sim_config_from_parameters(load_node_parameters(src / 'ufo_bringup' / 'config' / 'sim.yaml',
-                                                        'sim')),
-        FlightConfig.from_parameters(load_node_parameters(
-            src / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller')),
-        aligner_period_s=aggregator['period'], aligner_tolerance_s=aggregator['tolerance'],
-        aligner_max_age_s=aggregator['max_age'], **kwargs)
 
 
 def test_the_ros_free_closed_loop_flies_the_demo_like_the_graph(short_demo):
@@ -180,64 +132,3 @@ def test_the_demo_calibration_replayed_through_the_live_nodes_matches_calibrate_
     assert np.max(np.abs(got.positions - expected.positions)) < 1e-4
     assert np.max(np.abs(got.config_matrix - expected.config_matrix)) < 1e-6 * np.max(
         np.abs(expected.config_matrix))
-
-
-def test_the_single_process_graph_flies_like_the_multi_process_one(tmp_path):
-    """demo --single-process (sim_graph): one short run meets the multi-process demo's
-    tolerances above and flies the closed loop's commands within the same 0.05 N."""
-    from ufo_common.bag import read_messages
-    calibration_s, flight_s, seed = 10.0, 20.0, 3
-    out = tmp_path / 'run'
-    result = subprocess.run(
-        [str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', '--platform', 'A',
-         '--calibration-seconds', str(calibration_s), '--flight-seconds', str(flight_s),
-         '--seed', str(seed), '--single-process', '--out', str(out)],
-        capture_output=True, text=True, timeout=300, env=dict(os.environ))
-    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
-    summary = json.loads((out / 'summary.json').read_text())
-    assert summary['single_process'] is True
-    assert [log.name for log in (out / 'logs').glob('*.log')] == ['sim_graph.log']
-    assert summary['crashed'] is False
-    assert summary['calibration']['position_rmse_cm'] < 0.15
-    assert summary['calibration']['rotation_rmse_deg'] < 0.03
-    assert summary['max_error_cm'] < 3.0
-    assert summary['bag_missing_messages'] == {'/ufo/rotor_thrusts': 0,
-                                               '/ufo/sim/ground_truth': 0}
-    assert (out / 'calibration.mcap' / 'metadata.yaml').is_file()
-    run = fly_closed_loop(calibration_s, flight_s, seed)
-    stamps, thrusts = rotor_thrusts(out / 'flight.mcap')
-    loop_stamps = np.round(run.thrust[:, 0] * 1e9).astype(np.int64)
-    common, loop_rows, bag_rows = np.intersect1d(loop_stamps, stamps, return_indices=True)
-    assert common.size > 0.95 * loop_stamps.size
-    assert np.max(np.abs(run.thrust[loop_rows, 1:] - thrusts[bag_rows])) < 0.05
-    published = read_messages(out / 'flight.mcap', ['/ufo/config_matrix'])['/ufo/config_matrix']
-    assert_within_a_per_cent_per_row(published[0][1].matrix, run.calibration.config_matrix)
-
-
-def test_the_demo_flies_the_algorithm_and_model_error_flags_as_the_closed_loop(tmp_path):
-    """demo --algorithm se3 --a-hat-error 0.2 (single process): the calibration node publishes
-    the A-hat the closed loop perturbs for the seed, and the controller flies the SE(3)
-    baseline's commands of the closed loop with the same flags within 0.05 N."""
-    from ufo_common.bag import read_messages
-    from ufo_estimation.core.model_error import ModelError
-    calibration_s, flight_s, seed = 10.0, 20.0, 3
-    out = tmp_path / 'run'
-    result = subprocess.run(
-        [str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', '--platform', 'A',
-         '--calibration-seconds', str(calibration_s), '--flight-seconds', str(flight_s),
-         '--seed', str(seed), '--single-process', '--algorithm', 'se3', '--a-hat-error', '0.2',
-         '--out', str(out)],
-        capture_output=True, text=True, timeout=300, env=dict(os.environ))
-    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
-    summary = json.loads((out / 'summary.json').read_text())
-    assert (summary['algorithm'], summary['a_hat_error']) == ('se3', 0.2)
-    assert summary['crashed'] is False
-    run = fly_closed_loop(calibration_s, flight_s, seed, algorithm='se3',
-                          model_error=ModelError(a_hat=0.2, seed=seed))
-    published = read_messages(out / 'flight.mcap', ['/ufo/config_matrix'])['/ufo/config_matrix']
-    assert_within_a_per_cent_per_row(published[0][1].matrix, run.calibration.config_matrix)
-    stamps, thrusts = rotor_thrusts(out / 'flight.mcap')
-    loop_stamps = np.round(run.thrust[:, 0] * 1e9).astype(np.int64)
-    common, loop_rows, bag_rows = np.intersect1d(loop_stamps, stamps, return_indices=True)
-    assert common.size > 0.95 * loop_stamps.size
-    assert np.max(np.abs(run.thrust[loop_rows, 1:] - thrusts[bag_rows])) < 0.05
