@@ -98,6 +98,19 @@ def body_drag_areas(model: RigidBodyModel, drag_coefficient: float) -> np.ndarra
     return payload_areas + box_drag_areas(modules, drag_coefficient)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis of (..., 3) arrays (broadcast): np.cross's products and
+    differences in its order, so bit for bit the same, without its axis handling (np.cross on
+    these small arrays cost a third of a hardware physics step)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    product = np.empty(np.broadcast(a, b).shape)
+    np.subtract(a1 * b2, a2 * b1, out=product[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=product[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=product[..., 2])
+    return product
+
+
 class HardwareRigidBodySim(RigidBodySim):
     """RigidBodySim whose rotors are hardware-like (docs/sim_profiles.md): per rotor i, each
     physics step, the motor state m_i lags the command with its own tau_i; the thrust is
@@ -174,7 +187,7 @@ class HardwareRigidBodySim(RigidBodySim):
             rates = world_from_principal.T @ np.array(angular)
             self._thrust = self._thrust + self._lag_gains * (command - self._thrust)
             static = self._gains * self.battery_factors * self._thrust
-            hub = airspeed + np.cross(rates, self._rotors_p)                       # (N,3)
+            hub = airspeed + _cross(rates, self._rotors_p)                         # (N,3)
             axial = np.einsum('ij,ij->i', hub, self._axes_p)
             thrust = static * inflow_thrust_factor(axial, static, self._disc_area,
                                                    rotor.inflow_sensitivity)
@@ -184,7 +197,7 @@ class HardwareRigidBodySim(RigidBodySim):
             drag = body_from_principal.T @ parasitic_drag_force(
                 body_from_principal @ airspeed, self._drag_areas_body)
             force = rotor_forces.sum(axis=0) + drag
-            torque = (np.cross(self._rotors_p, rotor_forces).sum(axis=0)
+            torque = (_cross(self._rotors_p, rotor_forces).sum(axis=0)
                       + (self._drag_ratios * thrust) @ self._axes_p + knock)
             # power ~ T^1.5 (momentum theory): a pack lasts pack_seconds at reference_thrust
             self._charge_used = np.minimum(
