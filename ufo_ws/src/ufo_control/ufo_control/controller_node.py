@@ -30,6 +30,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
+from ufo_common.core.arrays import float64_field
 from ufo_common.core.parameters import nested, parameter
 from ufo_common.node_support import (RELIABILITY, declare_config, log_at, run_node,
                                      watch_config)
@@ -90,6 +91,8 @@ class ControllerNode(Node):
         self._last_command = None        # RotorThrusts answering the newest /ufo/imu sample
         self._command_msg = RotorThrusts()
         self._command_msg.header.frame_id = 'base_link'
+        self._state_msg, self._setpoint_msg = ControllerState(), FlatSetpoint()
+        self._state_msg.header.frame_id = self._setpoint_msg.header.frame_id = 'world'
         self._imu_arrival_ns = None      # node clock when the newest /ufo/imu sample was taken
 
         self._thrust_pub = self.create_publisher(RotorThrusts, ROTOR_THRUSTS.name,
@@ -172,7 +175,7 @@ class ControllerNode(Node):
             self._report(event, msg.header.stamp)
         command = self._command_msg     # publish serialises it: one object, refilled
         command.header.stamp = msg.header.stamp
-        command.thrust = out.thrust.tolist()
+        command.thrust = float64_field(out.thrust)
         self._thrust_pub.publish(command)
         self._last_command = command
         if out.step is not None and self._flight.steps % self._state_divider == 0:
@@ -229,21 +232,21 @@ class ControllerNode(Node):
 
     def _publish_state(self, stamp, t, out) -> None:
         step, setpoint = out.step, out.setpoint
-        state = ControllerState()
+        state = self._state_msg         # refilled, as the command: publish serialises at once
         state.header.stamp = stamp
-        state.header.frame_id = 'world'
         state.mode = self._flight.mode
-        state.s = step.s.tolist()
+        # fixed-size fields take float64 ndarrays as they are (lists: a check per element)
+        state.s = np.asarray(step.s, dtype=float)
         state.v_s = float(step.v_s)
-        state.position_error = (out.state.position - setpoint.position).tolist()
-        state.velocity_error = (out.state.velocity - setpoint.velocity).tolist()
+        state.position_error = out.state.position - setpoint.position
+        state.velocity_error = out.state.velocity - setpoint.velocity
         state.yaw_error = float(step.yaw_error)
-        state.a_hat = self._flight.controller.a_hat.ravel().tolist()
-        state.thrust = out.thrust.tolist()
+        state.a_hat = float64_field(self._flight.controller.a_hat)
+        state.thrust = float64_field(out.thrust)
         state.mocap_age = float(self._flight.mocap_age(t))
         self._state_pub.publish(state)
-        sp = FlatSetpoint()
-        sp.header = state.header
+        sp = self._setpoint_msg
+        sp.header.stamp = stamp
         for name in ('position', 'velocity', 'acceleration', 'jerk', 'snap'):
             vector = getattr(setpoint, name)
             target = getattr(sp, name)

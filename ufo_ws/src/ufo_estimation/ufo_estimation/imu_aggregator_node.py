@@ -17,6 +17,7 @@ from ufo_msgs.msg import ImuSet
 
 from ufo_estimation.core.aggregator import (AGGREGATOR_STATUS_NAME, AlignerConfig, ImuAligner,
                                            module_counts_to_pairs)
+from ufo_common.core.arrays import float64_field
 from ufo_common.core.parameters import nested, parameter
 from ufo_common.core.stamps import stamp_seconds
 from ufo_common.node_support import DURABILITY, RELIABILITY, declare_config, run_node
@@ -92,9 +93,9 @@ class ImuAggregatorNode(Node):
         msg = ImuSet()
         msg.header.stamp = time_msg(imu_set.stamp_s)
         msg.header.frame_id = 'base_link'
-        msg.stamps = imu_set.stamps.tolist()
-        msg.angular_velocity = imu_set.gyro.ravel().tolist()
-        msg.linear_acceleration = imu_set.accel.ravel().tolist()
+        msg.stamps = float64_field(imu_set.stamps)
+        msg.angular_velocity = float64_field(imu_set.gyro)
+        msg.linear_acceleration = float64_field(imu_set.accel)
         return msg
 
     def _publish_diagnostics(self) -> None:

@@ -23,6 +23,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.time_source import TimeSource
+from rosgraph_msgs.msg import Clock
 from ufo_common.node_support import (command_line_error_text, init_or_exit,
                                      make_node_or_exit)
 
@@ -95,6 +97,27 @@ def build_node(executable: str, ros_args: list):
         raise GraphArgumentError(command_line_error_text(err)) from None
 
 
+def share_clock(nodes):
+    """One /clock subscription for every sim-time node of ``nodes`` instead of one each: each
+    node's TimeSource subscribes to /clock, and every delivery costs a take, a message and a
+    callback, five of them per /clock message in the demo's graph. The copies of a message
+    reached the nodes one after the other in one executor's queue; the one subscription sets
+    every node's clock at the first of those places, before any other event, so the nodes see
+    the same times. The first sim-time node holds it (the demo's remaps of /clock are every
+    node's)."""
+    sim_time_nodes = [node for node in nodes if node.get_parameter('use_sim_time').value]
+    if len(sim_time_nodes) < 2:
+        return None
+    for node in sim_time_nodes:
+        for subscription in list(node.subscriptions):
+            if subscription.msg_type is Clock:
+                node.destroy_subscription(subscription)
+    shared = TimeSource(node=sim_time_nodes[0])
+    for node in sim_time_nodes:
+        shared.attach_clock(node.get_clock())
+    return shared
+
+
 def main(args=None):
     argv = sys.argv[1:] if args is None else args
     try:
@@ -108,6 +131,7 @@ def main(args=None):
     try:
         for executable, ros_args in specs:
             nodes.append(make_node_or_exit(executable, lambda: build_node(executable, ros_args)))
+        time_source = share_clock(nodes)     # noqa: F841 (held for the run)
         executor = EventsExecutor()
         for node in nodes:
             executor.add_node(node)

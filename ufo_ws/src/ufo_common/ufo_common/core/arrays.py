@@ -5,6 +5,8 @@ read-only copies that frozen results and configs hold.
 Units, frames and shapes are the caller's: these helpers know only the shape tuple they are given.
 """
 
+import array
+
 import numpy as np
 
 
@@ -58,3 +60,11 @@ def freeze_array_fields(instance) -> None:
     for name, value in list(vars(instance).items()):
         if isinstance(value, np.ndarray):
             object.__setattr__(instance, name, read_only_copy(value))
+
+
+def float64_field(values) -> array.array:
+    """``values`` (any shape, flattened in C order) as the array.array('d') that a ROS float64[]
+    message field holds: assigned so, the generated setter keeps it as it is, where a list costs
+    a Python check of each element (and imports) at every assignment. The same doubles, bit for
+    bit."""
+    return array.array('d', np.asarray(values, dtype=float).tobytes())
