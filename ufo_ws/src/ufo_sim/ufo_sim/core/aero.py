@@ -37,6 +37,13 @@ def rotor_drag_force(hub_airspeed: np.ndarray, thrust: np.ndarray, axes: np.ndar
     axes = checked_array(axes, 'axes', (num_rotors, 3), AeroError)
     if not np.isfinite(coefficient) or coefficient < 0.0:
         raise AeroError(f'coefficient: must be >= 0, got {coefficient}')
+    return rotor_drag_unchecked(hub_airspeed, thrust, axes, coefficient)
+
+
+def rotor_drag_unchecked(hub_airspeed: np.ndarray, thrust: np.ndarray, axes: np.ndarray,
+                         coefficient: float) -> np.ndarray:
+    """rotor_drag_force without its checks, for a physics step's loop over float arrays it
+    checked once (the checks cost as much as the formula)."""
     axial = np.einsum('ij,ij->i', hub_airspeed, axes)
     across = hub_airspeed - axial[:, None] * axes
     return -coefficient * np.sqrt(np.maximum(thrust, 0.0))[:, None] * across
@@ -54,10 +61,18 @@ def inflow_thrust_factor(axial_airspeed: np.ndarray, thrust: np.ndarray, disc_ar
     relative to the air; > 0 climbing) with static thrust ``thrust`` (N,) N: 1 - kappa
     v_axial / v_h, clipped to INFLOW_FACTOR_LIMITS; 1 for a rotor without thrust."""
     axial_airspeed = np.asarray(axial_airspeed, dtype=float)
-    induced = hover_induced_velocity(thrust, disc_area_m2)
-    if axial_airspeed.shape != induced.shape:
-        raise AeroError(f'axial_airspeed: expected shape {induced.shape}, got '
+    thrust = np.asarray(thrust, dtype=float)
+    if axial_airspeed.shape != thrust.shape:
+        raise AeroError(f'axial_airspeed: expected shape {thrust.shape}, got '
                         f'{axial_airspeed.shape}')
+    return inflow_factor_unchecked(axial_airspeed, thrust, disc_area_m2, sensitivity)
+
+
+def inflow_factor_unchecked(axial_airspeed: np.ndarray, thrust: np.ndarray, disc_area_m2: float,
+                            sensitivity: float) -> np.ndarray:
+    """inflow_thrust_factor without its checks, for a physics step's loop over float arrays of
+    one shape."""
+    induced = hover_induced_velocity(thrust, disc_area_m2)
     ratio = np.divide(axial_airspeed, induced, out=np.zeros_like(induced), where=induced > 0.0)
     return np.clip(1.0 - sensitivity * ratio, *INFLOW_FACTOR_LIMITS)
 
@@ -66,7 +81,12 @@ def parasitic_drag_force(airspeed: np.ndarray, drag_areas_m2: np.ndarray) -> np.
     """(3,) N, quadratic drag -1/2 rho |v| C_d A_j v_j of a body moving at ``airspeed`` (3,) m/s
     relative to the air, with C_d A per axis ``drag_areas_m2`` (3,) m^2, same frame."""
     airspeed = checked_array(airspeed, 'airspeed', (3,), AeroError)
-    return -0.5 * AIR_DENSITY * np.linalg.norm(airspeed) * np.asarray(drag_areas_m2) * airspeed
+    return parasitic_drag_unchecked(airspeed, np.asarray(drag_areas_m2))
+
+
+def parasitic_drag_unchecked(airspeed: np.ndarray, drag_areas_m2: np.ndarray) -> np.ndarray:
+    """parasitic_drag_force without its checks, for a physics step's loop over float arrays."""
+    return -0.5 * AIR_DENSITY * np.linalg.norm(airspeed) * drag_areas_m2 * airspeed
 
 
 def box_drag_areas(half_extents: np.ndarray, drag_coefficient: float) -> np.ndarray:

@@ -12,8 +12,8 @@ import numpy as np
 import pybullet
 
 from ufo_common.core.rigid_body import configuration_matrix, parallel_axis
-from ufo_sim.core.aero import (box_drag_areas, inflow_thrust_factor, parasitic_drag_force,
-                               rotor_drag_force)
+from ufo_sim.core.aero import (box_drag_areas, inflow_factor_unchecked,
+                               parasitic_drag_unchecked, rotor_drag_unchecked)
 from ufo_sim.core.physics import MODULE_BOX_HALF_EXTENTS, PhysicsError, RigidBodySim
 from ufo_sim.core.platform import RigidBodyModel, payload_inertia
 from ufo_sim.core.profiles import SimProfile
@@ -189,12 +189,13 @@ class HardwareRigidBodySim(RigidBodySim):
             static = self._gains * self.battery_factors * self._thrust
             hub = airspeed + _cross(rates, self._rotors_p)                         # (N,3)
             axial = np.einsum('ij,ij->i', hub, self._axes_p)
-            thrust = static * inflow_thrust_factor(axial, static, self._disc_area,
-                                                   rotor.inflow_sensitivity)
+            # the aero formulas unchecked: their arrays are this loop's own
+            thrust = static * inflow_factor_unchecked(axial, static, self._disc_area,
+                                                      rotor.inflow_sensitivity)
             rotor_forces = (thrust[:, None] * self._axes_p
-                            + rotor_drag_force(hub, thrust, self._axes_p,
-                                               rotor.drag_coefficient))
-            drag = body_from_principal.T @ parasitic_drag_force(
+                            + rotor_drag_unchecked(hub, thrust, self._axes_p,
+                                                   rotor.drag_coefficient))
+            drag = body_from_principal.T @ parasitic_drag_unchecked(
                 body_from_principal @ airspeed, self._drag_areas_body)
             force = rotor_forces.sum(axis=0) + drag
             torque = (_cross(self._rotors_p, rotor_forces).sum(axis=0)
