@@ -7,7 +7,8 @@ from typing import Optional
 import numpy as np
 import pytest
 
-from ufo_common.core.arrays import checked_array, freeze_array_fields, read_only_copy
+from ufo_common.core.arrays import (checked_array, float64_field, freeze_array_fields,
+                                    read_only_copy)
 
 
 class FieldError(ValueError):
@@ -95,3 +96,12 @@ def test_freeze_array_fields_replaces_only_the_ndarrays_by_read_only_float_copie
     assert matrix.flags.writeable
     assert holder.count == 3 and holder.label == 'x'
     assert Holder(matrix, 1).optional is None
+
+
+def test_a_float64_field_holds_the_same_doubles_in_c_order():
+    values = np.array([[0.1, -2.5e-300], [np.pi, 7.0]])
+    field = float64_field(values)
+    assert field.typecode == 'd'
+    assert list(field) == [0.1, -2.5e-300, math.pi, 7.0]
+    assert list(float64_field(values.T)) == [0.1, math.pi, -2.5e-300, 7.0]
+    assert list(float64_field([1, 2])) == [1.0, 2.0]

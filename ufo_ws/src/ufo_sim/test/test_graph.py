@@ -53,3 +53,50 @@ def test_a_bad_node_parameter_is_one_line_naming_the_node():
         'controller: parameter control_rate: 5000.0 is outside the allowed range '
         '[10.0, 1000.0]')
     assert 'Traceback' not in result.stderr + result.stdout
+
+
+def test_the_graph_s_sim_time_nodes_share_one_clock_subscription():
+    """share_clock: one /clock subscription for the sim-time nodes, and every one of their
+    clocks follows it over DDS; a wall-clock node keeps its own time."""
+    import time
+
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+
+    from ufo_sim.graph import share_clock
+
+    def clock_subscriptions(node):
+        return sum(subscription.msg_type is Clock for subscription in node.subscriptions)
+
+    rclpy.init()
+    try:
+        sim_time = [Parameter('use_sim_time', value=True)]
+        nodes = [Node(f'share_clock_{i}', parameter_overrides=sim_time) for i in range(3)]
+        wall = Node('share_clock_wall')
+        source = Node('share_clock_source')
+        publisher = source.create_publisher(Clock, '/clock', 10)
+        assert [clock_subscriptions(node) for node in nodes] == [1, 1, 1]
+        time_source = share_clock([*nodes, wall])
+        assert time_source is not None
+        assert [clock_subscriptions(node) for node in nodes] == [1, 0, 0]
+        executor = EventsExecutor()
+        for node in (*nodes, wall, source):
+            executor.add_node(node)
+        message = Clock()
+        message.clock.sec, message.clock.nanosec = 42, 500
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and any(
+                node.get_clock().now().nanoseconds != 42_000_000_500 for node in nodes):
+            publisher.publish(message)
+            executor.spin_once(timeout_sec=0.05)
+        assert [node.get_clock().now().nanoseconds for node in nodes] == [42_000_000_500] * 3
+        assert wall.get_clock().now().nanoseconds > 1e18       # wall time, untouched
+        assert share_clock(nodes[:1] + [wall]) is None          # one sim-time node: its own
+        executor.shutdown()
+        for node in (*nodes, wall, source):
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
