@@ -387,6 +387,21 @@ class SimNode(Node):
         if self._start_paused:
             self.get_logger().info('waiting for /ufo/sim/resume before the first tick')
             self._wait_for_resume(executor)
+        cpu_start = time.process_time()
+        try:
+            self._run_ticks(executor)
+        finally:
+            self._log_cpu_per_tick(time.process_time() - cpu_start)
+
+    def _log_cpu_per_tick(self, cpu_s: float) -> None:
+        """The process's CPU time over the ticks (its start-up and the waits before the first
+        tick left out), per tick: in sim_graph the whole graph's cost of a tick, the figure the
+        one-process speed is measured by (docs/architecture.md, "One process")."""
+        if self._ticks:
+            self.get_logger().info(f'{self._ticks} ticks, {cpu_s * 1e3 / self._ticks:.3f} ms '
+                                   f'of CPU per tick in this process')
+
+    def _run_ticks(self, executor) -> None:
         out = self.engine.start()
         self.publish(out)
         tick_s = self.engine.tick_s
