@@ -9,9 +9,11 @@
 3. the lockstep real-time factor of the whole demo graph for N = 4 (platform A) and N = 8 (C),
    one process per node and all nodes in one process (demo --single-process; target: at least
    2x the multi-process one, and 8x for N = 4). The two layouts run alternately in the same
-   invocation (--repeats pairs each), so both see the same load on a shared machine.
+   invocation (--repeats pairs each), so both see the same load on a shared machine. The demo
+   flies the ideal sim profile here (--profile), on which the targets were set: the hardware
+   profile's physics add about 0.6 ms of CPU per tick (docs/architecture.md, "One process").
 
-Run: . scripts/env.sh && python scripts/bench_loop.py [--skip-rtf] [--repeats K]
+Run: . scripts/env.sh && python scripts/bench_loop.py [--skip-rtf] [--repeats K] [--profile P]
 """
 
 import argparse
@@ -169,12 +171,12 @@ def bench_latency(in_process: bool, samples: int = 1500) -> dict:
             proc.wait(timeout=10)
 
 
-def bench_rtf(platform: str, single_process: bool) -> float:
+def bench_rtf(platform: str, single_process: bool, profile: str) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / 'run'
         subprocess.run([str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', '--platform', platform,
                         '--calibration-seconds', '20', '--flight-seconds', '40', '--out', str(out),
-                        *(['--single-process'] if single_process else [])],
+                        '--profile', profile, *(['--single-process'] if single_process else [])],
                        check=True, stdout=subprocess.DEVNULL)
         return json.loads((out / 'summary.json').read_text())['real_time_factor']
 
@@ -190,6 +192,8 @@ def main():
     parser.add_argument('--skip-rtf', action='store_true', help='skip the demo runs (slow)')
     parser.add_argument('--repeats', type=int, default=1,
                         help='demo runs per layout and platform, alternating (default 1)')
+    parser.add_argument('--profile', default='ideal',
+                        help="the demo's sim profile (default ideal, the targets' reference)")
     args = parser.parse_args()
     rows = []
     for name, n in (('A', 4), ('C', 8)):
@@ -207,7 +211,7 @@ def main():
             factors = {False: [], True: []}
             for _ in range(args.repeats):
                 for single_process in (False, True):
-                    factors[single_process].append(bench_rtf(name, single_process))
+                    factors[single_process].append(bench_rtf(name, single_process, args.profile))
             multi, single = (float(np.median(factors[layout])) for layout in (False, True))
             rows.append((f'lockstep real-time factor, N={n}, per-node processes',
                          _factor(multi, factors[False]), '', '>= 5x (aim 10x)'))
