@@ -20,6 +20,7 @@ from ufo_sim.core.physics import RigidBodySim
 from ufo_sim.core.platform import build_model, hover_thrust, load_platform, paper_platform_path
 from ufo_sim.core.profiles import (SimProfileError, load_sim_profile, profile_from_mapping,
                                    profile_path)
+from ufo_sim.core.sensors import MocapLinkModel, MocapModel, SensorConfigError
 from ufo_sim.core.wind import DrydenWind
 
 SRC = Path(__file__).resolve().parents[2]
@@ -219,6 +220,12 @@ def test_the_shipped_profiles_load_and_ideal_is_all_off():
     (lambda d: d['battery'].update(sag_over_pack=1.2), r'battery\.sag_over_pack: must be below 1'),
     (lambda d: d['battery'].update(pack_seconds=0.0), r'battery\.pack_seconds: must be > 0'),
     (lambda d: d['wind'].update(advection_speed=0.1), r'wind\.advection_speed: must be at least'),
+    (lambda d: d['mocap'].update(link_latency_min=0.4),
+     r'mocap\.link_latency_min: must not exceed'),
+    (lambda d: d['mocap'].update(burst_start_probability=1.0),
+     r'mocap\.burst_start_probability: must be below 1'),
+    (lambda d: d['mocap'].update(burst_mean_samples=0.5), r'mocap\.burst_mean_samples: must be'),
+    (lambda d: d['mocap'].pop('link_jitter'), r'mocap\.link_jitter: missing'),
 ])
 def test_a_bad_profile_is_refused_naming_the_key(edit, message):
     document = _hardware_document()
@@ -274,3 +281,117 @@ def test_the_ideal_profile_flies_bit_for_bit_as_the_sim_without_profiles(model):
     assert np.array_equal(runs[0].thrust, runs[1].thrust)
     assert np.array_equal(runs[0].truth, runs[1].truth)
     assert np.array_equal(runs[0].calibration.config_matrix, runs[1].calibration.config_matrix)
+
+
+# --- the mocap's radio link -----------------------------------------------------------------------
+def _captured_link(seed, captures=30000, rate_hz=75.0, **link):
+    """A MocapLinkModel (the hardware profile's sizes unless given) after ``captures`` captures of
+    a still pose; returns it and its deliveries."""
+    sizes = dict(latency_s=(HARDWARE.mocap.link_latency_min, HARDWARE.mocap.link_latency_max),
+                 jitter_s=HARDWARE.mocap.link_jitter,
+                 burst_start_probability=HARDWARE.mocap.burst_start_probability,
+                 burst_mean_samples=HARDWARE.mocap.burst_mean_samples)
+    sizes.update(link)
+    mocap = MocapLinkModel(rate_hz, position_noise_m=0.0, rng=np.random.default_rng(seed), **sizes)
+    for k in range(captures):
+        mocap.capture(k / rate_hz, np.zeros(3), [0.0, 0.0, 0.0, 1.0])
+    return mocap, mocap.deliveries(np.inf)
+
+
+def test_the_link_draws_one_latency_per_run_in_range_and_delivers_in_order():
+    latencies = []
+    for seed in range(40):
+        mocap, _ = _captured_link(seed, captures=1)
+        latencies.append(mocap.flight_latency_s)
+    low, high = HARDWARE.mocap.link_latency_min, HARDWARE.mocap.link_latency_max
+    assert low <= min(latencies) and max(latencies) <= high
+    assert max(latencies) - min(latencies) > 0.5 * (high - low)      # drawn, not a constant
+    _, delivered = _captured_link(7, captures=3000)
+    assert np.all(np.diff([sample.stamp_s for sample in delivered]) > 0.0)
+
+
+def test_the_link_delays_each_sample_by_the_run_latency_plus_jitter_fifo():
+    mocap = MocapLinkModel(75.0, (0.1, 0.3), 0.01, 0.0, 1.0, 0.0, rng=np.random.default_rng(3))
+    latency = mocap.flight_latency_s
+    for k in range(2000):
+        t = k / 75.0
+        mocap.capture(t, [t, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
+    # each sample's delivery time within [L, L + jitter] of its capture, polled
+    delivered_at = {}
+    for step in range(30000):                                          # a 1 ms clock
+        for sample in mocap.deliveries(step / 1000.0):
+            delivered_at[sample.stamp_s] = step / 1000.0
+    stamps = np.array(sorted(delivered_at))
+    delays = np.array([delivered_at[stamp] for stamp in stamps]) - stamps
+    assert len(stamps) == 2000 and mocap.dropped == 0
+    assert delays.min() >= latency - 1e-9 and delays.max() <= latency + 0.01 + 1e-3 + 1e-9
+    assert delays.std() > 0.002                                       # jitter is drawn
+    arrivals = np.array([delivered_at[stamp] for stamp in stamps])
+    assert np.all(np.diff(arrivals) >= 0.0)                           # FIFO
+
+
+def test_the_link_loses_captures_in_bursts_of_the_configured_mean_and_fraction():
+    start, mean_length = 0.02, 4.0
+    mocap, delivered = _captured_link(11, burst_start_probability=start,
+                                      burst_mean_samples=mean_length)
+    kept = np.zeros(mocap.captured, dtype=bool)
+    kept[np.rint(np.array([s.stamp_s for s in delivered]) * 75.0).astype(int)] = True
+    lost_runs = np.diff(np.flatnonzero(np.diff(np.r_[False, ~kept, False].astype(int))))[::2]
+    expected_fraction = start * mean_length / (1.0 + start * mean_length)
+    assert mocap.dropped == (~kept).sum()
+    assert mocap.dropped / mocap.captured == pytest.approx(expected_fraction, rel=0.15)
+    assert lost_runs.mean() == pytest.approx(mean_length, rel=0.15)
+    # the shipped sizes: 2 % of the captures, in 3-capture bursts
+    mocap, _ = _captured_link(12)
+    assert mocap.dropped / mocap.captured == pytest.approx(0.02, rel=0.2)
+
+
+def test_the_link_repeats_for_a_seed_and_is_refused_with_bad_sizes():
+    def run(seed):
+        return [s.stamp_s for s in _captured_link(seed, captures=2000)[1]]
+    assert run(5) == run(5) and run(5) != run(6)
+    for bad, message in (({'jitter_s': -0.01}, 'jitter_s'),
+                         ({'burst_start_probability': 1.0}, 'burst_start_probability'),
+                         ({'burst_mean_samples': 0.5}, 'burst_mean_samples')):
+        with pytest.raises(SensorConfigError, match=message):
+            _captured_link(1, captures=1, **bad)
+
+
+def test_the_hardware_engine_flies_the_link_and_the_ideal_one_the_per_sample_model(model):
+    with SimulationEngine(model, SimConfig(profile=HARDWARE), np.random.default_rng(2)) as engine:
+        ticks = [engine.start()] + [engine.advance(np.zeros(4)) for _ in range(300)]
+        latency = engine.mocap_link_latency_s
+    delays = np.array([tick.time_s - s.stamp_s for tick in ticks for s in tick.mocap])
+    assert HARDWARE.mocap.link_latency_min <= latency <= HARDWARE.mocap.link_latency_max
+    assert delays.min() >= latency - 1e-9
+    assert delays.max() <= latency + HARDWARE.mocap.link_jitter + engine.tick_s + 1e-9
+    with SimulationEngine(model, SimConfig(), np.random.default_rng(2)) as engine:
+        assert engine.mocap_link_latency_s is None
+
+
+def test_the_per_sample_mocap_model_draws_as_it_always_did():
+    """SimConfig's mocap (the ideal profile's): per capture one uniform draw for the drop, then
+    one for the latency, delivery held behind the previous one, then the noise: the draw order
+    the figures of the ideal profile were made with, rebuilt here from the generator alone."""
+    rate_hz, latency, drop, noise = 75.0, (0.1, 0.3), 0.02, 0.0005
+    mocap = MocapModel(rate_hz, latency, drop, noise, rng=np.random.default_rng(9))
+    reference, expected, last = np.random.default_rng(9), [], -np.inf
+    for k in range(3000):
+        t = k / rate_hz
+        mocap.capture(t, np.zeros(3), [0.0, 0.0, 0.0, 1.0])
+        if reference.random() < drop:
+            continue
+        last = max(t + reference.uniform(*latency), last)
+        expected.append((last, t, reference.normal(0.0, noise, 3)))
+    delivered = mocap.deliveries(np.inf)
+    assert [s.stamp_s for s in delivered] == [t for _, t, _ in expected]
+    for sample, (_, _, position) in zip(delivered, expected):
+        assert np.array_equal(sample.position, position)
+    # and each one arrives exactly at its held-back delivery time
+    again = MocapModel(rate_hz, latency, drop, noise, rng=np.random.default_rng(9))
+    for k in range(3000):
+        again.capture(k / rate_hz, np.zeros(3), [0.0, 0.0, 0.0, 1.0])
+    for arrival in sorted({arrival for arrival, _, _ in expected[:200]}):
+        assert again.deliveries(arrival - 1e-12) == []
+        assert [s.stamp_s for s in again.deliveries(arrival)] == \
+            [t for held, t, _ in expected if held == arrival]

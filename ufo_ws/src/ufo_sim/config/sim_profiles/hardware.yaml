@@ -35,3 +35,8 @@ imu_vibration:
 mocap:
   fit_position_noise: 0.0003   # m (OptiTrack rigid-body jitter, sub-millimetre)
   fit_orientation_noise: 0.0017  # rad (0.1 deg)
+  link_latency_min: 0.1        # s: the paper's "~100-300 ms" over XBee, drawn once per run
+  link_latency_max: 0.3        # s
+  link_jitter: 0.01            # s per sample, FIFO (XBee one-way 5-9 ms, Digi forum measurement)
+  burst_start_probability: 0.0068  # per capture: with 3-sample bursts, 2 % of captures lost
+  burst_mean_samples: 3.0      # captures (40 ms at 75 Hz): 802.15.4 losses come in bursts

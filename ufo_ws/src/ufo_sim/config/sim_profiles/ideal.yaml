@@ -35,3 +35,8 @@ imu_vibration:
 mocap:
   fit_position_noise: 0.0      # m
   fit_orientation_noise: 0.0   # rad
+  link_latency_min: 0.0        # s (no link: SimConfig's per-sample latency and drops)
+  link_latency_max: 0.0        # s
+  link_jitter: 0.0             # s
+  burst_start_probability: 0.0 # per capture
+  burst_mean_samples: 0.0      # captures

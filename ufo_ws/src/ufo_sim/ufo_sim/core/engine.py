@@ -18,7 +18,8 @@ SimConfig.profile (ufo_sim.core.profiles): None or ideal runs the above as it al
 hardware profile flies hardware.HardwareRigidBodySim (rotor drag, induced inflow, body drag, each
 module's curve, tilt, lag and battery) in a Dryden wind sampled per control tick, with the payload
 perturbed (hardware.perturb_payload: ``model`` is then that truth), vibration on the IMUs while
-the rotors spin and the mocap's rigid-body fit noise (docs/sim_profiles.md).
+the rotors spin, the mocap's rigid-body fit noise and, when the profile has one, its radio link
+(sensors.MocapLinkModel: one latency per run, in order, drops in bursts; docs/sim_profiles.md).
 """
 
 import heapq
@@ -37,7 +38,8 @@ from ufo_sim.core.hardware import HardwareRigidBodySim, draw_hardware, perturb_p
 from ufo_sim.core.physics import RigidBodySim
 from ufo_sim.core.platform import RigidBodyModel
 from ufo_sim.core.profiles import SimProfile, load_sim_profile
-from ufo_sim.core.sensors import ImuErrorConfig, ImuSensor, MocapModel, VibrationNoise
+from ufo_sim.core.sensors import (ImuErrorConfig, ImuSensor, MocapLinkModel, MocapModel,
+                                  VibrationNoise)
 from ufo_sim.core.wind import DrydenWind
 
 PHASE_CALIBRATION = 'calibration'
@@ -313,9 +315,16 @@ class SimulationEngine:
                                           config.profile.mocap.fit_position_noise)
             orientation_noise_rad = math.hypot(orientation_noise_rad,
                                                config.profile.mocap.fit_orientation_noise)
-        self._mocap = MocapModel(config.mocap_rate_hz, tuple(config.mocap_latency_s),
-                                 config.mocap_drop_probability, position_noise_m,
-                                 orientation_noise_rad, rng=streams[num_imus + 2])
+        if config.hardware and config.profile.mocap.has_link:
+            link = config.profile.mocap
+            self._mocap = MocapLinkModel(
+                config.mocap_rate_hz, (link.link_latency_min, link.link_latency_max),
+                link.link_jitter, link.burst_start_probability, link.burst_mean_samples,
+                position_noise_m, orientation_noise_rad, rng=streams[num_imus + 2])
+        else:
+            self._mocap = MocapModel(config.mocap_rate_hz, tuple(config.mocap_latency_s),
+                                     config.mocap_drop_probability, position_noise_m,
+                                     orientation_noise_rad, rng=streams[num_imus + 2])
         if config.hardware:
             self._physics = HardwareRigidBodySim(model, self.dt, config.profile,
                                                  self.hardware_draw)
@@ -377,6 +386,11 @@ class SimulationEngine:
     def mocap_stats(self) -> Tuple[int, int]:
         """(captured, dropped) mocap samples so far."""
         return self._mocap.captured, self._mocap.dropped
+
+    @property
+    def mocap_link_latency_s(self) -> Optional[float]:
+        """The run's mocap latency (s) drawn by the profile's radio link, or None without one."""
+        return getattr(self._mocap, 'flight_latency_s', None)
 
     def close(self) -> None:
         """Free the PyBullet client."""

@@ -99,9 +99,23 @@ class VibrationProfile:
 @dataclass(frozen=True)
 class MocapProfile:
     """The rigid-body fit of the markers: fit_position_noise, m, added in quadrature to
-    SimConfig's mocap position noise; fit_orientation_noise, rad, per axis."""
+    SimConfig's mocap position noise; fit_orientation_noise, rad, per axis. The radio link
+    (sensors.MocapLinkModel; all zero: SimConfig's per-sample latency and independent drops):
+    link_latency_min, link_latency_max, s, the range of the latency drawn once per run;
+    link_jitter, s, each sample's extra delay U(0, jitter), delivered in order;
+    burst_start_probability, per capture, and burst_mean_samples, captures: the loss bursts."""
     fit_position_noise: float
     fit_orientation_noise: float
+    link_latency_min: float
+    link_latency_max: float
+    link_jitter: float
+    burst_start_probability: float
+    burst_mean_samples: float
+
+    @property
+    def has_link(self) -> bool:
+        """True when the profile models the radio link (link_latency_max > 0)."""
+        return self.link_latency_max > 0.0
 
 
 _SECTIONS = {'rotor': RotorProfile, 'body': BodyProfile, 'battery': BatteryProfile,
@@ -113,7 +127,8 @@ _POSITIVE_WHEN_USED = {'rotor': ('disc_diameter',),
                        'imu_vibration': ('reference_thrust',)}
 _FRACTIONS = {'rotor': ('thrust_curve_error', 'time_constant_spread'),
               'body': ('payload_inertia_spread',),
-              'battery': ('sag_over_pack', 'initial_charge_used_max')}
+              'battery': ('sag_over_pack', 'initial_charge_used_max'),
+              'mocap': ('burst_start_probability',)}
 
 
 @dataclass(frozen=True)
@@ -180,6 +195,14 @@ def profile_from_mapping(data, where: str) -> SimProfile:
             for key in keys:
                 if getattr(sections[section], key) <= 0.0:
                     raise SimProfileError(f'{where}: {section}.{key}: must be > 0')
+        mocap = profile.mocap
+        if mocap.has_link and mocap.link_latency_min > mocap.link_latency_max:
+            raise SimProfileError(f'{where}: mocap.link_latency_min: must not exceed '
+                                  f'mocap.link_latency_max ({mocap.link_latency_max}), got '
+                                  f'{mocap.link_latency_min}')
+        if mocap.has_link and mocap.burst_mean_samples < 1.0:
+            raise SimProfileError(f'{where}: mocap.burst_mean_samples: must be >= 1 with a '
+                                  f'link, got {mocap.burst_mean_samples}')
         if profile.wind.advection_speed < profile.wind.steady_speed:
             raise SimProfileError(f'{where}: wind.advection_speed: must be at least '
                                   f'wind.steady_speed ({profile.wind.steady_speed}), got '

@@ -217,10 +217,10 @@ class MocapModel:
         # Index-based schedule: no drift from summing periods, skipped slots stay skipped.
         self._next_index = int(np.floor(t * self.rate_hz + 1e-6)) + 1
         self.captured += 1
-        if self._rng.random() < self.drop_probability:
+        if self._is_dropped():
             self.dropped += 1
             return
-        delivery = max(t + self._rng.uniform(*self.latency_s), self._last_delivery_s)
+        delivery = max(t + self._latency(), self._last_delivery_s)
         self._last_delivery_s = delivery
         if self.position_noise_m > 0.0:
             position = position + self._rng.normal(0.0, self.position_noise_m, 3)
@@ -229,12 +229,68 @@ class MocapModel:
                 self._rng.normal(0.0, self.orientation_noise_rad, 3)))
         self._queue.append((delivery, MocapSample(float(t), position, quaternion)))
 
+    def _is_dropped(self) -> bool:
+        """Whether the capture being made is lost (independent, drop_probability)."""
+        return self._rng.random() < self.drop_probability
+
+    def _latency(self) -> float:
+        """The delay (s) drawn for the capture being made: uniform in latency_s."""
+        return self._rng.uniform(*self.latency_s)
+
     def deliveries(self, t: float) -> List[MocapSample]:
         """Samples whose latency has elapsed by time t (s), oldest first; each delivered once."""
         delivered = []
         while self._queue and self._queue[0][0] <= t:
             delivered.append(self._queue.popleft()[1])
         return delivered
+
+
+class MocapLinkModel(MocapModel):
+    """Motion capture over a serial radio link (the hardware profile's mocap link): a latency
+    drawn once per run, small per-sample jitter, in-order delivery, drops in bursts.
+
+    latency_s: (low, high) s, the run's latency L drawn uniformly once (the first draw of
+    ``rng``); jitter_s: each sample's delay is L + U(0, jitter_s), s, and a sample never
+    overtakes an older one (a FIFO link); burst_start_probability: per capture, the chance that
+    a loss burst starts (a Gilbert-Elliott channel: good -> lost); burst_mean_samples: the mean
+    burst length in captures (>= 1; after a lost capture the next is lost too with
+    1 - 1 / burst_mean_samples: geometric lengths), so the long-run loss fraction is
+    p L_b / (1 + p L_b) with p the start probability and L_b the mean length. rate_hz, noise
+    and rng as MocapModel; the bursts are the only drops. ``flight_latency_s``: the drawn L, s.
+    """
+
+    def __init__(self, rate_hz: float, latency_s: Tuple[float, float], jitter_s: float,
+                 burst_start_probability: float, burst_mean_samples: float,
+                 position_noise_m: float = 0.0005, orientation_noise_rad: float = 0.0, *,
+                 rng: np.random.Generator):
+        super().__init__(rate_hz, latency_s, 0.0, position_noise_m, orientation_noise_rad,
+                         rng=rng)
+        if not np.isfinite(jitter_s) or jitter_s < 0.0:
+            raise SensorConfigError(f'jitter_s: must be >= 0, got {jitter_s}')
+        if not 0.0 <= burst_start_probability < 1.0:
+            raise SensorConfigError(f'burst_start_probability: must be in [0, 1), got '
+                                    f'{burst_start_probability}')
+        if not np.isfinite(burst_mean_samples) or burst_mean_samples < 1.0:
+            raise SensorConfigError(f'burst_mean_samples: must be >= 1, got '
+                                    f'{burst_mean_samples}')
+        self.jitter_s = float(jitter_s)
+        self.burst_start_probability = float(burst_start_probability)
+        self.burst_mean_samples = float(burst_mean_samples)
+        self.flight_latency_s = float(rng.uniform(*self.latency_s))
+        self._in_burst = False
+
+    def _is_dropped(self) -> bool:
+        """Gilbert-Elliott: a burst starts with burst_start_probability and, once on, ends at
+        each capture with 1 / burst_mean_samples (geometric burst lengths of that mean)."""
+        if self._in_burst:
+            self._in_burst = self._rng.random() >= 1.0 / self.burst_mean_samples
+        else:
+            self._in_burst = self._rng.random() < self.burst_start_probability
+        return self._in_burst
+
+    def _latency(self) -> float:
+        """The run's latency plus this sample's jitter, s."""
+        return self.flight_latency_s + self._rng.uniform(0.0, self.jitter_s)
 
 
 class VibrationNoise:
