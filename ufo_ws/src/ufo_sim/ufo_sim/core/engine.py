@@ -390,7 +390,8 @@ class SimulationEngine:
     @property
     def mocap_link_latency_s(self) -> Optional[float]:
         """The run's mocap latency (s) drawn by the profile's radio link, or None without one."""
-        return getattr(self._mocap, 'flight_latency_s', None)
+        return (self._mocap.flight_latency_s if isinstance(self._mocap, MocapLinkModel)
+                else None)
 
     def close(self) -> None:
         """Free the PyBullet client."""
