@@ -1,44 +1,71 @@
-"""The experiment pipeline: one short flight through fly() and the report it feeds."""
+"""The experiment pipeline: short flights through fly(), the campaign's plan, and the report
+written from a results table."""
 
 from ufo_sim.core.closed_loop import Mission
 from ufo_sim.core.metrics import HOVER_WINDOWS_S
 from ufo_sim.core.platform import paper_platform_path
 from ufo_sim.core.random_platform import MAX_MODULES, MIN_MODULES
-from ufo_sim.experiment_report import write_report
-from ufo_sim.experiments import Job, fly, main, plan
+from ufo_sim.campaign import TABLE_NAME, ResultsTable, failure_row, flight_row
+from ufo_sim.core.variants import ALGORITHM_NAMES
+from ufo_sim.experiments import CAMPAIGN_PROFILES, MAIN_PROFILE, Job, fly, main, plan
 
 
-def test_a_short_hover_flight_reports_its_figures(tmp_path):
-    result = fly(Job('hover', 'A', 1, calibration_s=12.0, flight_s=40.0))
+def test_the_report_is_regenerated_from_the_results_table_alone(tmp_path):
+    """Two real flights and a failure row in a table file; --report-only writes the report from
+    it: the profile's part, the algorithm's row beside the paper's, the failure, the figures."""
+    hover = Job('hover', 'A', 1, calibration_s=12.0, flight_s=40.0, profile=MAIN_PROFILE)
+    result = fly(hover)
     assert result['crashed'] is False, result['crash_reason']
     errors = result['hover_error_cm']['t20_50']
     assert errors is not None and max(errors.values()) < 3.0
     assert result['calibration']['position_rmse_cm'] < 1.0
     assert len(result['trace']) == 3 and len(result['trace'][0]) == len(result['lyapunov'])
-    random_result = fly(Job('random', None, 2, 12.0, 25.0, num_modules=6))
-    path = write_report([result, random_result], tmp_path, wall_s=12.0, workers=1, quick=True)
-    text = path.read_text()
-    assert '| A | 1 | 0 |' in text
-    assert 'paper, all 30' in text and '9.8 / 7.0 / 2.5' in text
-    assert 'random platforms' in text
-    for name in ('hover_errors.png', 'hover_lyapunov.png'):
-        assert (tmp_path / 'figures' / name).stat().st_size > 0
+    random_job = Job('random', None, 2, 12.0, 25.0, num_modules=6, profile=MAIN_PROFILE)
+    broken = Job('helix', 'E', 3, 12.0, 70.0, profile=MAIN_PROFILE, algorithm='se3')
+    table = ResultsTable(tmp_path / TABLE_NAME)
+    table.append(flight_row(hover, result))
+    table.append(flight_row(random_job, fly(random_job)))
+    table.append(failure_row(broken, ValueError('no luck')))
+    assert main(['--report-only', '--out', str(tmp_path)]) == 0
+    text = (tmp_path / 'experiments.md').read_text()
+    assert '## Profile `hardware`' in text and '## Profile `ideal`' not in text
+    assert '| A | ufo | 1 | 0 |' in text
+    assert "paper's hardware, all 30" in text and '9.8 / 7.0 / 2.5' in text
+    assert 'random platforms' in text and '3 flights, 1 of them failed' in text
+    assert '| hardware | helix | se3 | E | 3 | ValueError: no luck |' in text
+    for name in ('hover_ufo_errors.png', 'hover_ufo_lyapunov.png'):
+        assert (tmp_path / 'figures' / f'hardware_{name}').stat().st_size > 0
 
 
 def test_the_full_plan_hovers_through_every_window_the_report_measures():
     """Every flight of the full plan is its own (no two alike), each hover flight reaches the
     report's last window before its land call, and the random platforms span every module count
-    the generator makes."""
+    the generator makes; both profiles, ours beside the paper's and SE(3) in every hover and
+    helix cell, the model error cell on A-F for ours with 5 seeds."""
     jobs = plan(quick=False)
     assert len({job.label for job in jobs}) == len(jobs)
     last_window_end_s = max(end for _, end in HOVER_WINDOWS_S.values())
     for job in jobs:
-        if job.kind in ('hover', 'paper', 'ablation'):
+        if job.kind in ('hover', 'gains', 'ablation'):
             assert paper_platform_path(job.platform).is_file(), job.label
             mission = Mission(calibration_s=job.calibration_s, flight_s=job.flight_s)
             assert mission.land_s - mission.takeoff_s >= last_window_end_s, job.label
     random = [job for job in jobs if job.kind == 'random']
     assert {job.num_modules for job in random} == set(range(MIN_MODULES, MAX_MODULES + 1))
+    for profile in CAMPAIGN_PROFILES:
+        for kind in ('hover', 'helix'):
+            assert {job.algorithm for job in jobs if job.kind == kind
+                    and job.profile == profile} == set(ALGORITHM_NAMES), (profile, kind)
+    model_error = [job for job in jobs if job.kind == 'model_error' and job.algorithm == 'ufo'
+                   and job.profile == MAIN_PROFILE]
+    assert {(job.platform, job.seed) for job in model_error} == {
+        (p, s) for p in 'ABCDEF' for s in range(1, 6)}
+    assert {(job.a_hat_error, job.payload_guess_error) for job in model_error} == {(0.2, -0.4)}
+
+
+def test_the_quick_plan_fills_every_table_of_the_full_one():
+    cells = {(job.profile, job.kind, job.algorithm) for job in plan(quick=False)}
+    assert {(job.profile, job.kind, job.algorithm) for job in plan(quick=True)} >= cells
 
 
 def test_a_flight_with_a_fault_file_reports_the_summary_s_fault_fields(tmp_path):

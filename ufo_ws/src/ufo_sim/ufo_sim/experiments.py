@@ -1,37 +1,42 @@
-"""experiments: the paper's flights, and platforms nobody has seen, in the ROS-free closed loop.
+"""experiments: the campaign of issue 9, the paper's flights and platforms nobody has seen, in the
+ROS-free closed loop, for both sim profiles and the three algorithms side by side.
 
-    ./scripts/experiments.sh [--quick] [--workers N] [--out DIR] [--faults FILE.yaml]
-                             [--profile ideal|hardware|FILE.yaml] [--algorithm ufo|paper|se3]
+    ./scripts/experiments.sh [--quick] [--workers N | --scheduler ADDRESS] [--out DIR]
+                             [--resume] [--report-only] [--kinds K,K] [--profile P]
+                             [--algorithm A] [--faults FILE.yaml]
                              [--a-hat-error F] [--payload-guess-error F]
 
-Runs, in parallel across cores (ufo_sim.core.closed_loop: the nodes' cores without DDS, the same
-config files; a lockstep ROS run of the same seed gives the same commands):
-  hover      five flights on each of A-F: calibration, take-off to (0, 0, 0.8) m, 120 s of
-             flight with the last 10 s for landing (the paper's protocol), our gains
-             (config/controller.yaml: the paper's hover gains, 3x its adaptation gains);
-  paper      the same flights with the paper's hover gains (ControllerGains.hover());
-  ablation   Lambda = 0 (no adaptation) on A and D, three flights each;
-  helix      the paper's trajectory flight (S1-S4) on A and E, five flights each, with the
-             trajectory gains (config/controller_trajectory.yaml);
-  random     100 random platforms (4-8 modules): 60 s of hover each.
-Writes DIR/experiments.md (tables beside the paper's figures) and DIR/figures/*.png, printing
-progress with an ETA. --quick: a few short flights, to try the pipeline. --faults: every flight
-with the faults of a fault file (ufo_sim.core.faults); each result then has the summary's
-faults, events and motors_stopped_s. --profile: the sim profile (ufo_sim.core.profiles,
-docs/sim_profiles.md; default ideal, the one the tables' thresholds are for). --algorithm,
---a-hat-error, --payload-guess-error: every flight with that algorithm (ufo_sim.core.variants:
-ours, the paper's whole algorithm, our calibration with the SE(3) baseline; 'paper' jobs then
-differ from 'hover' only by the gains) and those model errors (ufo_estimation.core.model_error:
-A-hat entries times 1 +- F, signs from the seed; the payload guess times 1 + F).
+Every flight runs in ufo_sim.core.closed_loop (the nodes' cores without DDS, the same config
+files; a lockstep ROS run of the same seed gives the same commands) on Dask distributed
+(ufo_sim.campaign: a LocalCluster on all cores, or --scheduler ADDRESS for a running cluster).
+Every finished flight is appended to DIR/results.jsonl, a flight that raises as a failure row;
+DIR/experiments.md and DIR/figures/*.png are then written from that table alone
+(--report-only: only that, from the table there). --resume: fly only the jobs the table does
+not hold yet (failed ones again). The grid (KINDS, one entry per kind of job; docs/campaign.md):
+for the profiles `hardware` (the main one) and `ideal` (the regression one), each kind with the
+algorithms that apply (`ufo` ours, `paper` the paper's whole algorithm, `se3` our calibration
+with the SE(3) baseline, ufo_sim.core.variants):
+  hover        A-F: calibration, take-off to (0, 0, 0.8) m, 120 s of flight with the last 10 s
+               for landing (the paper's protocol), config/controller.yaml;
+  gains        ours with the paper's hover gains (ControllerGains.hover());
+  ablation     Lambda = 0 (no adaptation) on A and D;
+  model_error  A-F with every A-hat entry off by +-20 % (signs from the seed) and the payload
+               guess 40 % low (ufo_estimation.core.model_error), 60 s of flight;
+  helix        the paper's trajectory flight (S1-S4) on A and E, config/controller_trajectory.yaml;
+  random       random platforms (4-8 modules): 60 s of hover each.
+--quick: one short flight per cell of every table. --kinds, --profile, --algorithm: only those
+cells (--profile FILE.yaml: the main profile's cells flown with that profile file). --faults:
+every flight with the faults of a fault file (ufo_sim.core.faults); each result then has the
+summary's faults, events and motors_stopped_s. --a-hat-error, --payload-guess-error: every
+flight with those model errors instead of its cell's.
 """
 
 import argparse
-import multiprocessing
+import os
 import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from functools import partial
 from typing import Callable, Optional
 
 import numpy as np
@@ -40,25 +45,37 @@ from ufo_control.core.config_matrix import cm_from_a_hat, mass_from_a_hat
 from ufo_control.core.controller import ControllerGains
 from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig
 from ufo_estimation.core.calibration import CalibrationInputError
-from ufo_common.core.modules import load_modules
+from ufo_common.core.modules import ModuleSpec, load_modules
 from ufo_common.core.parameters import parameter_values
 from ufo_common.core.yaml_files import load_node_parameters
 from ufo_estimation.core.aggregator import AlignerConfig
 from ufo_estimation.core.model_error import (ModelError, ModelErrorError, check_a_hat_error,
                                              check_payload_guess_error)
 
+from ufo_sim import experiment_report as report
+from ufo_sim.campaign import FAILED, TABLE_NAME, CampaignError, read_table, run_campaign
 from ufo_sim.core.closed_loop import fly_mission
 from ufo_sim.core.engine import sim_config_from_parameters
 from ufo_sim.core.faults import FaultFileError, load_faults
 from ufo_sim.core.metrics import calibration_errors
 from ufo_sim.core.mission import Mission
-from ufo_sim.core.platform import PlatformError, build_model, load_platform, paper_platform_path
+from ufo_sim.core.platform import (Platform, PlatformError, build_model, load_platform,
+                                   paper_platform_path)
 from ufo_sim.core.profiles import (DEFAULT_PROFILE, PROFILE_NAMES, SimProfileError,
                                    load_sim_profile)
 from ufo_sim.core.random_platform import random_platform
 from ufo_sim.core.variants import ALGORITHM_NAMES, DEFAULT_ALGORITHM
-from ufo_sim.experiment_report import TRACE_STEP_S, write_report
+from ufo_sim.experiment_report import TRACE_STEP_S
 
+MAIN_PROFILE = 'hardware'       # issue 9: the done-when figures are for this profile
+REGRESSION_PROFILE = 'ideal'    # today's physics: the figures must not regress
+CAMPAIGN_PROFILES = (MAIN_PROFILE, REGRESSION_PROFILE)
+CALIBRATION_S = 30.0            # hand-held calibration window of every full-campaign flight, s
+                                # (docs/sim_profiles.md's protocol; the solve does not improve
+                                # measurably from 30 to 60 s, and it is a fifth of a flight's CPU)
+HOVER_FLIGHT_S = 120.0          # the paper's: the 50-110 s window, then 10 s to land
+SHORT_FLIGHT_S = 60.0           # take-off and the 20-50 s window, then 10 s to land
+QUICK_CALIBRATION_S, QUICK_FLIGHT_S = 12.0, 25.0
 
 
 def config_file(name: str) -> Path:
@@ -68,11 +85,11 @@ def config_file(name: str) -> Path:
 
 @dataclass(frozen=True)
 class Job:
-    """One flight: kind ('hover', 'ablation', 'random'), platform 'A'..'F' or None (random),
-    seed (sim and, for 'random', the platform draw), num_modules (random platforms),
-    calibration_s and flight_s (s), faults_file: a fault file to inject ('' none), profile: the
-    sim profile's name or file; algorithm: 'ufo', 'paper' or 'se3' (ufo_sim.core.variants);
-    a_hat_error, payload_guess_error: the model errors' F (0: none; seeded by ``seed``)."""
+    """One flight: kind (a key of KINDS), platform 'A'..'F' or None (random), seed (sim and,
+    for 'random', the platform draw), calibration_s and flight_s (s), num_modules (random
+    platforms), faults_file: a fault file to inject ('' none), profile: the sim profile's name
+    or file; algorithm: 'ufo', 'paper' or 'se3' (ufo_sim.core.variants); a_hat_error,
+    payload_guess_error: the model errors' F (0: none; seeded by ``seed``)."""
     kind: str
     platform: Optional[str]
     seed: int
@@ -88,38 +105,154 @@ class Job:
     @property
     def label(self) -> str:
         name = self.platform or f'random N={self.num_modules}'
-        return f'{self.kind} {name} seed {self.seed}'
+        profile = self.profile if self.profile in PROFILE_NAMES else Path(self.profile).stem
+        return f'{profile} {self.kind} {self.algorithm} {name} seed {self.seed}'
 
 
-def plan(quick: bool) -> list:
-    """The jobs of a full run, or of --quick."""
+def _unchanged(flight_config: FlightConfig) -> FlightConfig:
+    return flight_config
+
+
+def _paper_gains(flight_config: FlightConfig) -> FlightConfig:
+    return replace(flight_config, gains=ControllerGains.hover())
+
+
+def _no_adaptation(flight_config: FlightConfig) -> FlightConfig:
+    return replace(flight_config, gains=replace(
+        flight_config.gains, lambda_z=0.0, lambda_phi=0.0, lambda_theta=0.0, lambda_psi=0.0))
+
+
+def job_platform(job: Job, modules: ModuleSpec) -> Platform:
+    """The platform of ``job``: the paper's ``job.platform``, or (None) the random platform
+    of ``job.num_modules`` modules drawn from ``job.seed``."""
+    if job.platform is None:
+        return load_platform(random_platform(np.random.default_rng(job.seed), job.num_modules,
+                                             modules))
+    return load_platform(paper_platform_path(job.platform))
+
+
+def cells(kind: str, platforms, seeds: int, algorithms, profile: str, calibration_s: float,
+          flight_s: float, **fields) -> list:
+    """The jobs of one cell per (algorithm, platform): ``seeds`` seeds each (1..seeds)."""
+    return [Job(kind, platform, seed, calibration_s, flight_s, profile=profile,
+                algorithm=algorithm, **fields)
+            for algorithm in algorithms for platform in platforms
+            for seed in range(1, seeds + 1)]
+
+
+@dataclass(frozen=True)
+class Kind:
+    """One kind of job: how the campaign plans it, flies it and reports it. Adding a kind is
+    one entry of KINDS (and, if it needs them, its functions).
+
+    jobs(quick, profile): its jobs under ``profile`` (a name of CAMPAIGN_PROFILES) in a full
+    campaign or in --quick; section(results, context): its markdown lines in the report from
+    its results of one profile (ufo_sim.experiment_report.ReportContext); controller_files: the
+    parameter files of the controller, later ones overriding; flight_config: what the kind
+    changes in the FlightConfig of those files (before the algorithm's changes); platform(job,
+    modules): the Platform flown."""
+    name: str
+    jobs: Callable[[bool, str], list]
+    section: Callable[[list, 'report.ReportContext'], list]
+    controller_files: tuple = ('controller.yaml',)
+    flight_config: Callable[[FlightConfig], FlightConfig] = _unchanged
+    platform: Callable[[Job, ModuleSpec], Platform] = job_platform
+
+
+def _hover_jobs(quick: bool, profile: str) -> list:
     if quick:
-        return ([Job('hover', p, 1, 12.0, 25.0) for p in ('A', 'D')]
-                + [Job('paper', 'D', 1, 12.0, 25.0)]
-                + [Job('ablation', 'A', 1, 12.0, 25.0), Job('helix', 'A', 1, 12.0, 70.0)]
-                + [Job('random', None, s, 12.0, 25.0, 4 + s % 5) for s in (1, 2)])
-    return ([Job('hover', p, s, 60.0, 120.0) for p in 'ABCDEF' for s in range(1, 6)]
-            + [Job('paper', p, s, 60.0, 120.0) for p in 'ABCDEF' for s in range(1, 6)]
-            + [Job('ablation', p, s, 60.0, 120.0) for p in 'AD' for s in range(1, 4)]
-            + [Job('helix', p, s, 60.0, 70.0) for p in 'AE' for s in range(1, 6)]
-            + [Job('random', None, s, 30.0, 70.0, 4 + s % 5) for s in range(1, 101)])
+        return cells('hover', 'AD', 1, ALGORITHM_NAMES, profile, QUICK_CALIBRATION_S,
+                     QUICK_FLIGHT_S)
+    ours, others = (5, 2) if profile == MAIN_PROFILE else (3, 1)
+    return (cells('hover', 'ABCDEF', ours, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
+            + cells('hover', 'ABCDEF', others, ('paper', 'se3'), profile, CALIBRATION_S,
+                    HOVER_FLIGHT_S))
+
+
+def _gains_jobs(quick: bool, profile: str) -> list:
+    if quick:
+        return cells('gains', 'D', 1, ('ufo',), profile, QUICK_CALIBRATION_S, QUICK_FLIGHT_S)
+    return cells('gains', 'AD', 1, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
+
+
+def _ablation_jobs(quick: bool, profile: str) -> list:
+    if quick:
+        return cells('ablation', 'A', 1, ('ufo', 'paper'), profile, QUICK_CALIBRATION_S,
+                     QUICK_FLIGHT_S)
+    return cells('ablation', 'AD', 2 if profile == MAIN_PROFILE else 1, ('ufo', 'paper'),
+                 profile, CALIBRATION_S, HOVER_FLIGHT_S)
+
+
+def _model_error_jobs(quick: bool, profile: str) -> list:
+    errors = {'a_hat_error': 0.2, 'payload_guess_error': -0.4}     # issue 9's cell
+    if quick:
+        return cells('model_error', 'A', 1, ('ufo', 'se3'), profile, QUICK_CALIBRATION_S,
+                     QUICK_FLIGHT_S, **errors)
+    if profile != MAIN_PROFILE:
+        return cells('model_error', 'AD', 1, ('ufo',), profile, CALIBRATION_S, SHORT_FLIGHT_S,
+                     **errors)
+    return (cells('model_error', 'ABCDEF', 5, ('ufo',), profile, CALIBRATION_S,
+                  SHORT_FLIGHT_S, **errors)
+            + cells('model_error', 'AD', 1, ('se3',), profile, CALIBRATION_S, SHORT_FLIGHT_S,
+                    **errors))
+
+
+def _helix_flight_s() -> float:
+    helix = FlightConfig.from_parameters(_controller_parameters(KINDS['helix'])).helix
+    return Mission.default_flight_s(helix)
+
+
+def _helix_jobs(quick: bool, profile: str) -> list:
+    seeds = {'ufo': 5, 'se3': 5, 'paper': 2} if profile == MAIN_PROFILE else \
+        {'ufo': 2, 'se3': 1, 'paper': 1}
+    calibration_s = QUICK_CALIBRATION_S if quick else CALIBRATION_S
+    return [job for algorithm in ALGORITHM_NAMES
+            for job in cells('helix', 'A' if quick else 'AE', 1 if quick else seeds[algorithm],
+                             (algorithm,), profile, calibration_s, _helix_flight_s())]
+
+
+def _random_jobs(quick: bool, profile: str) -> list:
+    seeds = (1, 2) if quick else range(1, (50 if profile == MAIN_PROFILE else 20) + 1)
+    calibration_s, flight_s = ((QUICK_CALIBRATION_S, QUICK_FLIGHT_S) if quick
+                               else (CALIBRATION_S, 70.0))
+    return [Job('random', None, seed, calibration_s, flight_s, 4 + seed % 5, profile=profile)
+            for seed in seeds]
+
+
+# The kinds, in the report's order. Each entry: name -> how its jobs are planned, flown and
+# reported (Kind); another kind is one more entry here.
+KINDS = {kind.name: kind for kind in (
+    Kind('hover', _hover_jobs, report.hover_section),
+    Kind('gains', _gains_jobs, report.gains_section, flight_config=_paper_gains),
+    Kind('ablation', _ablation_jobs, report.ablation_section, flight_config=_no_adaptation),
+    Kind('model_error', _model_error_jobs, report.model_error_section),
+    Kind('helix', _helix_jobs, report.helix_section,
+         controller_files=('controller.yaml', 'controller_trajectory.yaml')),
+    Kind('random', _random_jobs, report.random_section),
+)}
+
+
+def plan(quick: bool, profiles=CAMPAIGN_PROFILES, kinds=None) -> list:
+    """The jobs of a full campaign, or of --quick: every kind of ``kinds`` (default all of
+    KINDS) under every profile of ``profiles``."""
+    return [job for profile in profiles for name in (kinds or KINDS)
+            for job in KINDS[name].jobs(quick, profile)]
+
+
+def _controller_parameters(kind: Kind) -> dict:
+    parameters = {}
+    for name in kind.controller_files:
+        parameters.update(load_node_parameters(config_file(name), 'controller'))
+    return parameters
 
 
 def fly(job: Job) -> dict:
-    """Fly ``job``; its figures (a failure to calibrate or to take the A-hat is a result too)."""
+    """Fly ``job``; its figures (a failure to calibrate or to take the A-hat is a result too:
+    crashed, with its crash_reason)."""
+    kind = KINDS[job.kind]
     modules = load_modules(config_file('modules_paper.yaml'))
-    controller = load_node_parameters(config_file('controller.yaml'),
-                                      'controller')
-    if job.kind == 'helix':
-        controller.update(load_node_parameters(
-            config_file('controller_trajectory.yaml'), 'controller'))
-    flight_config = FlightConfig.from_parameters(controller)
-    if job.kind == 'paper':
-        flight_config = replace(flight_config, gains=ControllerGains.hover())
-    if job.kind == 'ablation':
-        gains = replace(flight_config.gains, lambda_z=0.0, lambda_phi=0.0, lambda_theta=0.0,
-                        lambda_psi=0.0)
-        flight_config = replace(flight_config, gains=gains)
+    flight_config = kind.flight_config(FlightConfig.from_parameters(
+        _controller_parameters(kind)))
     aggregator = parameter_values(AlignerConfig, load_node_parameters(
         config_file('imu_aggregator.yaml'), 'imu_aggregator'))
     sim_config = sim_config_from_parameters(
@@ -127,12 +260,7 @@ def fly(job: Job) -> dict:
          'profile': job.profile})
     result = {'job': job.__dict__, 'label': job.label}
     try:
-        if job.platform is None:
-            spec = random_platform(np.random.default_rng(job.seed), job.num_modules, modules)
-            platform = load_platform(spec)
-        else:
-            platform = load_platform(paper_platform_path(job.platform))
-        model = build_model(platform, modules)
+        model = build_model(kind.platform(job, modules), modules)
         mission = Mission(calibration_s=job.calibration_s, flight_s=job.flight_s,
                           helix=flight_config.helix)
         faults = load_faults(job.faults_file, model.num_rotors) if job.faults_file else None
@@ -188,33 +316,28 @@ def _resampled(t, values, until_s) -> list:
     return np.interp(grid, t, values).tolist()
 
 
-def _progress(job, result: dict) -> str:
-    return f'{result["label"]:<28} {_one_line(result):<34}'
+def _describe(job: Job, row: dict) -> str:
+    """A finished flight on the progress line."""
+    if row['status'] == FAILED:
+        return f'{row["label"]:<40} FAILED ({row["error_type"]}: {row["error"]})'[:86]
+    return f'{row["label"]:<40} {_one_line(row):<44}'
 
 
-def run_all(jobs: list, workers: int, fly_job: Callable = fly, describe: Callable = _progress,
-            tag: str = 'experiments') -> list:
-    """``fly_job(job)`` (a module-level function: it is pickled) for every job on ``workers``
-    processes, printing progress with ETA (``describe(job, result)`` names each flight);
-    results in job order. The fault campaign runs its flights through this too."""
-    results = [None] * len(jobs)
-    start = time.monotonic()
-    context = multiprocessing.get_context('spawn')    # PyBullet: a fresh process per worker
-    with context.Pool(workers) as pool:
-        for done, (index, result) in enumerate(
-                pool.imap_unordered(partial(_indexed, fly_job), list(enumerate(jobs))),
-                start=1):
-            results[index] = result
-            elapsed = time.monotonic() - start
-            eta = elapsed / done * (len(jobs) - done)
-            print(f'[{tag}] {done:3d}/{len(jobs)}  {describe(jobs[index], result)} '
-                  f'elapsed {elapsed:5.0f} s  ETA {eta:5.0f} s', flush=True)
-    return results
-
-
-def _indexed(fly_job: Callable, item):
-    index, job = item
-    return index, fly_job(job)
+def run_all(jobs: list, workers: int, fly_job: Callable = fly,
+            describe: Optional[Callable] = None,
+            tag: str = 'experiments', scheduler: Optional[str] = None) -> list:
+    """``fly_job(job)`` (a module-level function: it is pickled) for every job on Dask
+    (ufo_sim.campaign.run_campaign: ``workers`` local processes, or the cluster of
+    ``scheduler``), printing progress with ETA (``describe(job, result)`` names each flight);
+    results in job order, no table. The fault campaign runs its flights through this. Raises
+    CampaignError naming the first flight that raised, once every flight has finished."""
+    rows = run_campaign(jobs, fly_job, workers=workers, scheduler=scheduler, describe=describe,
+                        tag=tag)
+    failed = [row for row in rows if row['status'] == FAILED]
+    if failed:
+        raise CampaignError(f'{len(failed)} flights raised; {failed[0]["label"]}: '
+                            f'{failed[0]["error_type"]}: {failed[0]["error"]}')
+    return rows
 
 
 def _one_line(result: dict) -> str:
@@ -229,58 +352,117 @@ def _one_line(result: dict) -> str:
     return 'flew, {x:.2f}/{y:.2f}/{z:.2f} cm'.format(**late)
 
 
+def _fail(message: str) -> int:
+    print(f'experiments: {message}', file=sys.stderr)
+    return 2
+
+
+def _names(text: str, allowed, flag: str) -> list:
+    """The comma-separated names of ``text``, each one of ``allowed``, else ValueError."""
+    names = [name.strip() for name in text.split(',') if name.strip()]
+    unknown = [name for name in names if name not in allowed]
+    if unknown or not names:
+        raise ValueError(f'{flag}: one or more of {", ".join(allowed)}, got {text!r}')
+    return names
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog='experiments', description=__doc__.split('\n')[0])
-    parser.add_argument('--quick', action='store_true', help='a few short flights')
-    parser.add_argument('--workers', type=int, default=multiprocessing.cpu_count(),
-                        help='parallel flights (default: one per core)')
+    parser.add_argument('--quick', action='store_true',
+                        help='one short flight per cell of every table')
+    parser.add_argument('--workers', type=int, default=os.cpu_count(),
+                        help='local cluster size, processes (default: one per core)')
+    parser.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                        help='a running Dask scheduler (tcp://host:8786) instead of a local '
+                             'cluster; its workers need this workspace')
     parser.add_argument('--out', type=Path, default=Path('docs'),
-                        help='where experiments.md and figures/ go (default: docs)')
+                        help=f'where {TABLE_NAME}, experiments.md and figures/ go '
+                             '(default: docs)')
+    parser.add_argument('--resume', action='store_true',
+                        help=f'fly only the jobs OUT/{TABLE_NAME} does not hold yet')
+    parser.add_argument('--report-only', action='store_true',
+                        help=f'no flight: the report from OUT/{TABLE_NAME}')
+    parser.add_argument('--kinds', default=','.join(KINDS), metavar='K,K',
+                        help=f'only these kinds (default all: {",".join(KINDS)})')
+    parser.add_argument('--profile', default=None, metavar='ideal|hardware|FILE',
+                        help='only this profile\'s cells (default: '
+                             f'{" and ".join(CAMPAIGN_PROFILES)}; a file: the main profile\'s '
+                             'cells with it)')
+    parser.add_argument('--algorithm', default=','.join(ALGORITHM_NAMES), metavar='A,A',
+                        help='only these algorithms: ufo (ours), paper (the paper\'s whole '
+                             'algorithm), se3 (our calibration, the SE(3) baseline)')
     parser.add_argument('--faults', type=Path, default=None, metavar='FILE.yaml',
                         help='inject the faults of this fault file in every flight')
-    parser.add_argument('--profile', default=DEFAULT_PROFILE, metavar='ideal|hardware|FILE',
-                        help=f'the sim profile (default {DEFAULT_PROFILE}; docs/sim_profiles.md)')
-    parser.add_argument('--algorithm', choices=ALGORITHM_NAMES, default=DEFAULT_ALGORITHM,
-                        help="ufo (ours), paper (the paper's whole algorithm) or se3 (our "
-                             "calibration, the SE(3) baseline)")
-    parser.add_argument('--a-hat-error', type=float, default=0.0, metavar='F',
-                        help='every A-hat entry times 1 + F or 1 - F (signs from the seed)')
-    parser.add_argument('--payload-guess-error', type=float, default=0.0, metavar='F',
-                        help='the payload-mass guess times 1 + F (-0.4: 40 %% low)')
+    parser.add_argument('--a-hat-error', type=float, default=None, metavar='F',
+                        help='every flight: every A-hat entry times 1 + F or 1 - F (signs from '
+                             'the seed)')
+    parser.add_argument('--payload-guess-error', type=float, default=None, metavar='F',
+                        help='every flight: the payload-mass guess times 1 + F (-0.4: 40 %% low)')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    table = args.out / TABLE_NAME
+    if args.report_only:
+        return _report(table, args.out, quick=args.quick)
     if args.workers < 1:
-        print(f'experiments: --workers must be >= 1, got {args.workers}', file=sys.stderr)
-        return 2
+        return _fail(f'--workers must be >= 1, got {args.workers}')
     try:
-        load_sim_profile(args.profile)
-    except SimProfileError as err:
-        print(f'experiments: --profile {err}', file=sys.stderr)
-        return 2
-    profile = (args.profile if args.profile in PROFILE_NAMES
-               else str(Path(args.profile).resolve()))   # the workers may not share the cwd
+        kinds = _names(args.kinds, tuple(KINDS), '--kinds')
+        algorithms = _names(args.algorithm, ALGORITHM_NAMES, '--algorithm')
+    except ValueError as err:
+        return _fail(str(err))
+    profiles, profile_file = CAMPAIGN_PROFILES, None
+    if args.profile is not None:
+        try:
+            load_sim_profile(args.profile)
+        except SimProfileError as err:
+            return _fail(f'--profile {err}')
+        if args.profile in PROFILE_NAMES:
+            profiles = (args.profile,)
+        else:
+            # the main profile's cells with this file; the workers may not share the cwd
+            profiles, profile_file = (MAIN_PROFILE,), str(Path(args.profile).resolve())
+    errors = {}
     try:
-        check_a_hat_error(args.a_hat_error, '--a-hat-error')
-        check_payload_guess_error(args.payload_guess_error, '--payload-guess-error')
+        if args.a_hat_error is not None:
+            errors['a_hat_error'] = check_a_hat_error(args.a_hat_error, '--a-hat-error')
+        if args.payload_guess_error is not None:
+            errors['payload_guess_error'] = check_payload_guess_error(
+                args.payload_guess_error, '--payload-guess-error')
     except ModelErrorError as err:
-        print(f'experiments: {err}', file=sys.stderr)
-        return 2
-    jobs = [replace(job, profile=profile, algorithm=args.algorithm,
-                    a_hat_error=args.a_hat_error, payload_guess_error=args.payload_guess_error)
-            for job in plan(args.quick)]
+        return _fail(str(err))
+    jobs = [replace(job, profile=profile_file or job.profile, **errors)
+            for job in plan(args.quick, profiles, kinds) if job.algorithm in algorithms]
     if args.faults is not None:
         jobs = [replace(job, faults_file=str(args.faults.resolve())) for job in jobs]
         try:
             for num_rotors in sorted({_num_rotors(job) for job in jobs}):
                 load_faults(args.faults, num_rotors)
         except FaultFileError as err:
-            print(f'experiments: --faults {err}', file=sys.stderr)
-            return 2
-    print(f'[experiments] {len(jobs)} flights on {args.workers} workers', flush=True)
+            return _fail(f'--faults {err}')
+    jobs = list(dict.fromkeys(jobs))    # the flags may make two cells' jobs one
+    print(f'[experiments] {len(jobs)} flights, table {table}', flush=True)
     started = time.monotonic()
-    results = run_all(jobs, args.workers)
-    path = write_report(results, args.out, wall_s=time.monotonic() - started,
-                        workers=args.workers, quick=args.quick)
-    print(f'[experiments] wrote {path} and {args.out / "figures"}/', flush=True)
+    try:
+        run_campaign(jobs, fly, table=table, workers=args.workers, scheduler=args.scheduler,
+                     resume=args.resume, describe=_describe, tag='experiments')
+    except (CampaignError, OSError) as err:      # a bad table, an unreachable scheduler
+        return _fail(str(err))
+    return _report(table, args.out, quick=args.quick, wall_s=time.monotonic() - started,
+                   workers=None if args.scheduler else args.workers)
+
+
+def _report(table: Path, out: Path, quick: bool, wall_s: Optional[float] = None,
+            workers: Optional[int] = None) -> int:
+    """DIR/experiments.md and DIR/figures/ from the table alone."""
+    try:
+        rows = read_table(table)
+    except CampaignError as err:
+        return _fail(str(err))
+    if not rows:
+        return _fail(f'{table}: no flight in the table')
+    sections = [(name, kind.section) for name, kind in KINDS.items()]
+    path = report.write_report(rows, out, sections, quick=quick, wall_s=wall_s,
+                               workers=workers)
+    print(f'[experiments] wrote {path} and {out / "figures"}/ from {table}', flush=True)
     return 0
 
 
