@@ -75,7 +75,7 @@ CALIBRATION_S = 30.0            # hand-held calibration window of every full-cam
                                 # measurably from 30 to 60 s, and it is a fifth of a flight's CPU)
 HOVER_FLIGHT_S = 120.0          # the paper's: the 50-110 s window, then 10 s to land
 SHORT_FLIGHT_S = 60.0           # take-off and the 20-50 s window, then 10 s to land
-QUICK_CALIBRATION_S, QUICK_FLIGHT_S = 12.0, 25.0
+QUICK_CALIBRATION_S, QUICK_FLIGHT_S = 12.0, SHORT_FLIGHT_S   # --quick: the 20-50 s window
 
 
 def config_file(name: str) -> Path:
@@ -161,11 +161,14 @@ class Kind:
 
 def _hover_jobs(quick: bool, profile: str) -> list:
     if quick:
-        return cells('hover', 'AD', 1, ALGORITHM_NAMES, profile, QUICK_CALIBRATION_S,
+        return cells('hover', 'A', 1, ALGORITHM_NAMES, profile, QUICK_CALIBRATION_S,
                      QUICK_FLIGHT_S)
-    ours, others = (5, 2) if profile == MAIN_PROFILE else (3, 1)
-    return (cells('hover', 'ABCDEF', ours, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
-            + cells('hover', 'ABCDEF', others, ('paper', 'se3'), profile, CALIBRATION_S,
+    if profile == MAIN_PROFILE:     # ours: the done-when cells; the others: context
+        return (cells('hover', 'ABCDEF', 5, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
+                + cells('hover', 'ABCDEF', 2, ('paper', 'se3'), profile, CALIBRATION_S,
+                        HOVER_FLIGHT_S))
+    return (cells('hover', 'ABCDEF', 2, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
+            + cells('hover', 'AD', 1, ('paper', 'se3'), profile, CALIBRATION_S,
                     HOVER_FLIGHT_S))
 
 
@@ -212,7 +215,8 @@ def _helix_jobs(quick: bool, profile: str) -> list:
 
 
 def _random_jobs(quick: bool, profile: str) -> list:
-    seeds = (1, 2) if quick else range(1, (50 if profile == MAIN_PROFILE else 20) + 1)
+    # context: the done-when's 100 platforms are those of 4-12 modules
+    seeds = (1, 2) if quick else range(1, (20 if profile == MAIN_PROFILE else 10) + 1)
     calibration_s, flight_s = ((QUICK_CALIBRATION_S, QUICK_FLIGHT_S) if quick
                                else (CALIBRATION_S, 70.0))
     return [Job('random', None, seed, calibration_s, flight_s, 4 + seed % 5, profile=profile)
