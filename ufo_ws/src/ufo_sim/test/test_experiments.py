@@ -7,34 +7,36 @@ from ufo_sim.core.platform import paper_platform_path
 from ufo_sim.core.random_platform import MAX_MODULES, MIN_MODULES
 from ufo_sim.campaign import TABLE_NAME, ResultsTable, failure_row, flight_row
 from ufo_sim.core.variants import ALGORITHM_NAMES
-from ufo_sim.experiments import CAMPAIGN_PROFILES, MAIN_PROFILE, Job, fly, main, plan
+from ufo_sim.experiments import (CAMPAIGN_PROFILES, MAIN_PROFILE, REGRESSION_PROFILE, Job, fly,
+                                 main, plan)
 
 
 def test_the_report_is_regenerated_from_the_results_table_alone(tmp_path):
     """Two real flights and a failure row in a table file; --report-only writes the report from
     it: the profile's part, the algorithm's row beside the paper's, the failure, the figures."""
-    hover = Job('hover', 'A', 1, calibration_s=12.0, flight_s=40.0, profile=MAIN_PROFILE)
+    hover = Job('hover', 'A', 1, calibration_s=12.0, flight_s=40.0, profile=REGRESSION_PROFILE)
     result = fly(hover)
     assert result['crashed'] is False, result['crash_reason']
     errors = result['hover_error_cm']['t20_50']
     assert errors is not None and max(errors.values()) < 3.0
     assert result['calibration']['position_rmse_cm'] < 1.0
     assert len(result['trace']) == 3 and len(result['trace'][0]) == len(result['lyapunov'])
-    random_job = Job('random', None, 2, 12.0, 25.0, num_modules=6, profile=MAIN_PROFILE)
-    broken = Job('helix', 'E', 3, 12.0, 70.0, profile=MAIN_PROFILE, algorithm='se3')
+    random_job = Job('random', None, 2, 12.0, 25.0, num_modules=6,
+                     profile=REGRESSION_PROFILE)
+    broken = Job('helix', 'E', 3, 12.0, 70.0, profile=REGRESSION_PROFILE, algorithm='se3')
     table = ResultsTable(tmp_path / TABLE_NAME)
     table.append(flight_row(hover, result))
     table.append(flight_row(random_job, fly(random_job)))
     table.append(failure_row(broken, ValueError('no luck')))
     assert main(['--report-only', '--out', str(tmp_path)]) == 0
     text = (tmp_path / 'experiments.md').read_text()
-    assert '## Profile `hardware`' in text and '## Profile `ideal`' not in text
+    assert '## Profile `ideal`' in text and '## Profile `hardware`' not in text
     assert '| A | ufo | 1 | 0 |' in text
     assert "paper's hardware, all 30" in text and '9.8 / 7.0 / 2.5' in text
     assert 'random platforms' in text and '3 flights, 1 of them failed' in text
-    assert '| hardware | helix | se3 | E | 3 | ValueError: no luck |' in text
+    assert '| ideal | helix | se3 | E | 3 | ValueError: no luck |' in text
     for name in ('hover_ufo_errors.png', 'hover_ufo_lyapunov.png'):
-        assert (tmp_path / 'figures' / f'hardware_{name}').stat().st_size > 0
+        assert (tmp_path / 'figures' / f'ideal_{name}').stat().st_size > 0
 
 
 def test_the_full_plan_hovers_through_every_window_the_report_measures():

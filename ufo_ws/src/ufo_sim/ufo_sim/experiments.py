@@ -443,6 +443,8 @@ def main(argv=None) -> int:
         except FaultFileError as err:
             return _fail(f'--faults {err}')
     jobs = list(dict.fromkeys(jobs))    # the flags may make two cells' jobs one
+    # the longest flights first (Dask starts them in submission order): no long tail at the end
+    jobs.sort(key=lambda job: -(job.calibration_s + job.flight_s))
     print(f'[experiments] {len(jobs)} flights, table {table}', flush=True)
     started = time.monotonic()
     try:
