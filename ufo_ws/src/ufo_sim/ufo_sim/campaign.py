@@ -60,7 +60,7 @@ def read_table(path: Path) -> list:
 
 
 def latest_rows(rows: Iterable[dict]) -> list:
-    """One row per job key, the last written, in the order of the jobs' first rows."""
+    """One row per job key, the last written, in the order those were written."""
     latest = {}
     for row in rows:
         latest.pop(row['key'], None)
