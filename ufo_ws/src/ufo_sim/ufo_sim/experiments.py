@@ -167,7 +167,8 @@ def _hover_jobs(quick: bool, profile: str) -> list:
         return (cells('hover', 'ABCDEF', 5, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
                 + cells('hover', 'ABCDEF', 2, ('paper', 'se3'), profile, CALIBRATION_S,
                         HOVER_FLIGHT_S))
-    return (cells('hover', 'ABCDEF', 2, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
+    # the regression profile: ours keeps today's figures (a done-when cell); the others: context
+    return (cells('hover', 'ABCDEF', 5, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
             + cells('hover', 'AD', 1, ('paper', 'se3'), profile, CALIBRATION_S,
                     HOVER_FLIGHT_S))
 
@@ -207,7 +208,7 @@ def _helix_flight_s() -> float:
 
 def _helix_jobs(quick: bool, profile: str) -> list:
     seeds = {'ufo': 5, 'se3': 5, 'paper': 2} if profile == MAIN_PROFILE else \
-        {'ufo': 2, 'se3': 1, 'paper': 1}
+        {'ufo': 5, 'se3': 1, 'paper': 1}
     calibration_s = QUICK_CALIBRATION_S if quick else CALIBRATION_S
     return [job for algorithm in ALGORITHM_NAMES
             for job in cells('helix', 'A' if quick else 'AE', 1 if quick else seeds[algorithm],
