@@ -240,6 +240,9 @@ def _hover_section(results, context: ReportContext, gains: str, figure: str) -> 
     lines.append('')
     for algorithm in _algorithms(results):
         rows = [r for r in results if r['job']['algorithm'] == algorithm]
+        if not any(r['trace'] for r in _flown(rows)):
+            lines += [f'No flight of {algorithm} stayed up: no figure of it.', '']
+            continue
         errors, errors_link = context.figure(f'{figure}_{algorithm}_errors')
         lyapunov, lyapunov_link = context.figure(f'{figure}_{algorithm}_lyapunov')
         _plot_hover(rows, sorted({r['job']['platform'] for r in rows}), errors, lyapunov,
