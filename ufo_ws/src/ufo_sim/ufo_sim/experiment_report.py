@@ -21,6 +21,7 @@ from ament_index_python.packages import get_package_share_directory  # noqa: E40
 TRACE_STEP_S = 0.5
 TARGET_ERROR_CM = 1.5        # issue: every platform, 50-110 s mean error, every axis
 TARGET_CONVERGENCE_S = 15.0
+CIRCLE_TARGET_CM = 2.0       # issue 9: the 1 m circle at 1 m/s, every axis
 
 
 def paper_tables() -> dict:
@@ -36,7 +37,7 @@ def write_report(results: list, out: Path, wall_s: float, workers: int, quick: b
     figures.mkdir(parents=True, exist_ok=True)
     paper = paper_tables()['results']
     by_kind = {kind: [r for r in results if r['job']['kind'] == kind]
-               for kind in ('hover', 'paper', 'ablation', 'helix', 'random')}
+               for kind in ('hover', 'paper', 'ablation', 'helix', 'circle', 'random')}
     lines = [
         '# Experiments',
         '',
@@ -63,6 +64,8 @@ def write_report(results: list, out: Path, wall_s: float, workers: int, quick: b
         lines += _ablation_section(by_kind['ablation'], paper)
     if by_kind['helix']:
         lines += _helix_section(by_kind['helix'], paper)
+    if by_kind['circle']:
+        lines += circle_section(by_kind['circle'])
     if by_kind['random']:
         lines += _random_section(by_kind['random'], figures, out)
     path = out / 'experiments.md'
@@ -248,6 +251,31 @@ def _helix_section(results, paper) -> list:
         worst_text = f'{worst:.2f} cm' if worst is not None else '-'
         lines.append(f'- {name}: {"met" if ok else "NOT met"} (worst flight and axis '
                      f'{worst_text}, {crashed} crashed)')
+    return lines + ['']
+
+
+def circle_section(results) -> list:
+    """The circle flights' table (ufo_sim.experiments.circle_jobs): per platform and algorithm,
+    the mean absolute error over the circle (stage S3) per axis, mean ± std over the flights, cm,
+    and issue 9's target (<= CIRCLE_TARGET_CM on every axis, every flight)."""
+    lines = ['## Circle (a level 1 m circle at 1 m/s on average, in the helix\'s place)', '',
+             'Mean absolute error over the circle (stage S3), mean ± std over the flights, cm; '
+             f'target: every flight and axis <= {CIRCLE_TARGET_CM:g} cm.', '',
+             '| platform | algorithm | flights | crashed | x / y / z | worst flight and axis | '
+             'target |', '| --- | --- | --- | --- | --- | --- | --- |']
+    for name, algorithm in sorted({(r['job']['platform'], r['job']['algorithm'])
+                                   for r in results}):
+        rows = [r for r in results
+                if (r['job']['platform'], r['job']['algorithm']) == (name, algorithm)]
+        errors = [r['stage_error_cm']['S3']['mean_abs'] for r in _flown(rows)
+                  if (r.get('stage_error_cm') or {}).get('S3')]
+        worst = max((max(e.values()) for e in errors), default=None)
+        crashed = len(rows) - len(errors)
+        met = not crashed and worst is not None and worst <= CIRCLE_TARGET_CM
+        lines.append(f'| {name} | {algorithm} | {len(rows)} | {crashed} | '
+                     + ' / '.join(_mean_std([e[axis] for e in errors]) for axis in 'xyz')
+                     + f' | {"-" if worst is None else f"{worst:.2f}"} | '
+                     f'{"met" if met else "NOT met"} |')
     return lines + ['']
 
 

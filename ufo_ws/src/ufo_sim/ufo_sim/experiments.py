@@ -13,6 +13,8 @@ config files; a lockstep ROS run of the same seed gives the same commands):
   ablation   Lambda = 0 (no adaptation) on A and D, three flights each;
   helix      the paper's trajectory flight (S1-S4) on A and E, five flights each, with the
              trajectory gains (config/controller_trajectory.yaml);
+  circle     the same flight with CIRCLE_PLAN for the helix: a level 1 m circle at 1 m/s on
+             average (issue 9), A and E, five flights each (circle_jobs);
   random     100 random platforms (4-8 modules): 60 s of hover each.
 Writes DIR/experiments.md (tables beside the paper's figures) and DIR/figures/*.png, printing
 progress with an ETA. --quick: a few short flights, to try the pipeline. --faults: every flight
@@ -26,6 +28,7 @@ A-hat entries times 1 +- F, signs from the seed; the payload guess times 1 + F).
 """
 
 import argparse
+import math
 import multiprocessing
 import sys
 import time
@@ -39,6 +42,7 @@ from ament_index_python.packages import get_package_share_directory
 from ufo_control.core.config_matrix import cm_from_a_hat, mass_from_a_hat
 from ufo_control.core.controller import ControllerGains
 from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig
+from ufo_control.core.trajectory import HelixPlan
 from ufo_estimation.core.calibration import CalibrationInputError
 from ufo_common.core.modules import load_modules
 from ufo_common.core.parameters import parameter_values
@@ -59,6 +63,14 @@ from ufo_sim.core.random_platform import random_platform
 from ufo_sim.core.variants import ALGORITHM_NAMES, DEFAULT_ALGORITHM
 from ufo_sim.experiment_report import TRACE_STEP_S, write_report
 
+
+# The circle flight (issue 9): 20 s after the take-off command, 30 s of a level 1 m circle,
+# 30 / (2 pi) turns: 1 m/s on average (the angle's 9th-order profile peaks at 2.46 m/s). It
+# starts on the circle (centre start - [radius, 0, 0]): the vehicle takes off from and hovers at
+# CIRCLE_START_XY so that the circle is centred in the paper's 3.6 m arena (metrics).
+CIRCLE_PLAN = HelixPlan(start_after_s=20.0, duration_s=30.0, radius_m=1.0,
+                        turns=30.0 / (2.0 * math.pi), climb_m=0.0)
+CIRCLE_START_XY = (CIRCLE_PLAN.radius_m, 0.0)
 
 
 def config_file(name: str) -> Path:
@@ -91,17 +103,24 @@ class Job:
         return f'{self.kind} {name} seed {self.seed}'
 
 
+def circle_jobs(seeds, platforms: str = 'AE', calibration_s: float = 60.0) -> list:
+    """The circle flights (CIRCLE_PLAN with the trajectory gains): one per platform and seed."""
+    return [Job('circle', p, s, calibration_s, 70.0) for p in platforms for s in seeds]
+
+
 def plan(quick: bool) -> list:
     """The jobs of a full run, or of --quick."""
     if quick:
         return ([Job('hover', p, 1, 12.0, 25.0) for p in ('A', 'D')]
                 + [Job('paper', 'D', 1, 12.0, 25.0)]
                 + [Job('ablation', 'A', 1, 12.0, 25.0), Job('helix', 'A', 1, 12.0, 70.0)]
+                + circle_jobs((1,), 'A', 12.0)
                 + [Job('random', None, s, 12.0, 25.0, 4 + s % 5) for s in (1, 2)])
     return ([Job('hover', p, s, 60.0, 120.0) for p in 'ABCDEF' for s in range(1, 6)]
             + [Job('paper', p, s, 60.0, 120.0) for p in 'ABCDEF' for s in range(1, 6)]
             + [Job('ablation', p, s, 60.0, 120.0) for p in 'AD' for s in range(1, 4)]
             + [Job('helix', p, s, 60.0, 70.0) for p in 'AE' for s in range(1, 6)]
+            + circle_jobs(range(1, 6))
             + [Job('random', None, s, 30.0, 70.0, 4 + s % 5) for s in range(1, 101)])
 
 
@@ -110,10 +129,13 @@ def fly(job: Job) -> dict:
     modules = load_modules(config_file('modules_paper.yaml'))
     controller = load_node_parameters(config_file('controller.yaml'),
                                       'controller')
-    if job.kind == 'helix':
+    if job.kind in ('helix', 'circle'):
         controller.update(load_node_parameters(
             config_file('controller_trajectory.yaml'), 'controller'))
     flight_config = FlightConfig.from_parameters(controller)
+    if job.kind == 'circle':
+        flight_config = replace(flight_config, helix=CIRCLE_PLAN,
+                                hover_position=(*CIRCLE_START_XY, flight_config.hover_position[2]))
     if job.kind == 'paper':
         flight_config = replace(flight_config, gains=ControllerGains.hover())
     if job.kind == 'ablation':
@@ -125,6 +147,8 @@ def fly(job: Job) -> dict:
     sim_config = sim_config_from_parameters(
         {**load_node_parameters(config_file('sim.yaml'), 'sim'),
          'profile': job.profile})
+    if job.kind == 'circle':
+        sim_config = replace(sim_config, initial_xy_m=CIRCLE_START_XY)
     result = {'job': job.__dict__, 'label': job.label}
     try:
         if job.platform is None:

@@ -1,0 +1,49 @@
+"""The circle flights of the experiments (issue 9): their jobs, their plan inside the arena and
+their table."""
+
+import math
+
+from ufo_control.core.trajectory import HelixSegment
+from ufo_sim.core.metrics import ARENA_HALF_WIDTH_M
+from ufo_sim.experiment_report import CIRCLE_TARGET_CM, circle_section
+from ufo_sim.experiments import CIRCLE_PLAN, CIRCLE_START_XY, circle_jobs, plan
+
+
+def test_the_circle_is_1_m_at_1_m_s_and_stays_in_the_arena():
+    segment = HelixSegment(0.0, CIRCLE_PLAN.duration_s, [*CIRCLE_START_XY, 0.8],
+                           CIRCLE_PLAN.radius_m, CIRCLE_PLAN.turns, CIRCLE_PLAN.climb_m, 0.0)
+    times = [CIRCLE_PLAN.duration_s * i / 2000 for i in range(2001)]
+    samples = [segment.sample(t) for t in times]
+    path = sum(math.dist(a.position, b.position) for a, b in zip(samples, samples[1:]))
+    assert abs(path / CIRCLE_PLAN.duration_s - 1.0) < 1e-3      # m/s on average
+    assert max(abs(v) for s in samples for v in s.position[:2]) <= CIRCLE_PLAN.radius_m + 1e-9
+    assert CIRCLE_PLAN.radius_m < ARENA_HALF_WIDTH_M
+    assert all(abs(s.position[2] - 0.8) < 1e-12 for s in samples)
+
+
+def test_the_circle_jobs_are_in_the_plan():
+    jobs = circle_jobs(range(1, 6))
+    assert [(j.kind, j.platform, j.seed) for j in jobs] == [
+        ('circle', p, s) for p in 'AE' for s in range(1, 6)]
+    assert set(j.label for j in jobs) <= set(j.label for j in plan(quick=False))
+    assert any(j.kind == 'circle' for j in plan(quick=True))
+
+
+def result(platform, algorithm, errors, crashed=False):
+    return {'job': {'kind': 'circle', 'platform': platform, 'algorithm': algorithm},
+            'crashed': crashed,
+            'stage_error_cm': None if crashed else {'S3': {'mean_abs': dict(zip('xyz', errors))}}}
+
+
+def test_the_circle_table_gives_each_platform_and_algorithm_its_verdict():
+    results = [result('A', 'ufo', (1.0, 1.2, 0.3)), result('A', 'ufo', (1.4, 1.0, 0.5)),
+               result('A', 'se3', (6.0, 7.0, 8.0)), result('E', 'ufo', (1.0, 1.0, 1.0)),
+               result('E', 'ufo', None, crashed=True)]
+    lines = circle_section(results)
+    rows = {tuple(cell.strip() for cell in line.split('|')[1:3]): line for line in lines
+            if line.startswith('| A |') or line.startswith('| E |')}
+    assert '1.20 ± 0.20 / 1.10 ± 0.10 / 0.40 ± 0.10' in rows[('A', 'ufo')]
+    assert rows[('A', 'ufo')].endswith('| 1.40 | met |')
+    assert rows[('A', 'se3')].endswith('| 8.00 | NOT met |')
+    assert '| 2 | 1 |' in rows[('E', 'ufo')] and rows[('E', 'ufo')].endswith('NOT met |')
+    assert f'<= {CIRCLE_TARGET_CM:g} cm' in '\n'.join(lines)
