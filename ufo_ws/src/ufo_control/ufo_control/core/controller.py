@@ -87,6 +87,23 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
      unfreezes item 5's integral (0.3-0.7 m excursions on F under the hardware profile). With
      attitude_integral_from_takeoff the roll, pitch and yaw rows integrate from the first step
      (level on the ground, s is ~0 there and nothing winds up); the altitude row still waits.
+
+7. Our extension for manoeuvres, rotor drag (issue 9; Faessler, Franchi and Scaramuzza 2018,
+   "Differential flatness of quadrotor dynamics subject to rotor drag"). A rotor moving
+   across its axis feels the H-force, so the vehicle flies P'' = g k_hat + g_vec - c_D v_perp,
+   v_perp = v - (v . k_hat) k_hat the velocity across the rotor axes, c_D the mass-normalised
+   drag coefficient, 1/s (D = diag(c_D, c_D, 0) in the body frame, Faessler's model with equal
+   x and y coefficients). eqn.ddP_proj misses it; the observer of item 5 catches it one
+   observer time constant late, and as a constant (its rate missing from eqn.dddP_proj). With
+   rotor_drag > 0 the drag of the reference velocity, a_D = -c_D v_d,perp, is added to that
+   projection like the observer's d_xy, and its rate -c_D a_d,perp to eqn.dddP_proj (the
+   feed-forward of Faessler et al., no lag, no noise); the observer then estimates what is left.
+   Nobody measures c_D on a user's platform: with rotor_drag_estimation_s > 0 (and the
+   observer on) c_D is estimated online by a least-squares line, with intercept (wind, offsets),
+   of the observer's whole horizontal disturbance (d_xy + the a_D applied) on -v_perp (measured),
+   over an exponential window of that many seconds, updated only while the velocity varies
+   (its variance above MIN_DRAG_EXCITATION), within [0, MAX_ROTOR_DRAG]; rotor_drag is then its
+   initial value.
 """
 
 import math
@@ -119,11 +136,18 @@ def _gain(default: float, description: str, unit: str = ''):
     """A ControllerGains field: the node parameter gains.<name>, in [0, GAIN_LIMIT]."""
     return parameter(default, description=description, unit=unit, low=0.0, high=GAIN_LIMIT)
 
+# Rotor drag (module docstring, item 7): the online estimate of c_D stays within
+# [0, MAX_ROTOR_DRAG] 1/s and moves only while the velocity's variance over its window exceeds
+# MIN_DRAG_EXCITATION (m/s)^2 (a hover says nothing about the drag).
+ROTOR_DRAG_GAIN_NAMES = ('rotor_drag', 'rotor_drag_estimation_s')
+MAX_ROTOR_DRAG = 2.0
+MIN_DRAG_EXCITATION = 0.04
+
 # Our extension for a real vehicle (module docstring, item 6): optional in a mapping, each
 # defaulting to the law without it.
 OPTIONAL_GAIN_NAMES = ('tilt_compensation', 'adaptation_from_liftoff', 'adaptation_ramp_s',
                        'adaptation_reference_thrust_sq', 'liftoff_thrust_ramp',
-                       'attitude_integral_from_takeoff')
+                       'attitude_integral_from_takeoff') + ROTOR_DRAG_GAIN_NAMES
 
 # cond(A_hat A_hat^T) above this: the pseudo-inverse of eqn.controlinput amplifies rounding and
 # model error into useless thrusts (a healthy platform of the paper is at ~1e3).
@@ -190,6 +214,11 @@ class ControllerGains:
     of the calibrated A-hat, so the adaptation's speed does not depend on the vehicle's size;
     liftoff_thrust_ramp, 1/s: when > 0, the weight found at lift-off (item 6);
     attitude_integral_from_takeoff: the attitude rows' integral runs on the ground too (item 6).
+
+    Rotor drag (module docstring, item 7; defaults: off): rotor_drag, 1/s: the mass-normalised
+    drag coefficient c_D of the feed-forward (its initial value when estimated);
+    rotor_drag_estimation_s, s: when > 0, c_D estimated online over a window this long (needs
+    observer_xy > 0).
     """
     k_d: float = _gain(4.0, 'k_d: horizontal error dynamics, K1 = k k_d (eqn.variablee)')
     k_p: float = _gain(8.0, 'k_p: horizontal error dynamics, K0 = k k_p (eqn.variablee)')
@@ -247,7 +276,18 @@ class ControllerGains:
         True, description="attitude_integral_from_takeoff: the roll, pitch and yaw integrals run "
                            "on the ground from the take-off command")
 
+    # Rotor drag (module docstring, item 7); 0: off.
+    rotor_drag: float = parameter(
+        0.0, unit='1/s', low=0.0, high=MAX_ROTOR_DRAG,
+        description='rotor_drag: mass-normalised rotor-drag coefficient c_D of the feed-forward '
+                    '-c_D v_d,perp (the initial value when estimated; 0: none)')
+    rotor_drag_estimation_s: float = parameter(
+        0.0, unit='s', low=0.0, high=GAIN_LIMIT,
+        description='rotor_drag_estimation_s: when > 0, c_D estimated online from the horizontal '
+                    'observer over a window this long (needs observer_xy > 0)')
+
     def __post_init__(self):
+        self._check_rotor_drag()
         for name in ('tilt_compensation', 'adaptation_from_liftoff',
                      'attitude_integral_from_takeoff'):
             if not isinstance(getattr(self, name), bool):
@@ -294,6 +334,23 @@ class ControllerGains:
             raise ControllerInputError(
                 f'gains.integral_xy: Routh-Hurwitz needs integral_xy < k_d - k_p / k = '
                 f'{self.k_d - self.k_p / self.k}, got {self.integral_xy}')
+
+    def _check_rotor_drag(self) -> None:
+        """Item 7's gains: finite, rotor_drag within [0, MAX_ROTOR_DRAG], the estimate only with
+        the horizontal observer it regresses."""
+        for name in ROTOR_DRAG_GAIN_NAMES:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value < 0.0:
+                raise ControllerInputError(f'gains.{name}: must be finite and >= 0, got '
+                                           f'{value!r}')
+            object.__setattr__(self, name, float(value))
+        if self.rotor_drag > MAX_ROTOR_DRAG:
+            raise ControllerInputError(f'gains.rotor_drag: must be <= {MAX_ROTOR_DRAG} 1/s, got '
+                                       f'{self.rotor_drag}')
+        if self.rotor_drag_estimation_s > 0.0 and not self.observer_xy > 0.0:
+            raise ControllerInputError('gains.rotor_drag_estimation_s: > 0 needs gains.observer_xy '
+                                       '> 0 (the estimate regresses its disturbance)')
 
     @classmethod
     def hover(cls) -> 'ControllerGains':
@@ -461,7 +518,12 @@ class AdaptiveGeometricController:
         self._integral_xy = gains.integral_xy
         self._observer_xy_gain = 1.0 - math.exp(-self._dt * gains.observer_xy)
         self._limit_xy = gains.disturbance_limit_xy
-        self._with_horizontal = gains.integral_xy > 0.0 or gains.observer_xy > 0.0
+        self._with_horizontal = (gains.integral_xy > 0.0 or gains.observer_xy > 0.0
+                                 or gains.rotor_drag > 0.0 or gains.rotor_drag_estimation_s > 0.0)
+        # item 7: the drag feed-forward and the weight of one step in its estimate's window
+        self._with_drag = gains.rotor_drag > 0.0 or gains.rotor_drag_estimation_s > 0.0
+        self._drag_weight = (1.0 - math.exp(-self._dt / gains.rotor_drag_estimation_s)
+                             if gains.rotor_drag_estimation_s > 0.0 else 0.0)
         self._sigma_xy_bound = (gains.disturbance_limit_xy / (gains.k * gains.k_p
                                                               * gains.integral_xy)
                                 if gains.integral_xy > 0.0 else 0.0)
@@ -550,6 +612,10 @@ class AdaptiveGeometricController:
         self._sigma_xy = (0.0, 0.0)    # m s
         self._d_xy = (0.0, 0.0)        # m/s^2
         self._previous_xy = None       # (P'_x, P'_y m/s, g k_hat_x, g k_hat_y m/s^2) last step
+        self._drag = self._gains.rotor_drag    # c_D, 1/s (item 7)
+        self._drag_applied = (0.0, 0.0)        # a_D of the last step, m/s^2
+        # the estimate's window means: v_perp (2) m/s, d (2) m/s^2, |v_perp|^2, d . v_perp
+        self._drag_moments = (0.0,) * 6
 
     @property
     def integral(self) -> np.ndarray:
@@ -560,6 +626,11 @@ class AdaptiveGeometricController:
     def disturbance_estimate(self) -> np.ndarray:
         """The observer's d_hat (4,) [m/s^2, rad/s^2 x 3] (a copy)."""
         return self._d_hat.copy()
+
+    @property
+    def rotor_drag_estimate(self) -> float:
+        """c_D (item 7), 1/s: the feed-forward's coefficient (the estimate when estimated)."""
+        return self._drag
 
     @property
     def airborne(self) -> bool:
@@ -660,6 +731,15 @@ class AdaptiveGeometricController:
             pry -= k * dy + iy
             dprx -= k_kd * dx + k_kp * self._integral_xy * epx
             dpry -= k_kd * dy + k_kp * self._integral_xy * epy
+            if self._with_drag:
+                # item 7: -c_D v_d,perp in eqn.ddP_proj like d_xy, its rate in eqn.dddP_proj
+                fx, fy, jx, jy = self._drag_feedforward(setpoint, r02, r12, r22)
+                eax, eay, ejx, ejy = eax + fx, eay + fy, ejx + jx, ejy + jy
+                prx -= k * fx
+                pry -= k * fy
+                dprx -= k_kd * fx + k * jx
+                dpry -= k_kd * fy + k * jy
+                self._drag_applied = (fx, fy)
         e = (jdx - prx + ejx, jdy - pry + ejy, -prz) if horizontal else (
             ejx + k * eax + k_kd * evx + k_kp * epx, ejy + k * eay + k_kd * evy + k_kp * epy,
             -prz)
@@ -724,7 +804,11 @@ class AdaptiveGeometricController:
         adapted = s if disturbance is None else self._after_step(s, saturated, thrust, vz,
                                                                  state.angular_velocity)
         if horizontal:
-            self._after_horizontal_step(saturated, vx, vy, g * r02, g * r12, epx, epy)
+            fx, fy = self._drag_applied
+            if self._drag_weight > 0.0:
+                self._update_drag_estimate(vx, vy, vz, r02, r12, r22)
+            self._after_horizontal_step(saturated, vx, vy, g * r02 + fx, g * r12 + fy, epx,
+                                        epy)
         self._su_sum += adapted[:, None] * thrust
         self._su_count += 1
         thrust.setflags(write=False)
@@ -758,6 +842,38 @@ class AdaptiveGeometricController:
         if z_d - self._ground_height > LIFTOFF_HEIGHT:
             self._weight_factor = min(kappa + self._weight_ramp, MAX_WEIGHT_FACTOR)
         return self._weight_factor
+
+    def _drag_feedforward(self, setpoint: FlatOutput, kx: float, ky: float,
+                          kz: float) -> tuple:
+        """Item 7: (a_D,x, a_D,y) m/s^2 = -c_D v_d,perp and its rate (x, y) m/s^3 = -c_D
+        a_d,perp (k_hat's rotation neglected), v_d and a_d the setpoint's, perp across the body
+        z axis k_hat = (kx, ky, kz) (world ENU)."""
+        c = self._drag
+        vx, vy, vz = setpoint.velocity.tolist()
+        ax, ay, az = setpoint.acceleration.tolist()
+        along_v = vx * kx + vy * ky + vz * kz
+        along_a = ax * kx + ay * ky + az * kz
+        return (-c * (vx - along_v * kx), -c * (vy - along_v * ky),
+                -c * (ax - along_a * kx), -c * (ay - along_a * ky))
+
+    def _update_drag_estimate(self, vx: float, vy: float, vz: float, kx: float, ky: float,
+                              kz: float) -> None:
+        """Item 7: one step of the windowed least-squares line of the horizontal disturbance
+        d = d_xy + a_D (m/s^2, the observer's and the feed-forward's) on the measured
+        velocity across k_hat, v_perp (m/s): d = -c_D v_perp + b; c_D updated while v_perp's
+        variance exceeds MIN_DRAG_EXCITATION."""
+        along = vx * kx + vy * ky + vz * kz
+        sample = (vx - along * kx, vy - along * ky, self._d_xy[0] + self._drag_applied[0],
+                  self._d_xy[1] + self._drag_applied[1])
+        sample += (sample[0] ** 2 + sample[1] ** 2, sample[0] * sample[2] + sample[1] * sample[3])
+        weight = self._drag_weight
+        self._drag_moments = tuple(m + weight * (x - m)
+                                   for m, x in zip(self._drag_moments, sample))
+        mvx, mvy, mdx, mdy, mvv, mdv = self._drag_moments
+        variance = mvv - mvx * mvx - mvy * mvy
+        if variance > MIN_DRAG_EXCITATION:
+            covariance = mdv - mdx * mvx - mdy * mvy
+            self._drag = min(max(-covariance / variance, 0.0), MAX_ROTOR_DRAG)
 
     def _after_horizontal_step(self, saturated: bool, vx: float, vy: float, gx: float,
                                gy: float, epx: float, epy: float) -> None:
