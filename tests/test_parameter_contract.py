@@ -260,7 +260,8 @@ FLOWN_HOVER = {
 FLOWN_HELIX = {
     **FLOWN_HOVER,
     'gains': {**FLOWN_GAINS, 'k_phi': 10.0, 'k_theta': 10.0, 'k_psi': 10.0, 'lambda_z': 0.035,
-              'lambda_phi': 0.11, 'lambda_theta': 0.13, 'lambda_psi': 0.01},
+              'lambda_phi': 0.11, 'lambda_theta': 0.13, 'lambda_psi': 0.01,
+              'k': 6.0, 'k_d': 6.0, 'k_p': 12.0},     # issue 9: the position loop 1.5x
     'helix': {'start_after_s': 20.0, 'duration_s': 30.0, 'radius_m': 0.5, 'turns': 2.0,
               'climb_m': 0.4}}
 
@@ -279,21 +280,23 @@ ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'allocation': 'ours'}
 ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
-                     'liftoff_thrust_ramp': 0.3, 'attitude_integral_from_takeoff': True}
+                     'liftoff_thrust_ramp': 0.3, 'attitude_integral_from_takeoff': True,
+                     'rotor_drag': 0.0, 'rotor_drag_estimation_s': 0.0}    # item 7: off
 
 
-def flown_part(config) -> dict:
-    """asdict(config) without the settings added since, each asserted at its old-law value."""
+def flown_part(config, **shipped_gains) -> dict:
+    """asdict(config) without the settings added since, each asserted at its old-law value (or
+    at its ``shipped_gains`` value)."""
     values = dataclasses.asdict(config)
     for key, value in ADDED_SINCE.items():
         assert values.pop(key) == value, key
-    for key, value in ADDED_GAINS_SINCE.items():
+    for key, value in {**ADDED_GAINS_SINCE, **shipped_gains}.items():
         assert values['gains'].pop(key) == value, key
     return values
 
 
 def test_the_shipped_configuration_flies_what_it_flew():
     assert flown_part(shipped_flight_config('controller.yaml')) == FLOWN_HOVER
-    assert flown_part(shipped_flight_config(
-        'controller.yaml', 'controller_trajectory.yaml')) == FLOWN_HELIX
+    assert flown_part(shipped_flight_config('controller.yaml', 'controller_trajectory.yaml'),
+                      rotor_drag_estimation_s=3.0) == FLOWN_HELIX
     assert shipped_flight_config('controller.yaml') == FlightConfig()

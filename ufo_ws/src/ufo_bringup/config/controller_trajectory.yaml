@@ -16,5 +16,12 @@
     gains.lambda_phi: 1.1e-1
     gains.lambda_theta: 1.3e-1
     gains.lambda_psi: 1.0e-2
+    # Ours for manoeuvres (issue 9; docs/sim_profiles.md, "Manoeuvres"): a position loop 1.5x
+    # the paper's (poles -1.7 +- 4.9j, -2.7 rad/s instead of -0.7 +- 3.4j, -2.6) and the rotor
+    # drag's feed-forward with its coefficient estimated online (controller item 7)
+    gains.k: 6.0
+    gains.k_d: 6.0
+    gains.k_p: 12.0
+    gains.rotor_drag_estimation_s: 3.0
 
     mission.trajectory: helix
