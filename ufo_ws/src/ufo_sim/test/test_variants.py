@@ -94,3 +94,18 @@ def test_the_model_errors_change_the_a_hat_flown_and_not_the_sim(model, ours):
     assert low.calibration.mass == pytest.approx(ours.calibration.mass - drop, abs=1e-9)
     assert mass_from_a_hat(low.calibration.config_matrix) < mass_from_a_hat(
         ours.calibration.config_matrix)
+
+
+def test_the_paper_s_helix_flies_its_position_loop_without_our_extensions():
+    """The trajectory file's gains are ours (a stiffer position loop, the rotor drag estimated);
+    the paper's algorithm on the helix keeps only the paper's trajectory gains."""
+    trajectory = FlightConfig.from_parameters({
+        **load_node_parameters(CONFIG / 'controller.yaml', 'controller'),
+        **load_node_parameters(CONFIG / 'controller_trajectory.yaml', 'controller')})
+    assert trajectory.gains.rotor_drag_estimation_s > 0.0
+    paper = algorithm_settings('paper', trajectory, CalibrationOptions()).flight_config.gains
+    hover = ControllerGains.hover()
+    assert (paper.k, paper.k_d, paper.k_p) == (hover.k, hover.k_d, hover.k_p)
+    assert paper.rotor_drag == paper.rotor_drag_estimation_s == paper.observer_xy == 0.0
+    assert (paper.k_phi, paper.lambda_theta) == (trajectory.gains.k_phi,
+                                                 trajectory.gains.lambda_theta)

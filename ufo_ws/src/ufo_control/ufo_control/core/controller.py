@@ -128,20 +128,21 @@ DISTURBANCE_GAIN_NAMES = GAIN_NAMES[11:]
 # Item 6's switches that are on by default, off.
 ITEM_6_OFF = {'tilt_compensation': False, 'adaptation_from_liftoff': False,
               'liftoff_thrust_ramp': 0.0, 'attitude_integral_from_takeoff': False}
-EXTENSION_OFF = {**{name: 0.0 for name in DISTURBANCE_GAIN_NAMES}, **ITEM_6_OFF}  # the paper's law
-GAIN_LIMIT = 1000.0     # upper bound of every gain parameter (a typo guard, not a stability one)
-
-
-def _gain(default: float, description: str, unit: str = ''):
-    """A ControllerGains field: the node parameter gains.<name>, in [0, GAIN_LIMIT]."""
-    return parameter(default, description=description, unit=unit, low=0.0, high=GAIN_LIMIT)
-
 # Rotor drag (module docstring, item 7): the online estimate of c_D stays within
 # [0, MAX_ROTOR_DRAG] 1/s and moves only while the velocity's variance over its window exceeds
 # MIN_DRAG_EXCITATION (m/s)^2 (a hover says nothing about the drag).
 ROTOR_DRAG_GAIN_NAMES = ('rotor_drag', 'rotor_drag_estimation_s')
 MAX_ROTOR_DRAG = 2.0
 MIN_DRAG_EXCITATION = 0.04
+
+EXTENSION_OFF = {**{name: 0.0 for name in DISTURBANCE_GAIN_NAMES}, **ITEM_6_OFF,  # the paper's law
+                 **dict.fromkeys(ROTOR_DRAG_GAIN_NAMES, 0.0)}
+GAIN_LIMIT = 1000.0     # upper bound of every gain parameter (a typo guard, not a stability one)
+
+
+def _gain(default: float, description: str, unit: str = ''):
+    """A ControllerGains field: the node parameter gains.<name>, in [0, GAIN_LIMIT]."""
+    return parameter(default, description=description, unit=unit, low=0.0, high=GAIN_LIMIT)
 
 # Our extension for a real vehicle (module docstring, item 6): optional in a mapping, each
 # defaulting to the law without it.

@@ -4,7 +4,8 @@ the experiments alike: what each changes in the flight config and the calibratio
 - 'ufo': ours, the settings as given (the shipped config files: unchanged bit for bit);
 - 'paper': the paper's whole algorithm: its calibration equations (CalibrationOptions.paper()),
   its hover gains (ControllerGains.hover(); a helix flight keeps the trajectory file's gains,
-  the paper's trajectory gains, with our disturbance rejection off),
+  the paper's trajectory gains, with our disturbance rejection and rotor drag off and the
+  paper's position loop),
   A-hat^+ v clipped instead of our allocation, and no position filter (position_source 'mocap':
   the paper's line fit through the delayed mocap, without latency compensation); its
   calibration is flown whatever its fit (the paper has no fit check, and its equations, without
@@ -23,6 +24,9 @@ from ufo_common.core.parameters import parameter_table
 from ufo_estimation.core.calibration import CalibrationOptions
 
 ALGORITHM_NAMES = ('ufo', 'paper', 'se3')
+# The paper's position loop (its trajectory flights fly its hover values; ours are stiffer there)
+PAPER_POSITION_GAINS = {name: getattr(ControllerGains.hover(), name)
+                        for name in ('k', 'k_d', 'k_p')}
 DEFAULT_ALGORITHM = 'ufo'
 
 
@@ -59,7 +63,7 @@ def algorithm_settings(name: str, flight_config: FlightConfig,
             flight_config, algorithm='ufo', allocation='clip', position_source='mocap',
             mocap_latency_compensation=False,
             gains=(ControllerGains.hover() if flight_config.helix is None
-                   else replace(flight_config.gains, **EXTENSION_OFF)))
+                   else replace(flight_config.gains, **EXTENSION_OFF, **PAPER_POSITION_GAINS)))
         calibration_options = CalibrationOptions.paper(
             gyro_lowpass_hz=calibration_options.gyro_lowpass_hz,
             min_excitation_rad_s=calibration_options.min_excitation_rad_s)
