@@ -103,7 +103,9 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    of the observer's whole horizontal disturbance (d_xy + the a_D applied) on -v_perp (measured),
    over an exponential window of that many seconds, updated only while the velocity varies
    (its variance above MIN_DRAG_EXCITATION), within [0, MAX_ROTOR_DRAG]; rotor_drag is then its
-   initial value.
+   initial value. Off by default (hover has no drag to learn); controller_trajectory.yaml
+   estimates it over 3 s (docs/sim_profiles.md, "Manoeuvres": the 1 m/s circle 0.16 cm better
+   with it alone, 0.07 cm on top of that file's stiffer position loop).
 """
 
 import math
