@@ -32,6 +32,7 @@ TARGET_LATE_CM, TARGET_EARLY_CM, TARGET_CONVERGENCE_S = 1.0, 2.0, 10.0
 TARGET_ERROR_CM = 1.5          # "converged": every 2 s mean within this, every axis
 TARGET_MODEL_ERROR_MAX_CM, TARGET_MODEL_ERROR_AFTER_CM, MODEL_ERROR_AFTER_S = 10.0, 1.5, 10.0
 TARGET_HELIX_CM = 1.5
+TARGET_CIRCLE_CM = 2.0         # the 1 m circle at 1 m/s, every axis, and better than SE(3)
 PROFILE_ORDER = ('hardware', 'ideal')
 PROFILE_ROLES = {'hardware': 'the main profile (issue 9\'s figures are for it)',
                  'ideal': 'the regression profile (today\'s physics: no figure may get worse)'}
@@ -403,6 +404,33 @@ def helix_section(results, context: ReportContext) -> list:
               'axis, every flight, and better than SE(3)):', '']
     for name, algorithm, crashed, worst in verdicts:
         ok = not crashed and worst is not None and worst <= TARGET_HELIX_CM
+        lines.append(f'- {name} {algorithm}: {"met" if ok else "NOT met"} (worst flight and '
+                     f'axis {_cm(worst)}, {crashed} crashed)')
+    return lines + ['']
+
+
+def circle_section(results, context: ReportContext) -> list:
+    """Kind 'circle': a level 1 m circle at 1 m/s on average, in the helix's place; per platform
+    and algorithm the mean absolute error over the circle (stage S3) per axis, mean ± std over
+    the flights, cm, against issue 9's target."""
+    lines = ['### Circle (a level 1 m circle at 1 m/s on average, in the helix\'s place)', '',
+             'Mean absolute error over the circle (stage S3), mean ± std over the flights, cm; '
+             f'target: every flight and axis <= {TARGET_CIRCLE_CM:g} cm, and better than SE(3).',
+             '', '| platform | algorithm | flights | crashed | x / y / z | worst flight and axis |',
+             '| --- | --- | --- | --- | --- | --- |']
+    verdicts = []
+    for name, algorithm, rows in _groups(results):
+        errors = [r['stage_error_cm']['S3']['mean_abs'] for r in _flown(rows)
+                  if (r.get('stage_error_cm') or {}).get('S3')]
+        worst = max((max(e.values()) for e in errors), default=None)
+        crashed = len(rows) - len(errors)
+        lines.append(f'| {name} | {algorithm} | {len(rows)} | {crashed} | '
+                     + ' / '.join(_mean_std([e[axis] for e in errors]) for axis in 'xyz')
+                     + f' | {_cm(worst)} |')
+        verdicts.append((name, algorithm, crashed, worst))
+    lines += ['']
+    for name, algorithm, crashed, worst in verdicts:
+        ok = not crashed and worst is not None and worst <= TARGET_CIRCLE_CM
         lines.append(f'- {name} {algorithm}: {"met" if ok else "NOT met"} (worst flight and '
                      f'axis {_cm(worst)}, {crashed} crashed)')
     return lines + ['']

@@ -23,6 +23,7 @@ with the SE(3) baseline, ufo_sim.core.variants):
   model_error  A-F with every A-hat entry off by +-20 % (signs from the seed) and the payload
                guess 40 % low (ufo_estimation.core.model_error), 60 s of flight;
   helix        the paper's trajectory flight (S1-S4) on A and E, config/controller_trajectory.yaml;
+  circle       a level 1 m circle at 1 m/s on average (CIRCLE_PLAN), A and E, the trajectory gains;
   random       random platforms (4-8 modules): 60 s of hover each.
 --quick: one short flight per cell of every table. --kinds, --profile, --algorithm: only those
 cells (--profile FILE.yaml: the main profile's cells flown with that profile file). --faults:
@@ -32,6 +33,7 @@ flight with those model errors instead of its cell's.
 """
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -44,6 +46,7 @@ from ament_index_python.packages import get_package_share_directory
 from ufo_control.core.config_matrix import cm_from_a_hat, mass_from_a_hat
 from ufo_control.core.controller import ControllerGains
 from ufo_control.core.flight import ConfigMatrixRejected, FlightConfig
+from ufo_control.core.trajectory import HelixPlan
 from ufo_estimation.core.calibration import CalibrationInputError
 from ufo_common.core.modules import ModuleSpec, load_modules
 from ufo_common.core.parameters import parameter_values
@@ -76,6 +79,15 @@ CALIBRATION_S = 30.0            # hand-held calibration window of every full-cam
 HOVER_FLIGHT_S = 120.0          # the paper's: the 50-110 s window, then 10 s to land
 SHORT_FLIGHT_S = 60.0           # take-off and the 20-50 s window, then 10 s to land
 QUICK_CALIBRATION_S, QUICK_FLIGHT_S = 12.0, SHORT_FLIGHT_S   # --quick: the 20-50 s window
+
+# The circle flight (issue 9): 20 s after the take-off command, 30 s of a level 1 m circle,
+# 30 / (2 pi) turns: 1 m/s on average (the angle's 9th-order profile peaks at 2.46 m/s). It
+# starts on the circle (centre start - [radius, 0, 0]): the vehicle takes off from and hovers at
+# CIRCLE_START_XY so that the circle is centred in the paper's 3.6 m arena (metrics).
+CIRCLE_PLAN = HelixPlan(start_after_s=20.0, duration_s=30.0, radius_m=1.0,
+                        turns=30.0 / (2.0 * math.pi), climb_m=0.0)
+CIRCLE_START_XY = (CIRCLE_PLAN.radius_m, 0.0)
+CIRCLE_FLIGHT_S = 70.0          # s: 20 s of hover, the circle, 10 s of hover, the landing
 
 
 def config_file(name: str) -> Path:
@@ -150,13 +162,14 @@ class Kind:
     its results of one profile (ufo_sim.experiment_report.ReportContext); controller_files: the
     parameter files of the controller, later ones overriding; flight_config: what the kind
     changes in the FlightConfig of those files (before the algorithm's changes); platform(job,
-    modules): the Platform flown."""
+    modules): the Platform flown; initial_xy_m: where it stands."""
     name: str
     jobs: Callable[[bool, str], list]
     section: Callable[[list, 'report.ReportContext'], list]
     controller_files: tuple = ('controller.yaml',)
     flight_config: Callable[[FlightConfig], FlightConfig] = _unchanged
     platform: Callable[[Job, ModuleSpec], Platform] = job_platform
+    initial_xy_m: tuple = (0.0, 0.0)    # m, world ENU: where the vehicle stands at the start
 
 
 def _hover_jobs(quick: bool, profile: str) -> list:
@@ -215,6 +228,21 @@ def _helix_jobs(quick: bool, profile: str) -> list:
                              (algorithm,), profile, calibration_s, _helix_flight_s())]
 
 
+def _circle_plan(flight_config: FlightConfig) -> FlightConfig:
+    return replace(flight_config, helix=CIRCLE_PLAN,
+                   hover_position=(*CIRCLE_START_XY, flight_config.hover_position[2]))
+
+
+def _circle_jobs(quick: bool, profile: str) -> list:
+    if quick:
+        return cells('circle', 'A', 1, ('ufo', 'se3'), profile, QUICK_CALIBRATION_S,
+                     CIRCLE_FLIGHT_S)
+    if profile == MAIN_PROFILE:     # ours: the done-when cell; SE(3): the comparison
+        return (cells('circle', 'AE', 5, ('ufo',), profile, CALIBRATION_S, CIRCLE_FLIGHT_S)
+                + cells('circle', 'AE', 2, ('se3',), profile, CALIBRATION_S, CIRCLE_FLIGHT_S))
+    return cells('circle', 'AE', 1, ('ufo',), profile, CALIBRATION_S, CIRCLE_FLIGHT_S)
+
+
 def _random_jobs(quick: bool, profile: str) -> list:
     # context: the done-when's 100 platforms are those of 4-12 modules
     seeds = (1, 2) if quick else range(1, (20 if profile == MAIN_PROFILE else 10) + 1)
@@ -233,6 +261,9 @@ KINDS = {kind.name: kind for kind in (
     Kind('model_error', _model_error_jobs, report.model_error_section),
     Kind('helix', _helix_jobs, report.helix_section,
          controller_files=('controller.yaml', 'controller_trajectory.yaml')),
+    Kind('circle', _circle_jobs, report.circle_section,
+         controller_files=('controller.yaml', 'controller_trajectory.yaml'),
+         flight_config=_circle_plan, initial_xy_m=CIRCLE_START_XY),
     Kind('random', _random_jobs, report.random_section),
 )}
 
@@ -263,6 +294,7 @@ def fly(job: Job) -> dict:
     sim_config = sim_config_from_parameters(
         {**load_node_parameters(config_file('sim.yaml'), 'sim'),
          'profile': job.profile})
+    sim_config = replace(sim_config, initial_xy_m=kind.initial_xy_m)
     result = {'job': job.__dict__, 'label': job.label}
     try:
         model = build_model(kind.platform(job, modules), modules)
