@@ -40,6 +40,12 @@ def test_each_algorithm_changes_only_what_makes_it_that_algorithm():
     assert paper.accept_poor_fit and not ours.accept_poor_fit
     assert paper.flight_config == replace(FLIGHT, gains=ControllerGains.hover(),
                                           allocation='clip', position_source='mocap')
+    no_adaptation = replace(FLIGHT, gains=replace(FLIGHT.gains, lambda_z=0.0, lambda_phi=0.0,
+                                                  lambda_theta=0.0, lambda_psi=0.0))
+    ablation = algorithm_settings('paper', no_adaptation, CalibrationOptions())
+    assert ablation.flight_config.gains == replace(ControllerGains.hover(), lambda_z=0.0,
+                                                   lambda_phi=0.0, lambda_theta=0.0,
+                                                   lambda_psi=0.0)   # the paper's Lambda = 0
     se3 = algorithm_settings('se3', FLIGHT, CalibrationOptions())
     assert changed_parameters(se3.flight_config, FLIGHT) == {'algorithm': 'se3'}
     assert se3.calibration_options == CalibrationOptions()

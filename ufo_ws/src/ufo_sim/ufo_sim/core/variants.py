@@ -24,6 +24,8 @@ from ufo_common.core.parameters import parameter_table
 from ufo_estimation.core.calibration import CalibrationOptions
 
 ALGORITHM_NAMES = ('ufo', 'paper', 'se3')
+# Lambda's four rates: all 0 in ours (the Lambda = 0 ablation) stays so in the paper's.
+ADAPTATION_RATES = ('lambda_z', 'lambda_phi', 'lambda_theta', 'lambda_psi')
 # The paper's position loop (its trajectory flights fly its hover values; ours are stiffer there)
 PAPER_POSITION_GAINS = {name: getattr(ControllerGains.hover(), name)
                         for name in ('k', 'k_d', 'k_p')}
@@ -59,11 +61,13 @@ def algorithm_settings(name: str, flight_config: FlightConfig,
     if name == 'se3':
         return AlgorithmSettings(replace(flight_config, algorithm='se3'), calibration_options)
     if name == 'paper':
+        gains = (ControllerGains.hover() if flight_config.helix is None
+                 else replace(flight_config.gains, **EXTENSION_OFF, **PAPER_POSITION_GAINS))
+        if not any(getattr(flight_config.gains, rate) for rate in ADAPTATION_RATES):
+            gains = replace(gains, **{rate: 0.0 for rate in ADAPTATION_RATES})  # the ablation
         flight_config = replace(
             flight_config, algorithm='ufo', allocation='clip', position_source='mocap',
-            mocap_latency_compensation=False,
-            gains=(ControllerGains.hover() if flight_config.helix is None
-                   else replace(flight_config.gains, **EXTENSION_OFF, **PAPER_POSITION_GAINS)))
+            mocap_latency_compensation=False, gains=gains)
         calibration_options = CalibrationOptions.paper(
             gyro_lowpass_hz=calibration_options.gyro_lowpass_hz,
             min_excitation_rad_s=calibration_options.min_excitation_rad_s)
