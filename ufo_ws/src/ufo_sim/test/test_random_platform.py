@@ -15,7 +15,7 @@ MODULES = load_modules(Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'co
                        / 'modules_paper.yaml')
 
 
-@pytest.mark.parametrize('num_modules', [4, 5, 6, 7, 8])
+@pytest.mark.parametrize('num_modules', [4, 5, 6, 7, 8, 10, 12])
 def test_every_draw_builds_a_model_that_hovers(num_modules):
     for seed in range(4):
         platform = random_platform(np.random.default_rng(seed), num_modules, MODULES)
@@ -44,7 +44,7 @@ def test_same_seed_same_platform_and_bad_counts_are_named():
     first = random_platform(np.random.default_rng(3), 5, MODULES)
     assert random_platform(np.random.default_rng(3), 5, MODULES) == first
     assert random_platform(np.random.default_rng(4), 5, MODULES) != first
-    for bad in (3, 9, 4.5, True):
+    for bad in (3, 13, 4.5, True):
         with pytest.raises(RandomPlatformError, match='num_modules'):
             random_platform(np.random.default_rng(0), bad, MODULES)
 
@@ -57,7 +57,7 @@ def test_cli_writes_a_loadable_file_and_never_overwrites(tmp_path, capsys):
     before = out.read_text()
     assert main(['--seed', '8', '--modules', '6', '--output', str(out)]) == 2
     assert 'exists' in capsys.readouterr().err and out.read_text() == before
-    assert main(['--seed', '8', '--modules', '9']) == 2
+    assert main(['--seed', '8', '--modules', '13']) == 2
     assert 'num_modules' in capsys.readouterr().err
 
 

@@ -13,7 +13,7 @@ config files; a lockstep ROS run of the same seed gives the same commands):
   ablation   Lambda = 0 (no adaptation) on A and D, three flights each;
   helix      the paper's trajectory flight (S1-S4) on A and E, five flights each, with the
              trajectory gains (config/controller_trajectory.yaml);
-  random     100 random platforms (4-8 modules): 60 s of hover each.
+  random     100 random platforms (4-12 modules, payloads to 1.5 kg): 60 s of hover each.
 Writes DIR/experiments.md (tables beside the paper's figures) and DIR/figures/*.png, printing
 progress with an ETA. --quick: a few short flights, to try the pipeline. --faults: every flight
 with the faults of a fault file (ufo_sim.core.faults); each result then has the summary's
@@ -56,6 +56,7 @@ from ufo_sim.core.platform import PlatformError, build_model, load_platform, pap
 from ufo_sim.core.profiles import (DEFAULT_PROFILE, PROFILE_NAMES, SimProfileError,
                                    load_sim_profile)
 from ufo_sim.core.random_platform import random_platform
+from ufo_sim.core.scaled_platform import scaled_setup
 from ufo_sim.core.variants import ALGORITHM_NAMES, DEFAULT_ALGORITHM
 from ufo_sim.experiment_report import TRACE_STEP_S, write_report
 
@@ -72,7 +73,8 @@ class Job:
     seed (sim and, for 'random', the platform draw), num_modules (random platforms),
     calibration_s and flight_s (s), faults_file: a fault file to inject ('' none), profile: the
     sim profile's name or file; algorithm: 'ufo', 'paper' or 'se3' (ufo_sim.core.variants);
-    a_hat_error, payload_guess_error: the model errors' F (0: none; seeded by ``seed``)."""
+    a_hat_error, payload_guess_error: the model errors' F (0: none; seeded by ``seed``);
+    mass_kg: the total mass of a 'scaled' job's vehicle (ufo_sim.scaled_experiments)."""
     kind: str
     platform: Optional[str]
     seed: int
@@ -84,6 +86,7 @@ class Job:
     algorithm: str = DEFAULT_ALGORITHM
     a_hat_error: float = 0.0
     payload_guess_error: float = 0.0
+    mass_kg: float = 0.0
 
     @property
     def label(self) -> str:
@@ -97,12 +100,12 @@ def plan(quick: bool) -> list:
         return ([Job('hover', p, 1, 12.0, 25.0) for p in ('A', 'D')]
                 + [Job('paper', 'D', 1, 12.0, 25.0)]
                 + [Job('ablation', 'A', 1, 12.0, 25.0), Job('helix', 'A', 1, 12.0, 70.0)]
-                + [Job('random', None, s, 12.0, 25.0, 4 + s % 5) for s in (1, 2)])
+                + [Job('random', None, s, 12.0, 25.0, 4 + s % 9) for s in (1, 2)])
     return ([Job('hover', p, s, 60.0, 120.0) for p in 'ABCDEF' for s in range(1, 6)]
             + [Job('paper', p, s, 60.0, 120.0) for p in 'ABCDEF' for s in range(1, 6)]
             + [Job('ablation', p, s, 60.0, 120.0) for p in 'AD' for s in range(1, 4)]
             + [Job('helix', p, s, 60.0, 70.0) for p in 'AE' for s in range(1, 6)]
-            + [Job('random', None, s, 30.0, 70.0, 4 + s % 5) for s in range(1, 101)])
+            + [Job('random', None, s, 30.0, 70.0, 4 + s % 9) for s in range(1, 101)])
 
 
 def fly(job: Job) -> dict:
@@ -127,12 +130,13 @@ def fly(job: Job) -> dict:
          'profile': job.profile})
     result = {'job': job.__dict__, 'label': job.label}
     try:
-        if job.platform is None:
+        if job.kind == 'scaled':
+            modules, model, sim_config = scaled_setup(job.seed, job.mass_kg, modules, sim_config)
+        elif job.platform is None:
             spec = random_platform(np.random.default_rng(job.seed), job.num_modules, modules)
-            platform = load_platform(spec)
+            model = build_model(load_platform(spec), modules)
         else:
-            platform = load_platform(paper_platform_path(job.platform))
-        model = build_model(platform, modules)
+            model = build_model(load_platform(paper_platform_path(job.platform)), modules)
         mission = Mission(calibration_s=job.calibration_s, flight_s=job.flight_s,
                           helix=flight_config.helix)
         faults = load_faults(job.faults_file, model.num_rotors) if job.faults_file else None

@@ -14,7 +14,7 @@ import pybullet
 from ufo_common.core.rigid_body import configuration_matrix, parallel_axis
 from ufo_sim.core.aero import (box_drag_areas, inflow_thrust_factor, parasitic_drag_force,
                                rotor_drag_force)
-from ufo_sim.core.physics import MODULE_BOX_HALF_EXTENTS, PhysicsError, RigidBodySim
+from ufo_sim.core.physics import PhysicsError, RigidBodySim
 from ufo_sim.core.platform import RigidBodyModel, payload_inertia
 from ufo_sim.core.profiles import SimProfile
 
@@ -94,7 +94,7 @@ def body_drag_areas(model: RigidBodyModel, drag_coefficient: float) -> np.ndarra
         platform_faces = np.array([y * z, x * z, x * y])
     # payload faces into body axes (a yaw: |R| mixes x and y, an upper bound for a box)
     payload_areas = drag_coefficient * np.abs(model.body_from_platform) @ platform_faces
-    modules = np.tile(MODULE_BOX_HALF_EXTENTS, (model.num_rotors + 1, 1))
+    modules = np.tile(model.module_box_half_extents, (model.num_rotors + 1, 1))
     return payload_areas + box_drag_areas(modules, drag_coefficient)
 
 

@@ -18,7 +18,6 @@ from ufo_common.core.rotation import matrix_to_quaternion
 from ufo_sim.core.platform import RigidBodyModel
 
 DEFAULT_DT = 1.0 / 1200.0                 # s
-MODULE_BOX_HALF_EXTENTS = (0.025, 0.025, 0.02)   # m, contact box at each module's CM
 GROUND_FRICTION = 0.8
 
 
@@ -104,7 +103,8 @@ class RigidBodySim:
         """Height of the CM above the ground when level and touching it, m."""
         payload = self.model.payload
         payload_bottom = self.model.payload_center_cm[2] - payload.size[-1] / 2.0
-        module_bottoms = self.model.module_cm_positions[:, 2] - MODULE_BOX_HALF_EXTENTS[2]
+        module_bottoms = (self.model.module_cm_positions[:, 2]
+                          - self.model.module_box_half_extents[2])
         return float(-min(payload_bottom, module_bottoms.min()))
 
     def _collision_shape(self) -> int:
@@ -122,7 +122,7 @@ class RigidBodySim:
             shape_types.append(pybullet.GEOM_BOX)
             radii.append(0.0)
             lengths.append(0.0)
-            half_extents.append(list(MODULE_BOX_HALF_EXTENTS))
+            half_extents.append(self.model.module_box_half_extents.tolist())
             positions.append((to_principal @ cm).tolist())
             orientations.append(matrix_to_quaternion(to_principal @ rotation).tolist())
         return pybullet.createCollisionShapeArray(

@@ -28,6 +28,7 @@ MAX_CONDITION_NUMBER = 1.0e3    # of A; the paper's platforms have 20-70
 # height) run in its wake, which the sim's independent rotors do not model. Smaller overlaps are
 # allowed: platform E's closest rotors are 0.152 m apart in its file and it flew.
 MIN_ROTOR_SPACING_M = 0.0762
+MODULE_BOX_HALF_EXTENTS = (0.025, 0.025, 0.02)   # m, contact box at each module's CM
 PAYLOAD_SHAPES = ('cylinder', 'box')
 PAYLOAD_SIZE_LENGTHS = {'cylinder': 2, 'box': 3}   # [diameter, height] / [x, y, z], m
 WRENCH_AXES = ('thrust (body z force)', 'roll torque (body x)', 'pitch torque (body y)',
@@ -91,7 +92,9 @@ class RigidBodyModel:
     relative to the CM, m. drag_torque_ratios: (N,) signed c_i, m. max_thrust: (N,) N.
     config_matrix: (4,N) true A of eqn.dynamicmodel2. module_cm_positions: (N+1,3) each module's
     own CM relative to the CM, m. payload_center_cm: (3,) payload centre relative to the CM, m.
-    body_from_platform: (3,3) rotation platform axes -> body axes. The arrays are read-only copies.
+    body_from_platform: (3,3) rotation platform axes -> body axes. module_box_half_extents: (3,)
+    m, each module's contact and drag box (the paper's modules'; scaled with a scaled vehicle,
+    ufo_sim.core.scaled_platform). The arrays are read-only copies.
     """
     name: str
     spins: tuple
@@ -109,8 +112,11 @@ class RigidBodyModel:
     payload: PayloadGeometry
     payload_center_cm: np.ndarray
     body_from_platform: np.ndarray
+    module_box_half_extents: np.ndarray = MODULE_BOX_HALF_EXTENTS
 
     def __post_init__(self):
+        object.__setattr__(self, 'module_box_half_extents',
+                           np.asarray(self.module_box_half_extents, dtype=float))
         freeze_array_fields(self)
 
     @property
@@ -163,8 +169,11 @@ def _parse_module(section, where: str, propelling: bool) -> ModulePlacement:
                            float(_finite(section, 'yaw', where)), spin)
 
 
-def load_platform(source: Union[str, Path, Mapping]) -> Platform:
-    """Parse a platform file (path) or its loaded mapping into a :class:`Platform`.
+def load_platform(source: Union[str, Path, Mapping],
+                  min_rotor_spacing_m: float = MIN_ROTOR_SPACING_M) -> Platform:
+    """Parse a platform file (path) or its loaded mapping into a :class:`Platform`; rotor axes
+    must be ``min_rotor_spacing_m`` apart in plan (one propeller radius: smaller for a scaled
+    vehicle's propellers, ufo_sim.core.scaled_platform).
 
     Raises PlatformError naming the missing/bad key (e.g. ``propelling_modules[2].spin: ...``).
     """
@@ -185,7 +194,7 @@ def load_platform(source: Union[str, Path, Mapping]) -> Platform:
                             f'control thrust and three torques, got {len(modules)}')
     propelling = tuple(_parse_module(m, f'propelling_modules[{k}]', True)
                        for k, m in enumerate(modules))
-    _check_rotor_spacing(propelling)
+    _check_rotor_spacing(propelling, min_rotor_spacing_m)
     return Platform(
         name=name,
         description=str(data.get('description', '')),
@@ -194,19 +203,19 @@ def load_platform(source: Union[str, Path, Mapping]) -> Platform:
         propelling_modules=propelling)
 
 
-def _check_rotor_spacing(propelling: tuple) -> None:
+def _check_rotor_spacing(propelling: tuple, min_spacing_m: float) -> None:
     """PlatformError naming the closest pair of propelling modules whose rotor axes (through
-    the IMUs, the rotors being above them) are under MIN_ROTOR_SPACING_M apart in plan: two
+    the IMUs, the rotors being above them) are under ``min_spacing_m`` apart in plan: two
     modules at one place leave A well conditioned, so build_model alone would fly them."""
     plan = np.array([module.position[:2] for module in propelling])
     spacing = np.linalg.norm(plan[:, None] - plan[None], axis=2)
     spacing[np.tril_indices(len(plan))] = np.inf
     first, second = np.unravel_index(np.argmin(spacing), spacing.shape)
-    if spacing[first, second] < MIN_ROTOR_SPACING_M:
+    if spacing[first, second] < min_spacing_m:
         raise PlatformError(
             f'propelling_modules[{first}] and propelling_modules[{second}]: rotor axes '
-            f'{spacing[first, second]:.3f} m apart in plan (< {MIN_ROTOR_SPACING_M} m, the '
-            f'radius of a 6-inch propeller): the rotors would hit each other or one would fly '
+            f'{spacing[first, second]:.3f} m apart in plan (< {min_spacing_m:.4g} m, a '
+            f'propeller\'s radius): the rotors would hit each other or one would fly '
             f'in the other\'s wake')
 
 

@@ -19,7 +19,7 @@ from ufo_common.core.modules import ModuleSpec
 
 from .platform import PlatformError, build_model, load_platform
 
-MIN_MODULES, MAX_MODULES = 4, 8
+MIN_MODULES, MAX_MODULES = 4, 12
 # Between rotor axes, m: 6-inch (0.152 m) propeller discs may overlap by 1.2 cm (platform E's
 # closest rotors are 0.152 m apart); platform.py refuses below MIN_ROTOR_SPACING_M.
 ROTOR_CLEARANCE_M = 0.14
@@ -30,6 +30,7 @@ PAYLOAD_CENTER_SHIFT = 0.25    # payload CM up to this fraction of its half-widt
 MOUNT_HEIGHT_SPREAD_M = 0.04   # each module's mount up to this above/below the payload's top
 MODULE_YAW_SPREAD_RAD = np.deg2rad(35.0)   # off the outward direction
 MOUNT_ANGLE_JITTER = 0.4       # fraction of the even spacing 2 pi / N a mount's angle may move
+JITTER_FULL_UP_TO = 8          # modules; beyond, the jitter shrinks as 1 / N (a crowded rim)
 MAX_DRAWS = 500
 
 
@@ -39,7 +40,7 @@ class RandomPlatformError(ValueError):
 
 def random_platform(rng: np.random.Generator, num_modules: int, modules: ModuleSpec,
                     name: Optional[str] = None) -> dict:
-    """A valid platform file (the mapping load_platform reads) with ``num_modules`` (4..8)
+    """A valid platform file (the mapping load_platform reads) with ``num_modules`` (4..12)
     propelling modules of the hardware ``modules`` (MODULES.yaml), drawn with ``rng``.
     RandomPlatformError for a bad count or when MAX_DRAWS draws gave no valid platform."""
     if not isinstance(rng, np.random.Generator):
@@ -61,7 +62,7 @@ def random_platform(rng: np.random.Generator, num_modules: int, modules: ModuleS
 
 def _draw(rng: np.random.Generator, n: int, modules: ModuleSpec, name: str) -> dict:
     shape = 'box' if rng.random() < 0.5 else 'cylinder'
-    half_x, half_y = rng.uniform(*PAYLOAD_HALF_WIDTH_M, size=2)
+    half_x, half_y = rng.uniform(_min_half_width(n, modules), PAYLOAD_HALF_WIDTH_M[1], size=2)
     if shape == 'cylinder':
         half_y = half_x
     height = rng.uniform(*PAYLOAD_HEIGHT_M)
@@ -71,8 +72,9 @@ def _draw(rng: np.random.Generator, n: int, modules: ModuleSpec, name: str) -> d
     # Mount points on the rim at random angles; the module's x axis points outwards from the
     # mount to the rotor, its IMU sits at mount - mount_offset in module axes.
     spacing = 2 * np.pi / n
+    jitter = MOUNT_ANGLE_JITTER * min(1.0, JITTER_FULL_UP_TO / n)
     angles = (rng.uniform(-np.pi, np.pi) + spacing * np.arange(n)
-              + rng.uniform(-1, 1, size=n) * MOUNT_ANGLE_JITTER * spacing)
+              + rng.uniform(-1, 1, size=n) * jitter * spacing)
     spins = ['cw'] * (n // 2) + ['ccw'] * (n - n // 2)
     rng.shuffle(spins)
     mount_offset = modules.propelling.mount_offset
@@ -99,6 +101,15 @@ def _draw(rng: np.random.Generator, n: int, modules: ModuleSpec, name: str) -> d
         'control_module': control,
         'propelling_modules': propelling,
     }
+
+
+def _min_half_width(n: int, modules: ModuleSpec) -> float:
+    """Smallest payload half-width, m, whose rim takes ``n`` modules evenly spaced with their
+    rotors ROTOR_CLEARANCE_M apart (the rotors sit the mount offset outside the rim): a user
+    does not crowd 12 modules around a small payload. PAYLOAD_HALF_WIDTH_M[0] up to 8 modules."""
+    rotor_radius = ROTOR_CLEARANCE_M / (2.0 * np.sin(np.pi / n))
+    return float(np.clip(rotor_radius - abs(modules.propelling.mount_offset[0]),
+                         *PAYLOAD_HALF_WIDTH_M))
 
 
 def _rim_point(shape: str, half_x: float, half_y: float, angle: float) -> np.ndarray:
