@@ -278,7 +278,7 @@ def shipped_flight_config(*names) -> FlightConfig:
 ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'allocation': 'ours'}
 ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
-                     'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
+                     'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 23.0,
                      'liftoff_thrust_ramp': 0.3, 'attitude_integral_from_takeoff': True}
 
 

@@ -712,6 +712,21 @@ def test_the_weight_found_at_lift_off_corrects_a_mass_guess_too_low():
     assert np.abs(errors_searching[take_off, 2]).max() < 0.8 * np.abs(errors[take_off, 2]).max()
 
 
+def test_the_weight_search_lifts_a_payload_over_twice_the_guess():
+    """A-hat's mass 2.5 times low (a heavy payload, the 50 g per module guess): the search
+    goes past MAX_WEIGHT_FACTOR towards full throttle, the vehicle lifts, and A_hat row 0
+    takes the weight found although it is outside the adaptation's box (0.5 of the row)."""
+    light = A_CAD['A'].copy()
+    light[0] *= 2.5
+    times, errors, _, a_found = fly('A', light, with_gains(**NO_ADAPTATION,
+                                                           liftoff_thrust_ramp=0.3), 14.0)
+    assert (times[errors[:, 2] > -0.6] >= 6.0).any()           # lifted, above 0.2 m
+    # the weight found (1.19 of the true 1/m: the P term's share of the collective that
+    # lifted) is taken although outside the adaptation's box, which stops at half of light
+    assert (a_found[0] < 0.5 * light[0]).all()
+    assert (a_found[0] > A_CAD['A'][0]).all()
+
+
 def test_the_attitude_integral_can_run_from_the_take_off_command():
     """On the ground (before lift-off) item 5's integral is frozen; with
     attitude_integral_from_takeoff its roll, pitch and yaw rows integrate there, the altitude

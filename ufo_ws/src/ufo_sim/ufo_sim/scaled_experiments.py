@@ -1,6 +1,7 @@
 """scaled_experiments: one flight config on vehicles from 0.03 kg to 3 kg (issue 9).
 
     . scripts/env.sh && python -m ufo_sim.scaled_experiments [--workers 2] [--profile hardware]
+                                                            [--masses KG ...] [--json FILE]
 
 Flies the 'scaled' jobs (ufo_sim.core.scaled_platform: a random platform of the paper's modules
 Froude-scaled to each mass, seeded) with the shipped flight config (config/controller.yaml)
@@ -10,7 +11,9 @@ error after lift-off (cm). docs/platforms.md ("Scaled and random platforms") has
 """
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
 from ufo_sim.core.scaled_platform import HEXACOPTER_MASS_KG
 from ufo_sim.experiments import Job, run_all
@@ -59,6 +62,8 @@ def main(argv=None) -> int:
     parser.add_argument('--profile', default='hardware', help='sim profile (ideal, hardware)')
     parser.add_argument('--masses', type=float, nargs='+', default=list(SCALED_MASSES_KG),
                         help='vehicle masses, kg')
+    parser.add_argument('--json', type=Path, default=None,
+                        help="also write the flights' results (fly's dicts) to this file")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     if args.workers < 1:
         print(f'scaled_experiments: --workers must be >= 1, got {args.workers}',
@@ -66,6 +71,8 @@ def main(argv=None) -> int:
         return 2
     results = run_all(scaled_jobs(args.profile, args.masses), args.workers, tag='scaled')
     print(scaled_table(results))
+    if args.json is not None:
+        args.json.write_text(json.dumps(results, default=str))
     return 0
 
 

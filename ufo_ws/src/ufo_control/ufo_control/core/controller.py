@@ -60,7 +60,9 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
 6. Our extension for a real vehicle (issue 9). On by default: tilt compensation, adaptation from
    lift-off, the weight found at lift-off (0.3 /s) and the attitude integral from the take-off
    command (they cut the take-off peaks 3-5x under the hardware profile and change no hover
-   figure; docs/sim_profiles.md); the ramp and the normalised rates are off (0):
+   figure; docs/sim_profiles.md), and the normalised rates (reference 23 N^2, platform A's
+   |u_hover|^2: A flies as before, and one config flies 0.03-3 kg vehicles, docs/platforms.md);
+   the ramp is off (0):
    - tilt compensation: eqn.dynamicmodel2 writes z'' + g = A_0 u, but the thrust acts along
      k_hat, so z'' + g = cos(tilt) (1/m) sum u; the altitude row's command (g - h_1' - k_z s_1,
      less its disturbance term) is divided by k_hat_z = cos(tilt) (floored at MIN_TILT_COSINE),
@@ -79,9 +81,11 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
      heavier than A_hat says sits on the ground while the take-off setpoint rises (the
      integrals are frozen there). While not airborne and the setpoint is more than
      LIFTOFF_HEIGHT above the ground, the altitude row's command is multiplied by kappa, which
-     grows by liftoff_thrust_ramp per s (up to MAX_WEIGHT_FACTOR); at lift-off the collective
-     that lifted is the weight: A_hat row 0 (1 / m) is divided by kappa (within the adaptation's
-     box) and kappa returns to 1.
+     grows by liftoff_thrust_ramp per s, up to full throttle (kappa = sum_i A_hat[0, i]
+     T_max,i / g, at least MAX_WEIGHT_FACTOR: a vehicle stays on the ground only if its modules
+     cannot lift it); at lift-off the collective that lifted is the weight: A_hat row 0 (1 / m)
+     is divided by kappa (the adaptation's box of row 0 widened to take it: it is measured) and
+     kappa returns to 1.
    - the attitude integral from the take-off command: a vehicle whose moment rows of A_hat are
      wrong (a payload's CM) tips on its skids as the thrust nears its weight, before lift-off
      unfreezes item 5's integral (0.3-0.7 m excursions on F under the hardware profile). With
@@ -110,7 +114,8 @@ GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
 DISTURBANCE_GAIN_NAMES = GAIN_NAMES[11:]
 # Item 6's switches that are on by default, off.
 ITEM_6_OFF = {'tilt_compensation': False, 'adaptation_from_liftoff': False,
-              'liftoff_thrust_ramp': 0.0, 'attitude_integral_from_takeoff': False}
+              'liftoff_thrust_ramp': 0.0, 'attitude_integral_from_takeoff': False,
+              'adaptation_reference_thrust_sq': 0.0}
 EXTENSION_OFF = {**{name: 0.0 for name in DISTURBANCE_GAIN_NAMES}, **ITEM_6_OFF}  # the paper's law
 GAIN_LIMIT = 1000.0     # upper bound of every gain parameter (a typo guard, not a stability one)
 
@@ -187,7 +192,8 @@ class ControllerGains:
     tilted body z); adaptation_from_liftoff: no adaptation until lift-off (LIFTOFF_HEIGHT);
     adaptation_ramp_s: then Lambda ramped from 0 to its value over this many s (0: at once);
     adaptation_reference_thrust_sq, N^2: when > 0, Lambda is scaled by this over |u_hover|^2
-    of the calibrated A-hat, so the adaptation's speed does not depend on the vehicle's size;
+    of the calibrated A-hat, so the adaptation's speed does not depend on the vehicle's size
+    (23: platform A's, on by default);
     liftoff_thrust_ramp, 1/s: when > 0, the weight found at lift-off (item 6);
     attitude_integral_from_takeoff: the attitude rows' integral runs on the ground too (item 6).
     """
@@ -238,7 +244,7 @@ class ControllerGains:
     adaptation_ramp_s: float = _gain(0.0, 'adaptation_ramp_s: after lift-off, Lambda ramped from 0 '
                                      'to its value over this long (0: at once)', 's')
     adaptation_reference_thrust_sq: float = _gain(
-        0.0, "adaptation_reference_thrust_sq: when > 0, Lambda scaled by this over the calibrated "
+        23.0, "adaptation_reference_thrust_sq: when > 0, Lambda scaled by this over the calibrated "
              "A-hat's |u_hover|^2 (one config for light and heavy vehicles)", 'N^2')
     liftoff_thrust_ramp: float = _gain(
         0.3, 'liftoff_thrust_ramp: when > 0, the collective grows by this fraction per s while '
@@ -484,6 +490,9 @@ class AdaptiveGeometricController:
         self._gated_adaptation = gains.adaptation_from_liftoff
         self._ramp_steps = gains.adaptation_ramp_s / self._dt
         self._weight_ramp = gains.liftoff_thrust_ramp * self._dt   # kappa per step
+        # the search may go to full throttle: a payload over twice the guess still lifts
+        self._max_weight_factor = max(MAX_WEIGHT_FACTOR, float(self._a_hat[0] @ self._max_thrust)
+                                      / self._gravity)
         try:
             adaptation_bound = float(adaptation_bound)
         except (TypeError, ValueError):
@@ -751,12 +760,14 @@ class AdaptiveGeometricController:
         if self._lift_off(z):
             if kappa != 1.0:
                 a_hat = self._a_hat.copy()
-                a_hat[0] = np.clip(a_hat[0] / kappa, self._a_hat_low[0], self._a_hat_high[0])
+                a_hat[0] = np.minimum(a_hat[0] / kappa, self._a_hat_high[0])
+                # the weight found is a measurement: the box of row 0 takes it
+                self._a_hat_low[0] = np.minimum(self._a_hat_low[0], a_hat[0])
                 self._install(a_hat)
                 self._weight_factor = 1.0
             return kappa
         if z_d - self._ground_height > LIFTOFF_HEIGHT:
-            self._weight_factor = min(kappa + self._weight_ramp, MAX_WEIGHT_FACTOR)
+            self._weight_factor = min(kappa + self._weight_ramp, self._max_weight_factor)
         return self._weight_factor
 
     def _after_horizontal_step(self, saturated: bool, vx: float, vy: float, gx: float,
