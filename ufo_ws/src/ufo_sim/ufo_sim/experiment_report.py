@@ -256,8 +256,8 @@ def _random_section(results, figures, out) -> list:
     reasons = Counter((r['crash_reason'] or 'crashed').split(':')[0] for r in results
                       if r['crashed'])
     lines = ['## Platforms nobody has seen', '',
-             f'{len(results)} random platforms (`random_platform --seed S --modules 4 + S % 5`: '
-             '4-8 modules, different heights and yaws, payload CM off centre, payloads up to '
+             f'{len(results)} random platforms (`random_platform --seed S --modules 4 + S % 9`: '
+             '4-12 modules, different heights and yaws, payload CM off centre, payloads up to '
              f'1.5 kg), {results[0]["job"]["flight_s"] - 10:.0f} s of hover each: '
              f'**{len(flown)} of {len(results)} flew without crashing**.', '']
     if reasons:
