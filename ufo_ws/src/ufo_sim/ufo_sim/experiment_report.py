@@ -32,6 +32,7 @@ TARGET_LATE_CM, TARGET_EARLY_CM, TARGET_CONVERGENCE_S = 1.0, 2.0, 10.0
 TARGET_ERROR_CM = 1.5          # "converged": every 2 s mean within this, every axis
 TARGET_MODEL_ERROR_MAX_CM, TARGET_MODEL_ERROR_AFTER_CM, MODEL_ERROR_AFTER_S = 10.0, 1.5, 10.0
 TARGET_HELIX_CM = 1.5
+TARGET_SCALED_CONVERGENCE_S = 15.0   # one config, 0.03-3 kg
 TARGET_CIRCLE_CM = 2.0         # the 1 m circle at 1 m/s, every axis, and better than SE(3)
 PROFILE_ORDER = ('hardware', 'ideal')
 PROFILE_ROLES = {'hardware': 'the main profile (issue 9\'s figures are for it)',
@@ -436,14 +437,38 @@ def circle_section(results, context: ReportContext) -> list:
     return lines + ['']
 
 
+def scaled_section(results, context: ReportContext) -> list:
+    """Kind 'scaled': one random platform of the paper's modules Froude-scaled to each mass
+    (ufo_sim.core.scaled_platform), ours with the shipped config, against issue 9's target."""
+    lines = ['### One flight config from 0.03 kg to 3 kg (Froude-scaled random platforms)', '',
+             'One vehicle per mass (seed 1, 2, ... in order; docs/platforms.md), the shipped '
+             f'config; target: converged within {TARGET_SCALED_CONVERGENCE_S:g} s of the '
+             'take-off command.', '',
+             '| mass, kg | rotors | converged, s | 20-50 s x / y / z, cm | max error, cm | |',
+             '| --- | --- | --- | --- | --- | --- |']
+    for result in sorted(results, key=lambda r: r['job']['mass_kg']):
+        if 'mass_kg' not in result:          # refused before the flight: the reason
+            lines.append(f"| {result['job']['mass_kg']:g} | | | | | {result['crash_reason']} |")
+            continue
+        converged = result.get('convergence_s')
+        hover = (result.get('hover_error_cm') or {}).get('t20_50')
+        verdict = ('crashed' if result.get('crashed') else 'met' if converged is not None
+                   and converged <= TARGET_SCALED_CONVERGENCE_S else 'NOT met')
+        lines.append(f"| {result['mass_kg']['true']:.3f} | {result.get('num_rotors', '')} | "
+                     f"{_s(converged)} | "
+                     + (' / '.join(f'{hover[axis]:.2f}' for axis in 'xyz') if hover else '-')
+                     + f" | {_cm(result.get('max_error_cm'))} | {verdict} |")
+    return lines + ['']
+
+
 def random_section(results, context: ReportContext) -> list:
     """Kind 'random': random platforms, ours."""
     flown = _flown(results)
     reasons = Counter((r['crash_reason'] or 'crashed').split(':')[0] for r in results
                       if r['crashed'])
     lines = ['### Platforms nobody has seen', '',
-             f'{len(results)} random platforms (`random_platform --seed S --modules 4 + S % 5`: '
-             '4-8 modules, different heights and yaws, payload CM off centre, payloads up to '
+             f'{len(results)} random platforms (`random_platform --seed S --modules 4 + S % 9`: '
+             '4-12 modules, different heights and yaws, payload CM off centre, payloads up to '
              f'1.5 kg), {results[0]["job"]["flight_s"] - 10:.0f} s of hover each: '
              f'**{len(flown)} of {len(results)} flew without crashing**.', '']
     if reasons:

@@ -58,7 +58,7 @@ from ufo_estimation.core.model_error import (ModelError, ModelErrorError, check_
 from ufo_sim import experiment_report as report
 from ufo_sim.campaign import FAILED, TABLE_NAME, CampaignError, read_table, run_campaign
 from ufo_sim.core.closed_loop import fly_mission
-from ufo_sim.core.engine import sim_config_from_parameters
+from ufo_sim.core.engine import SimConfig, sim_config_from_parameters
 from ufo_sim.core.faults import FaultFileError, load_faults
 from ufo_sim.core.metrics import calibration_errors
 from ufo_sim.core.mission import Mission
@@ -67,6 +67,7 @@ from ufo_sim.core.platform import (Platform, PlatformError, build_model, load_pl
 from ufo_sim.core.profiles import (DEFAULT_PROFILE, PROFILE_NAMES, SimProfileError,
                                    load_sim_profile)
 from ufo_sim.core.random_platform import random_platform
+from ufo_sim.core.scaled_platform import SCALED_MASSES_KG, scaled_setup
 from ufo_sim.core.variants import ALGORITHM_NAMES, DEFAULT_ALGORITHM
 from ufo_sim.experiment_report import TRACE_STEP_S
 
@@ -101,7 +102,8 @@ class Job:
     for 'random', the platform draw), calibration_s and flight_s (s), num_modules (random
     platforms), faults_file: a fault file to inject ('' none), profile: the sim profile's name
     or file; algorithm: 'ufo', 'paper' or 'se3' (ufo_sim.core.variants); a_hat_error,
-    payload_guess_error: the model errors' F (0: none; seeded by ``seed``)."""
+    payload_guess_error: the model errors' F (0: none; seeded by ``seed``); mass_kg: the total
+    mass of a 'scaled' job's vehicle (ufo_sim.core.scaled_platform)."""
     kind: str
     platform: Optional[str]
     seed: int
@@ -113,6 +115,7 @@ class Job:
     algorithm: str = DEFAULT_ALGORITHM
     a_hat_error: float = 0.0
     payload_guess_error: float = 0.0
+    mass_kg: float = 0.0
 
     @property
     def label(self) -> str:
@@ -162,7 +165,8 @@ class Kind:
     its results of one profile (ufo_sim.experiment_report.ReportContext); controller_files: the
     parameter files of the controller, later ones overriding; flight_config: what the kind
     changes in the FlightConfig of those files (before the algorithm's changes); platform(job,
-    modules): the Platform flown; initial_xy_m: where it stands."""
+    modules): the Platform flown; initial_xy_m: where it stands; setup: instead of platform,
+    a kind that scales the modules and the sim with the vehicle builds all three."""
     name: str
     jobs: Callable[[bool, str], list]
     section: Callable[[list, 'report.ReportContext'], list]
@@ -170,6 +174,7 @@ class Kind:
     flight_config: Callable[[FlightConfig], FlightConfig] = _unchanged
     platform: Callable[[Job, ModuleSpec], Platform] = job_platform
     initial_xy_m: tuple = (0.0, 0.0)    # m, world ENU: where the vehicle stands at the start
+    setup: Optional[Callable] = None    # (job, modules, sim_config) -> the three, the model built
 
 
 def _hover_jobs(quick: bool, profile: str) -> list:
@@ -178,7 +183,7 @@ def _hover_jobs(quick: bool, profile: str) -> list:
                      QUICK_FLIGHT_S)
     if profile == MAIN_PROFILE:     # ours: the done-when cells; the others: context
         return (cells('hover', 'ABCDEF', 5, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
-                + cells('hover', 'ABCDEF', 2, ('paper', 'se3'), profile, CALIBRATION_S,
+                + cells('hover', 'ABCDEF', 1, ('paper', 'se3'), profile, CALIBRATION_S,
                         HOVER_FLIGHT_S))
     # the regression profile: ours keeps today's figures (a done-when cell); the others: context
     return (cells('hover', 'ABCDEF', 5, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
@@ -220,7 +225,7 @@ def _helix_flight_s() -> float:
 
 
 def _helix_jobs(quick: bool, profile: str) -> list:
-    seeds = {'ufo': 5, 'se3': 5, 'paper': 2} if profile == MAIN_PROFILE else \
+    seeds = {'ufo': 5, 'se3': 2, 'paper': 1} if profile == MAIN_PROFILE else \
         {'ufo': 5, 'se3': 1, 'paper': 1}
     calibration_s = QUICK_CALIBRATION_S if quick else CALIBRATION_S
     return [job for algorithm in ALGORITHM_NAMES
@@ -243,12 +248,28 @@ def _circle_jobs(quick: bool, profile: str) -> list:
     return cells('circle', 'AE', 1, ('ufo',), profile, CALIBRATION_S, CIRCLE_FLIGHT_S)
 
 
+def _scaled_jobs(quick: bool, profile: str) -> list:
+    # one vehicle per mass, 0.03-3 kg (seeds 1, 2, ...), under the main profile only
+    if profile != MAIN_PROFILE:
+        return []
+    masses = (0.03, 3.0) if quick else SCALED_MASSES_KG
+    calibration_s, flight_s = ((QUICK_CALIBRATION_S, QUICK_FLIGHT_S) if quick
+                               else (CALIBRATION_S, SHORT_FLIGHT_S))
+    return [Job('scaled', f'{mass:g} kg', seed, calibration_s, flight_s, profile=profile,
+                mass_kg=float(mass)) for seed, mass in enumerate(masses, start=1)]
+
+
+def _scaled_setup(job: Job, modules: ModuleSpec, sim_config):
+    return scaled_setup(job.seed, job.mass_kg, modules, sim_config)
+
+
 def _random_jobs(quick: bool, profile: str) -> list:
-    # context: the done-when's 100 platforms are those of 4-12 modules
-    seeds = (1, 2) if quick else range(1, (20 if profile == MAIN_PROFILE else 10) + 1)
+    # the done-when's 100 platforms of 4-12 modules (60 s of hover, 10 s to land); 10 of them
+    # under the regression profile
+    seeds = (1, 2) if quick else range(1, (100 if profile == MAIN_PROFILE else 10) + 1)
     calibration_s, flight_s = ((QUICK_CALIBRATION_S, QUICK_FLIGHT_S) if quick
                                else (CALIBRATION_S, 70.0))
-    return [Job('random', None, seed, calibration_s, flight_s, 4 + seed % 5, profile=profile)
+    return [Job('random', None, seed, calibration_s, flight_s, 4 + seed % 9, profile=profile)
             for seed in seeds]
 
 
@@ -264,6 +285,7 @@ KINDS = {kind.name: kind for kind in (
     Kind('circle', _circle_jobs, report.circle_section,
          controller_files=('controller.yaml', 'controller_trajectory.yaml'),
          flight_config=_circle_plan, initial_xy_m=CIRCLE_START_XY),
+    Kind('scaled', _scaled_jobs, report.scaled_section, setup=_scaled_setup),
     Kind('random', _random_jobs, report.random_section),
 )}
 
@@ -297,7 +319,7 @@ def fly(job: Job) -> dict:
     sim_config = replace(sim_config, initial_xy_m=kind.initial_xy_m)
     result = {'job': job.__dict__, 'label': job.label}
     try:
-        model = build_model(kind.platform(job, modules), modules)
+        modules, model, sim_config = _vehicle(job, modules, sim_config)
         mission = Mission(calibration_s=job.calibration_s, flight_s=job.flight_s,
                           helix=flight_config.helix)
         faults = load_faults(job.faults_file, model.num_rotors) if job.faults_file else None
@@ -321,6 +343,7 @@ def fly(job: Job) -> dict:
         trace=_error_trace(t, run.truth[:, 1:4], sp_t, run.setpoints[:, 1:], hover_until),
         lyapunov=_resampled(run.lyapunov[:, 0] - mission.takeoff_s, run.lyapunov[:, 1],
                             hover_until))
+    result['num_rotors'] = model.num_rotors
     result['mass_kg'] = {'true': model.mass, 'calibrated': mass_from_a_hat(
         run.calibration.config_matrix), 'after_flight': mass_from_a_hat(run.a_hat_final)}
     result['cm_from_gc_m'] = {
@@ -330,10 +353,16 @@ def fly(job: Job) -> dict:
     return result
 
 
+def _vehicle(job: Job, modules: ModuleSpec, sim_config: SimConfig) -> tuple:
+    """(modules, model, sim_config) of ``job``: its kind's setup, or its platform's model."""
+    kind = KINDS[job.kind]
+    if kind.setup is not None:
+        return kind.setup(job, modules, sim_config)
+    return modules, build_model(kind.platform(job, modules), modules), sim_config
+
+
 def _num_rotors(job: Job) -> int:
-    if job.platform is None:
-        return job.num_modules
-    return load_platform(paper_platform_path(job.platform)).num_rotors
+    return _vehicle(job, load_modules(config_file('modules_paper.yaml')), SimConfig())[1].num_rotors
 
 
 def _error_trace(t, truth, sp_t, setpoints, until_s) -> list:
