@@ -24,8 +24,7 @@ def test_the_circle_is_1_m_at_1_m_s_and_stays_in_the_arena():
 def test_the_circle_jobs_are_in_the_plan():
     jobs = [j for j in plan(quick=False) if j.kind == 'circle']
     assert {(j.profile, j.algorithm, j.platform) for j in jobs} == {
-        ('hardware', a, p) for a in ('ufo', 'se3') for p in 'AE'} | {
-        ('ideal', 'ufo', p) for p in 'AE'}
+        ('hardware', a, p) for a in ('ufo', 'se3') for p in 'AE'}
     assert sum(j.profile == 'hardware' and j.algorithm == 'ufo' for j in jobs) == 10   # 5 seeds
     assert KINDS['circle'].initial_xy_m == CIRCLE_START_XY
     assert KINDS['circle'].flight_config(

@@ -7,7 +7,7 @@ from ufo_sim.core.platform import paper_platform_path
 from ufo_sim.core.random_platform import MAX_MODULES, MIN_MODULES
 from ufo_sim.campaign import TABLE_NAME, ResultsTable, failure_row, flight_row
 from ufo_sim.core.variants import ALGORITHM_NAMES
-from ufo_sim.experiments import (CAMPAIGN_PROFILES, MAIN_PROFILE, REGRESSION_PROFILE, Job, fly,
+from ufo_sim.experiments import (MAIN_PROFILE, REGRESSION_PROFILE, Job, fly,
                                  main, plan)
 
 
@@ -42,8 +42,9 @@ def test_the_report_is_regenerated_from_the_results_table_alone(tmp_path):
 def test_the_full_plan_hovers_through_every_window_the_report_measures():
     """Every flight of the full plan is its own (no two alike), each hover flight reaches the
     report's last window before its land call, and the random platforms span every module count
-    the generator makes; both profiles, ours beside the paper's and SE(3) in every hover and
-    helix cell, the model error cell on A-F for ours with 5 seeds."""
+    the generator makes; the main profile has ours beside the paper's and SE(3) in every hover,
+    helix and circle cell, the regression profile ours in the hover and helix cells; the model
+    error cell on A-F for ours with 5 seeds; 100 random platforms under the main profile."""
     jobs = plan(quick=False)
     assert len({job.label for job in jobs}) == len(jobs)
     last_window_end_s = max(end for _, end in HOVER_WINDOWS_S.values())
@@ -54,10 +55,17 @@ def test_the_full_plan_hovers_through_every_window_the_report_measures():
             assert mission.land_s - mission.takeoff_s >= last_window_end_s, job.label
     random = [job for job in jobs if job.kind == 'random']
     assert {job.num_modules for job in random} == set(range(MIN_MODULES, MAX_MODULES + 1))
-    for profile in CAMPAIGN_PROFILES:
-        for kind in ('hover', 'helix'):
-            assert {job.algorithm for job in jobs if job.kind == kind
-                    and job.profile == profile} == set(ALGORITHM_NAMES), (profile, kind)
+    for kind, algorithms in (('hover', ALGORITHM_NAMES), ('helix', ALGORITHM_NAMES),
+                             ('circle', ('ufo', 'se3'))):
+        assert {job.algorithm for job in jobs if job.kind == kind
+                and job.profile == MAIN_PROFILE} == set(algorithms), kind
+        assert {(job.platform, job.seed) for job in jobs if job.kind == kind
+                and job.profile == MAIN_PROFILE and job.algorithm == 'ufo'} == {
+            (p, s) for p in ('ABCDEF' if kind == 'hover' else 'AE') for s in range(1, 6)}
+    assert sum(job.profile == MAIN_PROFILE for job in random) == 100
+    assert {job.kind for job in jobs if job.profile != MAIN_PROFILE} >= {'hover', 'helix'}
+    assert all(job.algorithm == 'ufo' for job in jobs
+               if job.profile != MAIN_PROFILE and job.kind in ('hover', 'helix'))
     model_error = [job for job in jobs if job.kind == 'model_error' and job.algorithm == 'ufo'
                    and job.profile == MAIN_PROFILE]
     assert {(job.platform, job.seed) for job in model_error} == {

@@ -185,13 +185,13 @@ def _hover_jobs(quick: bool, profile: str) -> list:
         return (cells('hover', 'ABCDEF', 5, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
                 + cells('hover', 'ABCDEF', 1, ('paper', 'se3'), profile, CALIBRATION_S,
                         HOVER_FLIGHT_S))
-    # the regression profile: ours keeps today's figures (a done-when cell); the others: context
-    return (cells('hover', 'ABCDEF', 5, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
-            + cells('hover', 'AD', 1, ('paper', 'se3'), profile, CALIBRATION_S,
-                    HOVER_FLIGHT_S))
+    # the regression profile: ours keeps today's figures (a done-when cell)
+    return cells('hover', 'ABCDEF', 5, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
 
 
 def _gains_jobs(quick: bool, profile: str) -> list:
+    if profile != MAIN_PROFILE:
+        return []
     if quick:
         return cells('gains', 'D', 1, ('ufo',), profile, QUICK_CALIBRATION_S, QUICK_FLIGHT_S)
     return cells('gains', 'AD', 1, ('ufo',), profile, CALIBRATION_S, HOVER_FLIGHT_S)
@@ -201,8 +201,7 @@ def _ablation_jobs(quick: bool, profile: str) -> list:
     if quick:
         return cells('ablation', 'A', 1, ('ufo', 'paper'), profile, QUICK_CALIBRATION_S,
                      QUICK_FLIGHT_S)
-    return cells('ablation', 'AD', 2 if profile == MAIN_PROFILE else 1, ('ufo', 'paper'),
-                 profile, CALIBRATION_S, HOVER_FLIGHT_S)
+    return cells('ablation', 'AD', 1, ('ufo', 'paper'), profile, CALIBRATION_S, HOVER_FLIGHT_S)
 
 
 def _model_error_jobs(quick: bool, profile: str) -> list:
@@ -211,11 +210,10 @@ def _model_error_jobs(quick: bool, profile: str) -> list:
         return cells('model_error', 'A', 1, ('ufo', 'se3'), profile, QUICK_CALIBRATION_S,
                      QUICK_FLIGHT_S, **errors)
     if profile != MAIN_PROFILE:
-        return cells('model_error', 'AD', 1, ('ufo',), profile, CALIBRATION_S, SHORT_FLIGHT_S,
-                     **errors)
+        return []
     return (cells('model_error', 'ABCDEF', 5, ('ufo',), profile, CALIBRATION_S,
                   SHORT_FLIGHT_S, **errors)
-            + cells('model_error', 'AD', 1, ('se3',), profile, CALIBRATION_S, SHORT_FLIGHT_S,
+            + cells('model_error', 'A', 1, ('se3',), profile, CALIBRATION_S, SHORT_FLIGHT_S,
                     **errors))
 
 
@@ -226,7 +224,7 @@ def _helix_flight_s() -> float:
 
 def _helix_jobs(quick: bool, profile: str) -> list:
     seeds = {'ufo': 5, 'se3': 2, 'paper': 1} if profile == MAIN_PROFILE else \
-        {'ufo': 5, 'se3': 1, 'paper': 1}
+        {'ufo': 5, 'se3': 0, 'paper': 0}
     calibration_s = QUICK_CALIBRATION_S if quick else CALIBRATION_S
     return [job for algorithm in ALGORITHM_NAMES
             for job in cells('helix', 'A' if quick else 'AE', 1 if quick else seeds[algorithm],
@@ -245,7 +243,7 @@ def _circle_jobs(quick: bool, profile: str) -> list:
     if profile == MAIN_PROFILE:     # ours: the done-when cell; SE(3): the comparison
         return (cells('circle', 'AE', 5, ('ufo',), profile, CALIBRATION_S, CIRCLE_FLIGHT_S)
                 + cells('circle', 'AE', 2, ('se3',), profile, CALIBRATION_S, CIRCLE_FLIGHT_S))
-    return cells('circle', 'AE', 1, ('ufo',), profile, CALIBRATION_S, CIRCLE_FLIGHT_S)
+    return []
 
 
 def _scaled_jobs(quick: bool, profile: str) -> list:
@@ -264,11 +262,11 @@ def _scaled_setup(job: Job, modules: ModuleSpec, sim_config):
 
 
 def _random_jobs(quick: bool, profile: str) -> list:
-    # the done-when's 100 platforms of 4-12 modules (60 s of hover, 10 s to land); 10 of them
-    # under the regression profile
+    # the done-when's 100 platforms of 4-12 modules (60 s of flight, the last 10 s to land); 10
+    # of them under the regression profile
     seeds = (1, 2) if quick else range(1, (100 if profile == MAIN_PROFILE else 10) + 1)
     calibration_s, flight_s = ((QUICK_CALIBRATION_S, QUICK_FLIGHT_S) if quick
-                               else (CALIBRATION_S, 70.0))
+                               else (CALIBRATION_S, SHORT_FLIGHT_S))
     return [Job('random', None, seed, calibration_s, flight_s, 4 + seed % 9, profile=profile)
             for seed in seeds]
 
