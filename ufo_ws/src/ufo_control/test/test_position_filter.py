@@ -324,3 +324,49 @@ def test_closed_loop_hover_with_the_filter_under_paper_latency():
     assert (max_error < 0.05).all(), max_error
     # The delayed position of the paper's tracker does far worse in the same loop.
     assert np.abs(delayed['errors']).max() > 5.0 * max_error.max()
+
+
+def dead_reckoned_accelerations(lateral_tau_s, in_flight, seed=7, duration_s=5.0):
+    """The world acceleration (K - 1, 3) m/s^2 that the velocity estimate shows from one IMU
+    sample to the next (what the controller's horizontal observer differences), dead reckoning
+    from one mocap sample, of a level vehicle at rest whose IMU has the hardware profile's
+    vibration (0.3 m/s^2 white per sample and axis)."""
+    rng = np.random.default_rng(seed)
+    position_filter = InertialMocapFilter(lateral_force_time_constant_s=lateral_tau_s,
+                                          history_s=duration_s + 1.0)
+    velocities = []
+    for index in range(int(duration_s * IMU_RATE_HZ)):
+        t = index / IMU_RATE_HZ
+        position_filter.add_imu(t, np.eye(3), np.array([0.0, 0.0, GRAVITY])
+                                + rng.normal(0.0, 0.3, 3), in_flight=in_flight)
+        if index == 0:
+            position_filter.add_mocap(0.0, np.zeros(3))
+        velocities.append(position_filter.estimate(t)[1])
+    return np.diff(velocities, axis=0) * IMU_RATE_HZ
+
+
+def test_lateral_low_pass_removes_vibration_in_flight_only():
+    raw = dead_reckoned_accelerations(0.0, True)
+    low_passed = dead_reckoned_accelerations(1.0, True)
+    on_the_ground = dead_reckoned_accelerations(1.0, False)
+    rms = [np.sqrt(np.mean(a ** 2, axis=0)) for a in (raw, low_passed)]
+    # x and y: the vibration falls at least 5x (tau 1 s against 150 Hz samples); z unfiltered
+    assert (rms[1][:2] < rms[0][:2] / 5.0).all()
+    assert rms[1][2] == pytest.approx(rms[0][2], rel=1e-9)
+    # not in flight (disarmed, the hand-held calibration): the raw samples, bit for bit
+    np.testing.assert_array_equal(on_the_ground, raw)
+
+
+def test_lateral_low_pass_keeps_a_steady_force_and_refuses_bad_constants():
+    # a steady body-x force (the side force of a tilted rotor axis) passes the low-pass: dead
+    # reckoning from rest gives v = a t
+    position_filter = InertialMocapFilter(lateral_force_time_constant_s=0.5)
+    for index in range(1501):
+        t = index / IMU_RATE_HZ
+        position_filter.add_imu(t, np.eye(3), np.array([0.4, -0.2, GRAVITY]))
+        if index == 0:
+            position_filter.add_mocap(0.0, np.zeros(3))
+    assert position_filter.estimate(10.0)[1][:2] == pytest.approx([4.0, -2.0], rel=1e-6)
+    for value in (-0.5, math.nan, 'slow'):
+        with pytest.raises(PositionFilterInputError, match='lateral_force_time_constant_s'):
+            InertialMocapFilter(lateral_force_time_constant_s=value)

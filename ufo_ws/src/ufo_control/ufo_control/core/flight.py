@@ -86,6 +86,8 @@ class FlightConfig:
     Hz (0: no adaptation); mocap_velocity_window: samples of the paper's line fit (a drop-out
     longer than supervisor.mocap_timeout_s ends it); mocap_latency_compensation:
     extrapolate that fit to the IMU time; position_source: 'filter' or 'mocap';
+    lateral_force_time_constant_s: the position filter's low-pass of the body x, y specific
+    force in flight, s (core.position_filter; 0: off);
     takeoff_duration_s, landing_duration_s: mission segments, s; hover_position: (3,) m world ENU;
     failsafe_disarm_after_s: motors stop this long after the failsafe landing ends, s;
     helix: the paper's trajectory flight (a HelixPlan) after the take-off, or None: hover;
@@ -113,6 +115,10 @@ class FlightConfig:
         'filter', choices=POSITION_SOURCES,
         description='filter: mocap fused with the IMU over the latency; mocap: the paper (line '
                     'fit through the delayed mocap)')
+    lateral_force_time_constant_s: float = parameter(
+        1.0, name='position_filter.lateral_force_time_constant', unit='s', low=0.0, high=10.0,
+        description='position_source filter: time constant of the low-pass of the body x, y '
+                    'specific force before fusion, in flight (vibration; 0: off)')
     takeoff_duration_s: float = parameter(
         5.0, name='mission.takeoff_duration', unit='s', low=0.5, high=60.0,
         description='take-off segment duration')
@@ -222,7 +228,8 @@ class FlightStack:
     :meth:`takeoff`, :meth:`land`, :meth:`disarm`, each returning (accepted, message)."""
 
     def __init__(self, config: FlightConfig):
-        self.filter = InertialMocapFilter()
+        self.filter = InertialMocapFilter(
+            lateral_force_time_constant_s=config.lateral_force_time_constant_s)
         self.controller: Optional[Union[AdaptiveGeometricController, Se3Controller]] = None
         self._calibration = None           # (A-hat (4, N), max thrust (N,) N) as calibrated
         self._configure(config)
@@ -387,7 +394,7 @@ class FlightStack:
         self.imu_watchdog_active = self._watchdog_reported = self._holding_trim = False
         self._last_imu_time = t
         self._last_tilt = tilt_rad(rotation)
-        self.filter.add_imu(t, rotation, specific_force)
+        self.filter.add_imu(t, rotation, specific_force, in_flight=self.mode != 'disarmed')
         self._frozen.observe_imu(angular_velocity, specific_force)
         thrust = np.zeros(self.num_rotors)
         step = setpoint = state = None

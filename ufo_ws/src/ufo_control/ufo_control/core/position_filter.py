@@ -18,6 +18,17 @@ zero-order hold: a sample holds from its stamp to the next one (the newest holds
 half an IMU period (3.3 ms at 150 Hz) on the acceleration. The mocap
 measures p (H = [1, 0, 0]) with white noise position_noise_m at its capture stamp.
 
+Lateral low-pass (our extension, issue 9: rotor vibration). In flight the thrust acts along body
+z, so the body x and y specific force is only the horizontal external force over the mass (rotor
+drag in the wind, the side force of tilted rotor axes): slow. On a real vehicle (the hardware sim
+profile: 0.3 m/s^2 white per sample and axis) the rotors' vibration is on top, and the
+controller's horizontal observer differences the estimated velocity, which carries it. With
+lateral_force_time_constant_s = tau > 0, body x and y pass a first-order low-pass (time constant
+tau, over the stamps' intervals) before fusion; body z (the collective) is not filtered. Only
+while in_flight (add_imu; the flight stack passes "armed or flying"): the hand-held calibration
+turns the vehicle, and gravity on body x and y is no force to filter (its lag would be learnt as
+a bias). The low-pass restarts from the raw sample at each arming.
+
 A sample taken at capture time t_c arrives 100-300 ms later: the lagged state (at the previous
 capture time t_L <= t_c) is propagated to t_c with the buffered IMU samples (exact double
 integration of the held accelerations with the bias), its covariance with F(t_c - t_L) and
@@ -88,7 +99,8 @@ class InertialMocapFilter:
     mocap latency). gravity: g, m/s^2. initial_velocity_sigma (m/s) and initial_bias_sigma
     (m/s^2): the prior of the first mocap sample, which sets p (v = b = 0). max_imu_rate_hz:
     sizes the preallocated buffer, ceil(history_s * max_imu_rate_hz) + 1 samples; a faster IMU
-    just shortens the history. Bad arguments raise PositionFilterInputError naming them.
+    just shortens the history. lateral_force_time_constant_s (s, >= 0; 0: off): the lateral
+    low-pass of the module docstring. Bad arguments raise PositionFilterInputError naming them.
 
     Counters: dropped_imu_out_of_order (stamp not after the newest), dropped_mocap_non_finite,
     dropped_mocap_out_of_order (capture not after the lagged state's time),
@@ -99,11 +111,17 @@ class InertialMocapFilter:
     def __init__(self, position_noise_m: float = 0.002, accel_noise: float = 0.3,
                  bias_walk: float = 0.01, history_s: float = 1.0, gravity: float = GRAVITY,
                  initial_velocity_sigma: float = 1.0, initial_bias_sigma: float = 0.5,
-                 max_imu_rate_hz: float = 400.0):
+                 max_imu_rate_hz: float = 400.0, lateral_force_time_constant_s: float = 0.0):
         self._measurement_variance = _positive(position_noise_m, 'position_noise_m') ** 2
         self._accel_density2 = _positive(accel_noise, 'accel_noise') ** 2
         self._bias_density2 = _positive(bias_walk, 'bias_walk') ** 2
         self._history_s = _positive(history_s, 'history_s')
+        self._lateral_tau = _number(lateral_force_time_constant_s,
+                                    'lateral_force_time_constant_s')
+        if not math.isfinite(self._lateral_tau) or self._lateral_tau < 0.0:
+            raise PositionFilterInputError(f'lateral_force_time_constant_s: must be finite and '
+                                           f'>= 0, got {self._lateral_tau}')
+        self._lateral_force = None     # low-passed body x, y specific force (2,) m/s^2
         self._gravity = np.array([0.0, 0.0, -_positive(gravity, 'gravity')])
         self._initial_covariance = np.diag([
             self._measurement_variance,
@@ -132,9 +150,10 @@ class InertialMocapFilter:
         self.last_gate_distance = math.nan    # SD, of the newest sample the gate judged
 
     # --- inputs -------------------------------------------------------------------------------
-    def add_imu(self, stamp_s: float, rotation, specific_force) -> bool:
+    def add_imu(self, stamp_s: float, rotation, specific_force, in_flight: bool = True) -> bool:
         """Buffer one control-module IMU sample: stamp_s, s; rotation (3, 3) world-from-body;
-        specific_force (3,) m/s^2, body axes (about +g on the up axis at rest). Returns False
+        specific_force (3,) m/s^2, body axes (about +g on the up axis at rest); in_flight: the
+        rotors carry the vehicle (the lateral low-pass applies only then). Returns False
         (and counts it) if stamp_s is not after the newest buffered stamp.
         PositionFilterInputError naming the field for a wrong shape or a non-finite value."""
         stamp = _number(stamp_s, 'stamp_s')
@@ -152,11 +171,25 @@ class InertialMocapFilter:
             self._stamps[count:] = np.inf
             self._accels[:count] = self._accels[self._head:self._tail]
             self._head, self._tail = 0, count
+        if self._lateral_tau > 0.0 and in_flight:
+            specific_force = self._low_passed(stamp, specific_force)
+        else:
+            self._lateral_force = None
         self._stamps[self._tail] = stamp
         self._accels[self._tail] = rotation @ specific_force + self._gravity
         self._tail += 1
         self._evict(stamp)
         return True
+
+    def _low_passed(self, stamp: float, specific_force: np.ndarray) -> np.ndarray:
+        """specific_force (3,) m/s^2 with its body x and y replaced by their first-order
+        low-pass (time constant lateral_force_time_constant_s, over the stamps' intervals)."""
+        if self._lateral_force is None:
+            self._lateral_force = specific_force[:2].copy()
+        else:
+            gain = -math.expm1(-(stamp - self._stamps[self._tail - 1]) / self._lateral_tau)
+            self._lateral_force += gain * (specific_force[:2] - self._lateral_force)
+        return np.array([self._lateral_force[0], self._lateral_force[1], specific_force[2]])
 
     def _evict(self, newest_stamp: float) -> None:
         """Drop the oldest samples until the buffer spans just history_s (and fits); the lagged
