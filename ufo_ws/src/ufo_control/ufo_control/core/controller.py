@@ -49,7 +49,10 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    + g_vec) misses, and the tilt answers it only through eqn.variablee. Its observer, bandwidth
    observer_xy rad/s, low-passes the measured P''_xy (the velocity's difference) minus g k_hat_xy
    into d_xy and adds it to that projection; the alternative, integral_xy 1/s, adds c_xy int (P -
-   P_d) dt to K0 (P - P_d) (it removes the offset (f / m) / k_p, not the peak).
+   P_d) dt to K0 (P - P_d) (it removes the offset (f / m) / k_p, not the peak). The velocity is
+   the position filter's, whose body x, y acceleration is low-passed in flight (FlightConfig
+   lateral_force_time_constant_s, core.position_filter): unfiltered, the rotors' vibration on
+   /ufo/imu reached d_xy and was most of the hover error under the hardware sim profile.
    Anti-windup: each row's correction (K C sigma, or d_hat) is bounded by disturbance_limit_z
    (m/s^2) / disturbance_limit_attitude (rad/s^2), d_xy and k k_p c_xy sigma_xy by
    disturbance_limit_xy (m/s^2); the integrals do not integrate on a saturated step; all are
