@@ -281,7 +281,7 @@ ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'lateral_force_time_constant_s': 1.0}
 ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
-                     'liftoff_thrust_ramp': 0.3, 'attitude_integral_from_takeoff': True}
+                     'liftoff_thrust_ramp': 1.0, 'attitude_integral_from_takeoff': True}
 
 
 def flown_part(config) -> dict:

@@ -61,7 +61,7 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    since a vehicle on the ground sees its ground reaction as a disturbance.
 
 6. Our extension for a real vehicle (issue 9). On by default: tilt compensation, adaptation from
-   lift-off, the weight found at lift-off (0.3 /s) and the attitude integral from the take-off
+   lift-off, the weight found at lift-off (1.0 /s) and the attitude integral from the take-off
    command (they cut the take-off peaks 3-5x under the hardware profile and change no hover
    figure; docs/sim_profiles.md); the ramp and the normalised rates are off (0):
    - tilt compensation: eqn.dynamicmodel2 writes z'' + g = A_0 u, but the thrust acts along
@@ -243,8 +243,10 @@ class ControllerGains:
     adaptation_reference_thrust_sq: float = _gain(
         0.0, "adaptation_reference_thrust_sq: when > 0, Lambda scaled by this over the calibrated "
              "A-hat's |u_hover|^2 (one config for light and heavy vehicles)", 'N^2')
+    # 1.0 /s, not 0.3: with A-hat 20 % off and the payload guessed 40 % low the take-off peak of
+    # A falls from 17 to 8 cm, F's from 20 to 9 cm; the hover is unchanged (docs/sim_profiles.md)
     liftoff_thrust_ramp: float = _gain(
-        0.3, 'liftoff_thrust_ramp: when > 0, the collective grows by this fraction per s while '
+        1.0, 'liftoff_thrust_ramp: when > 0, the collective grows by this fraction per s while '
              'the vehicle is still on the ground; the weight is taken at lift-off', '1/s')
     attitude_integral_from_takeoff: bool = parameter(
         True, description="attitude_integral_from_takeoff: the roll, pitch and yaw integrals run "
