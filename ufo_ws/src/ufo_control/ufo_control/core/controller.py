@@ -49,7 +49,10 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    + g_vec) misses, and the tilt answers it only through eqn.variablee. Its observer, bandwidth
    observer_xy rad/s, low-passes the measured P''_xy (the velocity's difference) minus g k_hat_xy
    into d_xy and adds it to that projection; the alternative, integral_xy 1/s, adds c_xy int (P -
-   P_d) dt to K0 (P - P_d) (it removes the offset (f / m) / k_p, not the peak).
+   P_d) dt to K0 (P - P_d) (it removes the offset (f / m) / k_p, not the peak). The velocity is
+   the position filter's, whose body x, y acceleration is low-passed in flight (FlightConfig
+   lateral_force_time_constant_s, core.position_filter): unfiltered, the rotors' vibration on
+   /ufo/imu reached d_xy and was most of the hover error under the hardware sim profile.
    Anti-windup: each row's correction (K C sigma, or d_hat) is bounded by disturbance_limit_z
    (m/s^2) / disturbance_limit_attitude (rad/s^2), d_xy and k k_p c_xy sigma_xy by
    disturbance_limit_xy (m/s^2); the integrals do not integrate on a saturated step; all are
@@ -58,7 +61,7 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    since a vehicle on the ground sees its ground reaction as a disturbance.
 
 6. Our extension for a real vehicle (issue 9). On by default: tilt compensation, adaptation from
-   lift-off, the weight found at lift-off (0.3 /s) and the attitude integral from the take-off
+   lift-off, the weight found at lift-off (1.0 /s) and the attitude integral from the take-off
    command (they cut the take-off peaks 3-5x under the hardware profile and change no hover
    figure; docs/sim_profiles.md); the ramp and the normalised rates are off (0; the scaled
    vehicles of docs/platforms.md do not show the normalisation better with one seed each):
@@ -276,8 +279,10 @@ class ControllerGains:
     adaptation_reference_thrust_sq: float = _gain(
         0.0, "adaptation_reference_thrust_sq: when > 0, Lambda scaled by this over the calibrated "
              "A-hat's |u_hover|^2 (one config for light and heavy vehicles)", 'N^2')
+    # 1.0 /s, not 0.3: with A-hat 20 % off and the payload guessed 40 % low the take-off peak of
+    # A falls from 17 to 8 cm, F's from 20 to 9 cm; the hover is unchanged (docs/sim_profiles.md)
     liftoff_thrust_ramp: float = _gain(
-        0.3, 'liftoff_thrust_ramp: when > 0, the collective grows by this fraction per s while '
+        1.0, 'liftoff_thrust_ramp: when > 0, the collective grows by this fraction per s while '
              'the vehicle is still on the ground; the weight is taken at lift-off', '1/s')
     attitude_integral_from_takeoff: bool = parameter(
         True, description="attitude_integral_from_takeoff: the roll, pitch and yaw integrals run "
