@@ -403,8 +403,15 @@ def helix_section(results, context: ReportContext) -> list:
             for stage in ('S2', 'S3', 'S4')) + ' | |')
     lines += ['', f'Target (issue 9: S3 mean absolute error <= {TARGET_HELIX_CM} cm on every '
               'axis, every flight, and better than SE(3)):', '']
+    return lines + _verdict_lines(verdicts, TARGET_HELIX_CM)
+
+
+def _verdict_lines(verdicts, target_cm: float) -> list:
+    """One line per (platform, algorithm, crashed, worst cm): met when nothing crashed and the
+    worst flight and axis is within ``target_cm``."""
+    lines = []
     for name, algorithm, crashed, worst in verdicts:
-        ok = not crashed and worst is not None and worst <= TARGET_HELIX_CM
+        ok = not crashed and worst is not None and worst <= target_cm
         lines.append(f'- {name} {algorithm}: {"met" if ok else "NOT met"} (worst flight and '
                      f'axis {_cm(worst)}, {crashed} crashed)')
     return lines + ['']
@@ -429,12 +436,7 @@ def circle_section(results, context: ReportContext) -> list:
                      + ' / '.join(_mean_std([e[axis] for e in errors]) for axis in 'xyz')
                      + f' | {_cm(worst)} |')
         verdicts.append((name, algorithm, crashed, worst))
-    lines += ['']
-    for name, algorithm, crashed, worst in verdicts:
-        ok = not crashed and worst is not None and worst <= TARGET_CIRCLE_CM
-        lines.append(f'- {name} {algorithm}: {"met" if ok else "NOT met"} (worst flight and '
-                     f'axis {_cm(worst)}, {crashed} crashed)')
-    return lines + ['']
+    return lines + [''] + _verdict_lines(verdicts, TARGET_CIRCLE_CM)
 
 
 def scaled_section(results, context: ReportContext) -> list:

@@ -305,14 +305,8 @@ class ControllerGains:
             if not isinstance(getattr(self, name), bool):
                 raise ControllerInputError(f'gains.{name}: must be a bool, got '
                                            f'{getattr(self, name)!r}')
-        for name in ('adaptation_ramp_s', 'adaptation_reference_thrust_sq',
-                     'liftoff_thrust_ramp'):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not math.isfinite(value) or value < 0.0:
-                raise ControllerInputError(f'gains.{name}: must be finite and >= 0, got '
-                                           f'{value!r}')
-            object.__setattr__(self, name, float(value))
+        self._check_non_negative(('adaptation_ramp_s', 'adaptation_reference_thrust_sq',
+                                  'liftoff_thrust_ramp'))
         for name in GAIN_NAMES:
             value = getattr(self, name)
             if isinstance(value, bool):
@@ -347,16 +341,20 @@ class ControllerGains:
                 f'gains.integral_xy: Routh-Hurwitz needs integral_xy < k_d - k_p / k = '
                 f'{self.k_d - self.k_p / self.k}, got {self.integral_xy}')
 
-    def _check_rotor_drag(self) -> None:
-        """Item 7's gains: finite, rotor_drag within [0, MAX_ROTOR_DRAG], the estimate only with
-        the horizontal observer it regresses."""
-        for name in ROTOR_DRAG_GAIN_NAMES:
+    def _check_non_negative(self, names) -> None:
+        """Each of ``names`` a finite number >= 0 (not a bool), stored as a float."""
+        for name in names:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not math.isfinite(value) or value < 0.0:
                 raise ControllerInputError(f'gains.{name}: must be finite and >= 0, got '
                                            f'{value!r}')
             object.__setattr__(self, name, float(value))
+
+    def _check_rotor_drag(self) -> None:
+        """Item 7's gains: finite, rotor_drag within [0, MAX_ROTOR_DRAG], the estimate only with
+        the horizontal observer it regresses."""
+        self._check_non_negative(ROTOR_DRAG_GAIN_NAMES)
         if self.rotor_drag > MAX_ROTOR_DRAG:
             raise ControllerInputError(f'gains.rotor_drag: must be <= {MAX_ROTOR_DRAG} 1/s, got '
                                        f'{self.rotor_drag}')
