@@ -286,11 +286,11 @@ ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'rotor_drag': 0.0, 'rotor_drag_estimation_s': 0.0}    # item 7: off
 
 
-def flown_part(config, **shipped_gains) -> dict:
-    """asdict(config) without the settings added since, each asserted at its old-law value (or
-    at its ``shipped_gains`` value)."""
+def flown_part(config, settings=None, **shipped_gains) -> dict:
+    """asdict(config) without the settings added since, each asserted at its value above (or
+    at its value in ``settings``, a dict, and ``shipped_gains``)."""
     values = dataclasses.asdict(config)
-    for key, value in ADDED_SINCE.items():
+    for key, value in {**ADDED_SINCE, **(settings or {})}.items():
         assert values.pop(key) == value, key
     for key, value in {**ADDED_GAINS_SINCE, **shipped_gains}.items():
         assert values['gains'].pop(key) == value, key
@@ -300,5 +300,6 @@ def flown_part(config, **shipped_gains) -> dict:
 def test_the_shipped_configuration_flies_what_it_flew():
     assert flown_part(shipped_flight_config('controller.yaml')) == FLOWN_HOVER
     assert flown_part(shipped_flight_config('controller.yaml', 'controller_trajectory.yaml'),
+                      {'lateral_force_time_constant_s': 0.0},
                       rotor_drag_estimation_s=3.0) == FLOWN_HELIX
     assert shipped_flight_config('controller.yaml') == FlightConfig()

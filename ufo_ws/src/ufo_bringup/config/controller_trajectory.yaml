@@ -23,5 +23,9 @@
     gains.k_d: 6.0
     gains.k_p: 12.0
     gains.rotor_drag_estimation_s: 3.0
+    # No lateral low-pass in manoeuvres: the body x, y force then is the rotor drag changing at
+    # the trajectory's frequency, which a 1 s lag turns into error (circle, A seed 1, hardware:
+    # 0.89 / 0.88 cm with 0, 1.7 cm with 0.2 s, 3.0 cm with the hover's 1 s)
+    position_filter.lateral_force_time_constant: 0.0
 
     mission.trajectory: helix
