@@ -71,16 +71,18 @@ def test_an_upset_in_the_hover_stops_the_motors_within_a_second(fault, rule):
     assert not run.thrust[run.thrust[:, 0] >= run.takeoff_s + stopped - 1e-9, 1:].any()
 
 
-def test_a_take_off_that_tips_over_is_aborted_within_a_second():
-    # module 1 dead from the start (at 10 % the attitude integral, which runs from the take-off
-    # command, flies it out)
+def test_a_take_off_with_a_dead_rotor_stops_the_motors_on_the_ground():
+    # module 1 dead from the start: the attitude integral (from the take-off command) holds it
+    # level on its skids, so it does not tip over; it cannot lift, and the supervisor's
+    # on-the-ground rule stops the motors within the take-off (at 10 % the same; at 30 % it
+    # flies out: docs/faults.md, takeoff_tip)
     run = fly({'type': 'rotor_degradation', 'start': 0.0, 'module': 1, 'factor': 0.0})
-    upset = upset_s(run, 0.0, contact=False)     # it starts on the ground
+    assert upset_s(run, 0.0, contact=False) is None          # never tipped
     stopped = run.summary()['motors_stopped_s']
-    assert upset is not None and upset < 5.0             # tipped in the take-off
-    assert stopped is not None and stopped <= upset + 1.0
+    assert stopped is not None and stopped <= 6.0            # the 5 s take-off, then at once
     crashes = crash_events(run)
-    assert len(crashes) == 1 and 'in takeoff' in crashes[0]['message']
+    assert len(crashes) == 1 and 'on the ground' in crashes[0]['message']
+    assert not run.thrust[run.thrust[:, 0] >= run.takeoff_s + stopped - 1e-9, 1:].any()
 
 
 def test_an_outlier_burst_in_the_hover_cuts_nothing():
