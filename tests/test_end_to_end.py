@@ -4,13 +4,10 @@
 import json
 import os
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
-from graph_checks import assert_within_a_per_cent_per_row, fly_closed_loop, rotor_thrusts
-
-ROOT = Path(__file__).resolve().parents[1]
+from graph_checks import ROOT, assert_within_a_per_cent_per_row, fly_closed_loop, rotor_thrusts
 
 
 DEMO_ARGS = ['--platform', 'A', '--calibration-seconds', '20', '--flight-seconds', '30',

@@ -359,10 +359,6 @@ def _vehicle(job: Job, modules: ModuleSpec, sim_config: SimConfig) -> tuple:
     return modules, build_model(kind.platform(job, modules), modules), sim_config
 
 
-def _num_rotors(job: Job) -> int:
-    return _vehicle(job, load_modules(config_file('modules_paper.yaml')), SimConfig())[1].num_rotors
-
-
 def _error_trace(t, truth, sp_t, setpoints, until_s) -> list:
     """Absolute error per axis, cm, every TRACE_STEP_S s of flight up to ``until_s``."""
     grid = np.arange(0.0, until_s, TRACE_STEP_S)
@@ -498,7 +494,9 @@ def main(argv=None) -> int:
     if args.faults is not None:
         jobs = [replace(job, faults_file=str(args.faults.resolve())) for job in jobs]
         try:
-            for num_rotors in sorted({_num_rotors(job) for job in jobs}):
+            modules = load_modules(config_file('modules_paper.yaml'))
+            for num_rotors in sorted({_vehicle(job, modules, SimConfig())[1].num_rotors
+                                      for job in jobs}):
                 load_faults(args.faults, num_rotors)
         except FaultFileError as err:
             return _fail(f'--faults {err}')
