@@ -462,7 +462,37 @@ def checked_pseudo_inverse(a_hat, num_rotors: int):
             'rotors cannot produce thrust, roll, pitch and yaw independently')
     return a_hat, np.linalg.solve(gram, a_hat).T.copy()
 
-class AdaptiveGeometricController:
+class ControlLawProperties:
+    """What the flight stack reads of a control law (AdaptiveGeometricController,
+    se3_controller.Se3Controller), from the law's _a_hat, _num_rotors, _max_thrust, _dt and
+    _gravity."""
+
+    @property
+    def a_hat(self) -> np.ndarray:
+        """A copy of the configuration matrix flown (ours: the current estimate), (4, N)."""
+        return self._a_hat.copy()
+
+    @property
+    def num_rotors(self) -> int:
+        return self._num_rotors
+
+    @property
+    def max_thrust(self) -> np.ndarray:
+        """Each rotor's upper thrust limit, (N,) N (read-only)."""
+        return self._max_thrust
+
+    @property
+    def control_period_s(self) -> float:
+        """s between control steps (the disturbance terms integrate and difference over it)."""
+        return self._dt
+
+    @property
+    def gravity(self) -> float:
+        """g, m/s^2."""
+        return self._gravity
+
+
+class AdaptiveGeometricController(ControlLawProperties):
     """The adaptive geometric controller, eqn.controlinput and eqn.adaptivelaw (module docstring).
 
     gains: ControllerGains. a_hat: (4, N) the initial configuration-matrix estimate, N >= 4, rows
@@ -582,30 +612,6 @@ class AdaptiveGeometricController:
         """Validate ``a_hat`` (4, N) and precompute its right pseudo-inverse (N, 4)."""
         # eqn.controlinput: A_hat^T (A_hat A_hat^T)^-1, recomputed only when A_hat changes (25 Hz).
         self._a_hat, self._pseudo_inverse = checked_pseudo_inverse(a_hat, self._num_rotors)
-
-    @property
-    def a_hat(self) -> np.ndarray:
-        """A copy of the current configuration-matrix estimate, (4, N)."""
-        return self._a_hat.copy()
-
-    @property
-    def num_rotors(self) -> int:
-        return self._num_rotors
-
-    @property
-    def max_thrust(self) -> np.ndarray:
-        """Each rotor's upper thrust limit, (N,) N (read-only)."""
-        return self._max_thrust
-
-    @property
-    def control_period_s(self) -> float:
-        """s between control steps (the disturbance terms integrate and difference over it)."""
-        return self._dt
-
-    @property
-    def gravity(self) -> float:
-        """g, m/s^2."""
-        return self._gravity
 
     def reset_accumulator(self) -> None:
         """Forget the s u^T samples gathered since the last :meth:`adapt`."""

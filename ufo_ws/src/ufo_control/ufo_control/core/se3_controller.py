@@ -36,6 +36,7 @@ from ufo_control.core.allocation import ALLOCATIONS, bounded_thrusts
 from ufo_control.core.controller import (
     DEFAULT_CONTROL_PERIOD,
     GRAVITY,
+    ControlLawProperties,
     ControllerInputError,
     ControlStep,
     VehicleState,
@@ -80,7 +81,7 @@ def _vee_of_antisymmetric(matrix: np.ndarray) -> np.ndarray:
                            matrix[1, 0] - matrix[0, 1]])
 
 
-class Se3Controller:
+class Se3Controller(ControlLawProperties):
     """The SE(3) tracking law (module docstring) with the flight stack's controller interface
     (that of core.controller.AdaptiveGeometricController: step, adapt, hover_thrust, a_hat, the
     resets). gains: Se3Gains; a_hat (4, N), N >= 4; max_thrust (N,) N > 0; min_thrust scalar
@@ -118,29 +119,6 @@ class Se3Controller:
         self._gravity = float(gravity)
         self._dt = float(control_period_s)
         self._a_hat, self._pseudo_inverse = checked_pseudo_inverse(a_hat, self._num_rotors)
-
-    @property
-    def a_hat(self) -> np.ndarray:
-        """A copy of the configuration matrix flown, (4, N)."""
-        return self._a_hat.copy()
-
-    @property
-    def num_rotors(self) -> int:
-        return self._num_rotors
-
-    @property
-    def max_thrust(self) -> np.ndarray:
-        """Each rotor's upper thrust limit, (N,) N (read-only)."""
-        return self._max_thrust
-
-    @property
-    def control_period_s(self) -> float:
-        return self._dt
-
-    @property
-    def gravity(self) -> float:
-        """g, m/s^2."""
-        return self._gravity
 
     def reset_accumulator(self) -> None:
         """Nothing to forget: the law does not adapt (the flight stack's interface)."""
