@@ -93,6 +93,9 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
      unfreezes item 5's integral (0.3-0.7 m excursions on F under the hardware profile). With
      attitude_integral_from_takeoff the roll, pitch and yaw rows integrate from the first step
      (level on the ground, s is ~0 there and nothing winds up); the altitude row still waits.
+     It takes the place of the paper's take-off trimming: eqn.trim1 (the A_hat update that would
+     cancel the torque error, not measurable on the ground) solved by hand over the RC with
+     eqn.trim2's sign steps; here the measured attitude error drives the correction instead.
 
 7. Our extension for manoeuvres, rotor drag (issue 9; Faessler, Franchi and Scaramuzza 2018,
    "Differential flatness of quadrotor dynamics subject to rotor drag"). A rotor moving
