@@ -5,7 +5,7 @@ import pytest
 
 from ufo_sim.core.metrics import (airborne_until_s, calibration_errors, convergence_time_s,
                                   crash_verdict, hover_errors_cm, max_error_cm, missing_samples,
-                                  tilt_angles)
+                                  resting_height_m, tilt_angles)
 
 
 def _level(k):
@@ -37,17 +37,40 @@ def test_max_error_is_the_largest_distance_in_the_window():
 def test_crash_verdicts_name_the_first_violation():
     t = np.linspace(0.0, 30.0, 301)
     flying = np.column_stack([np.zeros(301), np.zeros(301), np.full(301, 0.8)])
-    assert not crash_verdict(t, flying, np.zeros(301), 8.0, 25.0).crashed
+    assert not crash_verdict(t, flying, np.zeros(301), 8.0, 25.0, 0.1).crashed
     dropped = flying.copy()
     dropped[150:, 2] = 0.05
-    verdict = crash_verdict(t, dropped, np.zeros(301), 8.0, 25.0)
+    verdict = crash_verdict(t, dropped, np.zeros(301), 8.0, 25.0, 0.1)
     assert verdict.crashed and verdict.reason == 'hit the ground' and verdict.time_s == 15.0
     tilted = np.zeros(301)
     tilted[100:] = np.deg2rad(90.0)
-    assert crash_verdict(t, flying, tilted, 8.0, 25.0).reason == 'tilted past 75 deg'
+    assert crash_verdict(t, flying, tilted, 8.0, 25.0, 0.1).reason == 'tilted past 75 deg'
     away = flying.copy()
     away[200:, 0] = 2.0
-    assert crash_verdict(t, away, np.zeros(301), 8.0, 25.0).reason == 'left the arena'
+    assert crash_verdict(t, away, np.zeros(301), 8.0, 25.0, 0.1).reason == 'left the arena'
+
+
+def test_a_tall_platform_back_on_its_legs_hit_the_ground():
+    # random platform seed 82 rests with its reference point at 0.13 m: back there at 6 s of a
+    # flight that should hover, it is on the ground however tall its legs
+    t = np.linspace(-1.0, 30.0, 311)
+    track = np.column_stack([np.zeros(311), np.zeros(311), np.full(311, 0.8)])
+    track[t <= 0.0, 2] = 0.13
+    track[t >= 6.0, 2] = 0.131
+    assert resting_height_m(t, track) == pytest.approx(0.13)
+    verdict = crash_verdict(t, track, np.zeros(311), 5.0, 25.0, resting_height_m(t, track))
+    assert verdict.crashed and verdict.reason == 'hit the ground'
+    assert verdict.time_s == pytest.approx(6.0)
+    assert not crash_verdict(t, track, np.zeros(311), 5.0, 25.0, 0.1).crashed
+
+
+def test_the_resting_height_is_the_height_before_the_take_off_command():
+    t = np.array([-2.0, -1.0, 0.0, 1.0])
+    positions = np.column_stack([np.zeros(4), np.zeros(4), [0.2, 0.1, 0.11, 0.5]])
+    assert resting_height_m(t, positions) == pytest.approx(0.1)
+    assert resting_height_m(t[2:] + 1.0, positions[2:]) == pytest.approx(0.11)
+    with pytest.raises(ValueError):
+        resting_height_m(t[:0], positions[:0])
 
 
 def test_tilt_of_a_quarter_turn_about_x():

@@ -28,13 +28,14 @@ UPSET_TILT_RAD = np.radians(60.0)
 GROUND_M = 0.05         # truth within this of its take-off height: on the ground
 
 
-def fly(*entries):
+def fly(*entries, end_after_crash_s=None):
     sim = sim_config_from_parameters({**load_node_parameters(
         SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim'), 'profile': 'ideal'})
     flight = FlightConfig.from_parameters(load_node_parameters(
         SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller'))
     return fly_mission(MODEL, MODULES, MISSION, np.random.default_rng(2), sim, flight,
-                       faults=load_faults({'faults': list(entries)}, MODEL.num_rotors))
+                       faults=load_faults({'faults': list(entries)}, MODEL.num_rotors),
+                       end_after_crash_s=end_after_crash_s)
 
 
 def upset_s(run, after_s, contact=True):
@@ -94,3 +95,18 @@ def test_an_outlier_burst_in_the_hover_cuts_nothing():
     assert any(e['kind'] == 'rejection' for e in summary['events'])
     assert not crash_events(run)
     assert summary['motors_stopped_s'] is None
+
+
+def test_a_crashed_flight_ends_early_with_the_verdict_of_the_whole_flight():
+    dead_rotor = {'type': 'rotor_degradation', 'start': FAULT_START_S, 'module': 1,
+                  'factor': 0.0}
+    whole, cut = fly(dead_rotor), fly(dead_rotor, end_after_crash_s=0.5)
+    verdict = whole.summary()
+    assert verdict['crashed'] and whole.ended_after_crash_s is None
+    assert {key: cut.summary()[key] for key in ('crashed', 'crash_reason', 'crash_time_s')} == {
+        key: verdict[key] for key in ('crashed', 'crash_reason', 'crash_time_s')}
+    # checked once a second of sim: ended 0.5-1.5 s after the crash, before the mission's end
+    assert verdict['crash_time_s'] + 0.5 <= cut.ended_after_crash_s
+    assert cut.ended_after_crash_s <= verdict['crash_time_s'] + 1.5
+    assert cut.truth[-1, 0] < whole.truth[-1, 0] - 1.0
+    np.testing.assert_array_equal(cut.truth, whole.truth[:len(cut.truth)])

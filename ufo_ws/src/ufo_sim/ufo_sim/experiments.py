@@ -80,6 +80,7 @@ CALIBRATION_S = 30.0            # hand-held calibration window of every full-cam
 HOVER_FLIGHT_S = 120.0          # the paper's: the 50-110 s window, then 10 s to land
 SHORT_FLIGHT_S = 60.0           # take-off and the 20-50 s window, then 10 s to land
 QUICK_CALIBRATION_S, QUICK_FLIGHT_S = 12.0, SHORT_FLIGHT_S   # --quick: the 20-50 s window
+END_AFTER_CRASH_S = 2.0         # a crashed flight is a verdict: the rest of it is not flown
 
 # The circle flight (issue 9): 20 s after the take-off command, 30 s of a level 1 m circle,
 # 30 / (2 pi) turns: 1 m/s on average (the angle's 9th-order profile peaks at 2.46 m/s). It
@@ -327,14 +328,15 @@ def fly(job: Job) -> dict:
                           aligner_max_age_s=aggregator['max_age'], faults=faults,
                           algorithm=job.algorithm,
                           model_error=ModelError(job.a_hat_error, job.payload_guess_error,
-                                                 job.seed))
+                                                 job.seed),
+                          end_after_crash_s=END_AFTER_CRASH_S)
     except (PlatformError, CalibrationInputError, ConfigMatrixRejected) as err:
         result.update(crashed=True, crash_reason=f'{type(err).__name__}: {err}')
         return result
     t = run.truth[:, 0] - mission.takeoff_s
     sp_t = run.setpoints[:, 0] - mission.takeoff_s
-    hover_until = mission.landing_call_s
-    result.update(run.summary())
+    hover_until = min(mission.landing_call_s, t[-1])
+    result.update(run.summary(), ended_after_crash_s=run.ended_after_crash_s)
     result.update(
         calibration=calibration_errors(run.calibration.positions, model.imu_positions_body,
                                        run.calibration.rotations, model.imu_rotations),

@@ -31,11 +31,12 @@ from .engine import SimConfig, SimulationEngine
 from .faults import FaultSchedule
 from .mission import CALIBRATE, LAND, TAKEOFF, Mission, MissionError
 from .platform import RigidBodyModel
-from .summary import flight_summary
+from .summary import crash_of, flight_summary
 from .variants import DEFAULT_ALGORITHM, algorithm_settings
 
 TRUTH_DIVIDER = 3               # ground truth kept at 50 Hz, as the sim publishes it
 STATE_DIVIDER = 3               # setpoint and V_s kept every 3rd control step, as the controller
+CRASH_CHECK_TICKS = 150         # with end_after_crash_s: the crash verdict once a second of sim
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +60,7 @@ class ClosedLoopRun:
     mission: Mission
     faults: tuple = ()
     attitude_missing: tuple = ()
+    ended_after_crash_s: Optional[float] = None
 
     @property
     def takeoff_s(self) -> float:
@@ -92,7 +94,8 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
                 aligner_max_age_s: float = ALIGNER_DEFAULTS.max_age_s,
                 faults: Optional[FaultSchedule] = None,
                 accept_poor_fit: bool = False, algorithm: str = DEFAULT_ALGORITHM,
-                model_error: Optional[ModelError] = None) -> ClosedLoopRun:
+                model_error: Optional[ModelError] = None,
+                end_after_crash_s: Optional[float] = None) -> ClosedLoopRun:
     """Calibrate ``model`` by hand motion, then fly ``mission`` with the flight stack, seeded by
     ``rng`` (the sim's Generator: the same seed as the demo's gives the same sim). sim_config's
     calibration_seconds is replaced by mission.calibration_s. Raises what the calibration raises
@@ -105,7 +108,10 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
     ``algorithm`` ('ufo', 'paper', 'se3': ufo_sim.core.variants) turns flight_config and
     calibration_options into that algorithm's; ``model_error`` (a ModelError of
     ufo_estimation.core.model_error) scales the payload guess before the calibration and
-    perturbs the A-hat flown (ClosedLoopRun.calibration is then the perturbed one)."""
+    perturbs the A-hat flown (ClosedLoopRun.calibration is then the perturbed one).
+    ``end_after_crash_s``: end the run this long, s, after it crashed (summary.crash_of, checked
+    every CRASH_CHECK_TICKS ticks), for sweeps whose crashed flights are only a verdict; None
+    flies every mission to its end."""
     settings = algorithm_settings(algorithm, flight_config or FlightConfig(),
                                   calibration_options or CalibrationOptions())
     flight_config = settings.flight_config
@@ -124,6 +130,7 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
     sets, events, commands, attitude_missing = [], [], [], []
     truth, setpoints, lyapunov, thrusts = [], [], [], []
     calibration = None
+    ended_after_crash_s = None
     pauses = list(mission.timeline())
     out = engine.start()
     tick = 0
@@ -168,6 +175,12 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
                     commands.append((t, name, accepted, message))
         if not pauses:                  # END was the last step of the timeline
             break
+        if (end_after_crash_s is not None and tick % CRASH_CHECK_TICKS == 0
+                and t > mission.takeoff_s):
+            ended_after_crash_s = _crashed_long_enough(mission, truth, events, t,
+                                                       end_after_crash_s)
+            if ended_after_crash_s is not None:
+                break
         out = engine.advance(thrust)
         tick += 1
     return ClosedLoopRun(
@@ -176,7 +189,19 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
         calibration=calibration, a_hat_final=stack.controller.a_hat.copy(),
         events=tuple(events), commands=tuple(commands), mission=mission,
         faults=faults.given if faults is not None else (),
-        attitude_missing=tuple(attitude_missing))
+        attitude_missing=tuple(attitude_missing), ended_after_crash_s=ended_after_crash_s)
+
+
+def _crashed_long_enough(mission, truth, events, t, margin_s) -> Optional[float]:
+    """The flight time, s, of sim time ``t`` when the run so far crashed at least ``margin_s``
+    s before it; None otherwise."""
+    verdict = crash_of(mission, np.array(truth), [
+        {'t': at - mission.takeoff_s, 'kind': event.kind, 'message': event.message}
+        for at, event in events])
+    flight_s = t - mission.takeoff_s
+    if verdict.crashed and flight_s >= verdict.time_s + margin_s:
+        return flight_s
+    return None
 
 
 def _solve(sets, t_end, modules, model, options, module_counts) -> CalibrationResult:

@@ -11,7 +11,9 @@ import numpy as np
 ARENA_HALF_WIDTH_M = 1.8     # the paper's 3.6 x 3.6 x 2.5 m arena, centred on the origin
 ARENA_HEIGHT_M = 2.5
 MAX_TILT_RAD = np.deg2rad(75.0)
-GROUND_HIT_HEIGHT_M = 0.12   # the reference point below this while it should fly: it hit the ground
+# The reference point within this of its height at the take-off command while it should fly: it
+# hit the ground. A margin over the resting height, since platforms rest at different heights.
+GROUND_CONTACT_MARGIN_M = 0.02
 
 HOVER_WINDOWS_S = {'t20_50': (20.0, 50.0), 't50_110': (50.0, 110.0)}
 AIRBORNE_AFTER_TAKEOFF_S = 8.0  # take-off takes 5 s: from here on, touching the ground is a crash
@@ -44,10 +46,24 @@ def tilt_angles(quaternions: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(cos_tilt, -1.0, 1.0))
 
 
+def resting_height_m(times: np.ndarray, positions: np.ndarray) -> float:
+    """Height, m, of the reference point before the take-off command (the last sample before
+    flight time 0, or the first sample of a track that starts later): where it rests on the
+    ground. ``times`` (K,) s of flight, ``positions`` (K, 3) m world ENU."""
+    times, positions = np.asarray(times, dtype=float), np.asarray(positions, dtype=float)
+    if times.ndim != 1 or times.size == 0 or positions.shape != (times.size, 3):
+        raise ValueError(f'times (K,) with K >= 1 and positions (K, 3) expected; got '
+                         f'{times.shape}, {positions.shape}')
+    return float(positions[max(int(np.searchsorted(times, 0.0, side='left')) - 1, 0), 2])
+
+
 def crash_verdict(times: np.ndarray, positions: np.ndarray, tilt: np.ndarray,
-                  airborne_from_s: float, airborne_until_s: float) -> CrashVerdict:
+                  airborne_from_s: float, airborne_until_s: float,
+                  resting_height: float) -> CrashVerdict:
     """Did the flight crash? Tilted past 75 deg, left the arena, or touched the ground while it
-    should have been airborne (between ``airborne_from_s`` and ``airborne_until_s``).
+    should have been airborne (between ``airborne_from_s`` and ``airborne_until_s``): the
+    reference point within GROUND_CONTACT_MARGIN_M of ``resting_height``, m, its height on the
+    ground (:func:`resting_height_m`).
 
     ``times`` (K,) s of flight, ``positions`` (K, 3) m of the reference point, ``tilt`` (K,) rad.
     """
@@ -60,7 +76,7 @@ def crash_verdict(times: np.ndarray, positions: np.ndarray, tilt: np.ndarray,
                                      | (np.abs(positions[:, 1]) > ARENA_HALF_WIDTH_M)
                                      | (positions[:, 2] > ARENA_HEIGHT_M))),
         ('hit the ground', (times >= airborne_from_s) & (times <= airborne_until_s)
-         & (positions[:, 2] < GROUND_HIT_HEIGHT_M)),
+         & (positions[:, 2] < resting_height + GROUND_CONTACT_MARGIN_M)),
     )
     first = None
     for reason, violated in checks:
