@@ -12,6 +12,8 @@
    invocation (--repeats pairs each), so both see the same load on a shared machine. The demo
    flies the ideal sim profile here (--profile), on which the targets were set: the hardware
    profile's physics add about 0.6 ms of CPU per tick (docs/architecture.md, "One process").
+   Beside the factors, the one process's CPU per tick (the sim's log: the whole graph's CPU time
+   over its ticks), which a loaded machine changes far less than the wall-clock factors.
 
 Run: . scripts/env.sh && python scripts/bench_loop.py [--skip-rtf] [--repeats K] [--profile P]
 """
@@ -19,6 +21,7 @@ Run: . scripts/env.sh && python scripts/bench_loop.py [--skip-rtf] [--repeats K]
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -171,20 +174,31 @@ def bench_latency(in_process: bool, samples: int = 1500) -> dict:
             proc.wait(timeout=10)
 
 
-def bench_rtf(platform: str, single_process: bool, profile: str) -> float:
+def bench_rtf(platform: str, single_process: bool, profile: str) -> tuple:
+    """(lockstep real-time factor, the sim process's CPU per tick in ms) of one demo run: in one
+    process the whole graph's CPU per tick, the figure a loaded machine changes least."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / 'run'
         subprocess.run([str(ROOT / 'scripts' / 'run'), 'ufo_sim', 'demo', '--platform', platform,
                         '--calibration-seconds', '20', '--flight-seconds', '40', '--out', str(out),
                         '--profile', profile, *(['--single-process'] if single_process else [])],
                        check=True, stdout=subprocess.DEVNULL)
-        return json.loads((out / 'summary.json').read_text())['real_time_factor']
+        log = (out / 'logs' / ('sim_graph.log' if single_process else 'sim.log')).read_text()
+        cpu = re.search(r'([0-9.]+) ms of CPU per tick', log)
+        return (json.loads((out / 'summary.json').read_text())['real_time_factor'],
+                float(cpu.group(1)) if cpu else float('nan'))
 
 
 def _factor(median: float, runs) -> str:
     """'4.3x', or with several runs their median and each run: '4.3x (4.1 4.5)'."""
     each = f' ({" ".join(f"{factor:.1f}" for factor in runs)})' if len(runs) > 1 else ''
     return f'{median:.1f}x{each}'
+
+
+def _milliseconds(runs) -> str:
+    """'1.02 ms', or with several runs their median and each run: '1.02 ms (1.00 1.05)'."""
+    each = f' ({" ".join(f"{value:.2f}" for value in runs)})' if len(runs) > 1 else ''
+    return f'{float(np.median(runs)):.2f} ms{each}'
 
 
 def main():
@@ -209,15 +223,21 @@ def main():
     if not args.skip_rtf:
         for name, n in (('A', 4), ('C', 8)):
             factors = {False: [], True: []}
+            cpu_ms = []                 # the one process's CPU per tick
             for _ in range(args.repeats):
                 for single_process in (False, True):
-                    factors[single_process].append(bench_rtf(name, single_process, args.profile))
+                    factor, cpu = bench_rtf(name, single_process, args.profile)
+                    factors[single_process].append(factor)
+                    if single_process:
+                        cpu_ms.append(cpu)
             multi, single = (float(np.median(factors[layout])) for layout in (False, True))
             rows.append((f'lockstep real-time factor, N={n}, per-node processes',
                          _factor(multi, factors[False]), '', '>= 5x (aim 10x)'))
             rows.append((f'lockstep real-time factor, N={n}, one process',
                          _factor(single, factors[True]), f'{single / multi:.2f}x multi',
                          '>= 2x multi' + (', >= 8x' if n == 4 else '')))
+            rows.append((f'CPU per tick, N={n}, one process', _milliseconds(cpu_ms),
+                         f'load {os.getloadavg()[0]:.1f}', '8x: <= 0.83 ms wall per tick'))
     width = max(len(r[0]) for r in rows)
     print(f'\n{"benchmark":<{width}}  {"value":<20}  {"":<14}  target')
     print(f'{"-" * width}  {"-" * 20}  {"-" * 14}  {"-" * 24}')
