@@ -275,13 +275,13 @@ def shipped_flight_config(*names) -> FlightConfig:
 
 # Settings added since FLOWN_HOVER was recorded, at their shipped values: the first three fly
 # the law as it was then; item 6's four switches are on (they change the take-off, not the hover:
-# docs/sim_profiles.md); the position filter's lateral low-pass is on (1 s: it changes the
+# docs/sim_profiles.md) and its normalised rates (23 N^2: A's, docs/platforms.md); the position filter's lateral low-pass is on (1 s: it changes the
 # hover under vibration, docs/sim_profiles.md).
 ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'allocation': 'ours',
                'lateral_force_time_constant_s': 1.0}
 ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
-                     'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
+                     'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 23.0,
                      'liftoff_thrust_ramp': 1.0, 'attitude_integral_from_takeoff': True,
                      'rotor_drag': 0.0, 'rotor_drag_estimation_s': 0.0}    # item 7: off
 

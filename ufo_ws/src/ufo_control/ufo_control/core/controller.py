@@ -63,8 +63,9 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
 6. Our extension for a real vehicle (issue 9). On by default: tilt compensation, adaptation from
    lift-off, the weight found at lift-off (1.0 /s) and the attitude integral from the take-off
    command (they cut the take-off peaks 3-5x under the hardware profile and change no hover
-   figure; docs/sim_profiles.md); the ramp and the normalised rates are off (0; the scaled
-   vehicles of docs/platforms.md do not show the normalisation better with one seed each):
+   figure; docs/sim_profiles.md), and the normalised rates (23 N^2, platform A's: the scaled
+   0.03-3 kg vehicles of docs/platforms.md converge within 15 s on 10 of 16 draws instead of 5);
+   the ramp is off (0):
    - tilt compensation: eqn.dynamicmodel2 writes z'' + g = A_0 u, but the thrust acts along
      k_hat, so z'' + g = cos(tilt) (1/m) sum u; the altitude row's command (g - h_1' - k_z s_1,
      less its disturbance term) is divided by k_hat_z = cos(tilt) (floored at MIN_TILT_COSINE),
@@ -138,7 +139,8 @@ GAIN_NAMES = ('k_d', 'k_p', 'k', 'k_z', 'k_phi', 'k_theta', 'k_psi',
 DISTURBANCE_GAIN_NAMES = GAIN_NAMES[11:]
 # Item 6's switches that are on by default, off.
 ITEM_6_OFF = {'tilt_compensation': False, 'adaptation_from_liftoff': False,
-              'liftoff_thrust_ramp': 0.0, 'attitude_integral_from_takeoff': False}
+              'adaptation_reference_thrust_sq': 0.0, 'liftoff_thrust_ramp': 0.0,
+              'attitude_integral_from_takeoff': False}
 # Rotor drag (module docstring, item 7): the online estimate of c_D stays within
 # [0, MAX_ROTOR_DRAG] 1/s and moves only while the velocity's variance over its window exceeds
 # MIN_DRAG_EXCITATION (m/s)^2 (a hover says nothing about the drag).
@@ -224,7 +226,7 @@ class ControllerGains:
     adaptation_ramp_s: then Lambda ramped from 0 to its value over this many s (0: at once);
     adaptation_reference_thrust_sq, N^2: when > 0, Lambda is scaled by this over |u_hover|^2
     of the calibrated A-hat, so the adaptation's speed does not depend on the vehicle's size
-    (23: platform A's, on by default);
+    (23: platform A's |u_hover|^2, on by default; ITEM_6_OFF: 0);
     liftoff_thrust_ramp, 1/s: when > 0, the weight found at lift-off (item 6);
     attitude_integral_from_takeoff: the attitude rows' integral runs on the ground too (item 6).
 
@@ -279,8 +281,10 @@ class ControllerGains:
         True, description='adaptation_from_liftoff: no adaptation until lift-off')
     adaptation_ramp_s: float = _gain(0.0, 'adaptation_ramp_s: after lift-off, Lambda ramped from 0 '
                                      'to its value over this long (0: at once)', 's')
+    # 23 N^2, platform A's |u_hover|^2: every vehicle adapts as A does with the plain Lambda (with
+    # it a 0.03 kg one adapted ~900 times slower, a 3 kg one 6 times faster; docs/platforms.md)
     adaptation_reference_thrust_sq: float = _gain(
-        0.0, "adaptation_reference_thrust_sq: when > 0, Lambda scaled by this over the calibrated "
+        23.0, "adaptation_reference_thrust_sq: when > 0, Lambda scaled by this over the calibrated "
              "A-hat's |u_hover|^2 (one config for light and heavy vehicles)", 'N^2')
     # 1.0 /s, not 0.3: with A-hat 20 % off and the payload guessed 40 % low the take-off peak of
     # A falls from 17 to 8 cm, F's from 20 to 9 cm; the hover is unchanged (docs/sim_profiles.md)
