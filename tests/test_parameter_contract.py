@@ -275,8 +275,9 @@ def shipped_flight_config(*names) -> FlightConfig:
 
 # Settings added since FLOWN_HOVER was recorded, at their shipped values: the first three fly
 # the law as it was then; item 6's four switches are on (they change the take-off, not the hover:
-# docs/sim_profiles.md) and its normalised rates (23 N^2: A's, docs/platforms.md); the position filter's lateral low-pass is on (1 s: it changes the
-# hover under vibration, docs/sim_profiles.md).
+# docs/sim_profiles.md) and its normalised rates (23 N^2, A's: A adapts as before;
+# docs/platforms.md); the position filter's lateral low-pass is on (1 s: it changes the hover
+# under vibration, docs/sim_profiles.md).
 ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'allocation': 'ours',
                'lateral_force_time_constant_s': 1.0}
