@@ -695,6 +695,28 @@ def test_normalised_rates_scale_lambda_by_the_reference_over_hover_thrust_square
         with_gains(tilt_compensation=1)
 
 
+def test_normalised_rates_adapt_a_heavier_vehicle_at_the_same_speed():
+    """A vehicle k times heavier with the same accelerations (A-hat / k, thrust limits k times):
+    with the normalised rates its model of the accelerations (A-hat u) changes as fast as the
+    light one's; with the plain Lambda k^2 times faster (the scaled vehicles, docs/platforms.md)."""
+    heavy = 7.0
+    for reference, speed_up in ((23.0, 1.0), (0.0, heavy ** 2)):
+        gains = with_gains(adaptation_reference_thrust_sq=reference)
+        light = AdaptiveGeometricController(gains, A_CAD['A'], np.full(4, MAX_THRUST))
+        scaled = AdaptiveGeometricController(gains, A_CAD['A'] / heavy,
+                                             np.full(4, heavy * MAX_THRUST))
+        rng = np.random.default_rng(8)
+        for _ in range(6):
+            state, setpoint = random_state(rng, tilt=0.1), random_setpoint(rng)
+            thrust = light.step(state, setpoint).thrust
+            np.testing.assert_allclose(scaled.step(state, setpoint).thrust, heavy * thrust,
+                                       rtol=1e-9)
+        light_change = (light.adapt(0.04) - A_CAD['A']) @ thrust
+        heavy_change = (scaled.adapt(0.04) - A_CAD['A'] / heavy) @ (heavy * thrust)
+        assert np.abs(light_change).max() > 1e-6
+        np.testing.assert_allclose(heavy_change, speed_up * light_change, rtol=1e-8, atol=1e-14)
+
+
 def test_the_weight_found_at_lift_off_corrects_a_mass_guess_too_low():
     """A-hat's mass 20 % low, no adaptation, no integral: the vehicle sits on the ground while
     the take-off setpoint rises; the weight search lifts it earlier and takes the weight into
