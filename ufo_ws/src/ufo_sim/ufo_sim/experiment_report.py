@@ -440,24 +440,27 @@ def circle_section(results, context: ReportContext) -> list:
 
 
 def scaled_section(results, context: ReportContext) -> list:
-    """Kind 'scaled': one random platform of the paper's modules Froude-scaled to each mass
+    """Kind 'scaled': two random platforms of the paper's modules Froude-scaled to each mass
     (ufo_sim.core.scaled_platform), ours with the shipped config, against issue 9's target."""
     lines = ['### One flight config from 0.03 kg to 3 kg (Froude-scaled random platforms)', '',
-             'One vehicle per mass (seed 1, 2, ... in order; docs/platforms.md), the shipped '
-             f'config; target: converged within {TARGET_SCALED_CONVERGENCE_S:g} s of the '
-             'take-off command.', '',
-             '| mass, kg | rotors | converged, s | 20-50 s x / y / z, cm | max error, cm | |',
-             '| --- | --- | --- | --- | --- | --- |']
-    for result in sorted(results, key=lambda r: r['job']['mass_kg']):
+             'Two vehicles per mass (seeds 1, 2, ... and 9, 10, ... in order; '
+             'docs/platforms.md), the shipped config; target: converged within '
+             f'{TARGET_SCALED_CONVERGENCE_S:g} s of the take-off command.', '',
+             '| mass, kg | seed | rotors | converged, s | 20-50 s x / y / z, cm | max error, cm '
+             '| |',
+             '| --- | --- | --- | --- | --- | --- | --- |']
+    for result in sorted(results, key=lambda r: (r['job']['mass_kg'], r['job']['seed'])):
+        seed = result['job']['seed']
         if 'mass_kg' not in result:          # refused before the flight: the reason
-            lines.append(f"| {result['job']['mass_kg']:g} | | | | | {result['crash_reason']} |")
+            lines.append(f"| {result['job']['mass_kg']:g} | {seed} | | | | | "
+                         f"{result['crash_reason']} |")
             continue
         converged = result.get('convergence_s')
         hover = (result.get('hover_error_cm') or {}).get('t20_50')
         verdict = ('crashed' if result.get('crashed') else 'met' if converged is not None
                    and converged <= TARGET_SCALED_CONVERGENCE_S else 'NOT met')
-        lines.append(f"| {result['mass_kg']['true']:.3f} | {result.get('num_rotors', '')} | "
-                     f"{_s(converged)} | "
+        lines.append(f"| {result['mass_kg']['true']:.3f} | {seed} | "
+                     f"{result.get('num_rotors', '')} | {_s(converged)} | "
                      + (' / '.join(f'{hover[axis]:.2f}' for axis in 'xyz') if hover else '-')
                      + f" | {_cm(result.get('max_error_cm'))} | {verdict} |")
     return lines + ['']

@@ -247,14 +247,17 @@ def _circle_jobs(quick: bool, profile: str) -> list:
 
 
 def _scaled_jobs(quick: bool, profile: str) -> list:
-    # one vehicle per mass, 0.03-3 kg (seeds 1, 2, ...), under the main profile only
+    # two vehicles per mass, 0.03-3 kg (seeds 1, 2, ... and 9, 10, ...; --quick: one of the
+    # lightest and one of the heaviest), under the main profile only
     if profile != MAIN_PROFILE:
         return []
     masses = (0.03, 3.0) if quick else SCALED_MASSES_KG
     calibration_s, flight_s = ((QUICK_CALIBRATION_S, QUICK_FLIGHT_S) if quick
                                else (CALIBRATION_S, SHORT_FLIGHT_S))
-    return [Job('scaled', f'{mass:g} kg', seed, calibration_s, flight_s, profile=profile,
-                mass_kg=float(mass)) for seed, mass in enumerate(masses, start=1)]
+    draws = (0,) if quick else (0, len(masses))
+    return [Job('scaled', f'{mass:g} kg', seed + draw, calibration_s, flight_s, profile=profile,
+                mass_kg=float(mass)) for draw in draws
+            for seed, mass in enumerate(masses, start=1)]
 
 
 def _scaled_setup(job: Job, modules: ModuleSpec, sim_config):
