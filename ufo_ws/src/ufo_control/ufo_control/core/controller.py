@@ -64,7 +64,7 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    lift-off, the weight found at lift-off (1.0 /s) and the attitude integral from the take-off
    command (they cut the take-off peaks 3-5x under the hardware profile and change no hover
    figure; docs/sim_profiles.md), and the normalised rates (23 N^2, platform A's: the scaled
-   0.03-3 kg vehicles of docs/platforms.md converge within 15 s on 10 of 16 draws instead of 5);
+   0.03-3 kg vehicles of docs/platforms.md converge within 15 s on 8 of 16 draws instead of 5);
    the ramp is off (0):
    - tilt compensation: eqn.dynamicmodel2 writes z'' + g = A_0 u, but the thrust acts along
      k_hat, so z'' + g = cos(tilt) (1/m) sum u; the altitude row's command (g - h_1' - k_z s_1,
