@@ -442,10 +442,14 @@ def circle_section(results, context: ReportContext) -> list:
 def scaled_section(results, context: ReportContext) -> list:
     """Kind 'scaled': two random platforms of the paper's modules Froude-scaled to each mass
     (ufo_sim.core.scaled_platform), ours with the shipped config, against issue 9's target."""
+    masses = sorted({r['job']['mass_kg'] for r in results})
+    met = sum(1 for r in results if not r.get('crashed') and r.get('convergence_s') is not None
+              and r['convergence_s'] <= TARGET_SCALED_CONVERGENCE_S)
     lines = ['### One flight config from 0.03 kg to 3 kg (Froude-scaled random platforms)', '',
-             'Two vehicles per mass (seeds 1, 2, ... and 9, 10, ... in order; '
-             'docs/platforms.md), the shipped config; target: converged within '
-             f'{TARGET_SCALED_CONVERGENCE_S:g} s of the take-off command.', '',
+             f'{len(results)} vehicles over {len(masses)} masses (the seeds of each mass in the '
+             'table; docs/platforms.md), the shipped config; target: converged within '
+             f'{TARGET_SCALED_CONVERGENCE_S:g} s of the take-off command: **{met} of '
+             f'{len(results)} met**.', '',
              '| mass, kg | seed | rotors | converged, s | 20-50 s x / y / z, cm | max error, cm '
              '| |',
              '| --- | --- | --- | --- | --- | --- | --- |']
