@@ -241,7 +241,7 @@ FLOWN_GAINS = {'k_d': 4.0, 'k_p': 8.0, 'k': 4.0, 'k_z': 2.0, 'k_phi': 9.0, 'k_th
                'k_psi': 9.0, 'lambda_z': 0.036, 'lambda_phi': 0.105, 'lambda_theta': 0.105,
                'lambda_psi': 0.0105, 'integral_z': 10.0, 'integral_attitude': 25.0,
                'observer_z': 0.0, 'observer_attitude': 0.0, 'disturbance_limit_z': 4.0,
-               'disturbance_limit_attitude': 40.0, 'integral_xy': 0.0, 'observer_xy': 40.0,
+               'integral_xy': 0.0, 'observer_xy': 40.0,
                'disturbance_limit_xy': 4.0}
 FLOWN_SUPERVISOR = {
     'mocap_timeout_s': 1.0, 'gate_sigma': 5.0, 'gate_floor_m': 0.05, 'gate_reset_s': 0.5,
@@ -279,11 +279,16 @@ def shipped_flight_config(*names) -> FlightConfig:
 # hover under vibration, docs/sim_profiles.md).
 ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'allocation': 'ours',
-               'lateral_force_time_constant_s': 1.0}
+               'lateral_force_time_constant_s': 1.0,
+               # the take-off governor (it changes the take-off, not the hover)
+               'takeoff_wait_error_m': 0.07, 'takeoff_slow_error_m': 0.03,
+               'takeoff_max_delay_s': 5.0}
 ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
                      'liftoff_thrust_ramp': 1.0, 'attitude_integral_from_takeoff': True,
-                     'rotor_drag': 0.0, 'rotor_drag_estimation_s': 0.0}    # item 7: off
+                     'rotor_drag': 0.0, 'rotor_drag_estimation_s': 0.0,    # item 7: off
+                     # changed since (40 then): the take-off with a wrong A-hat needs it
+                     'disturbance_limit_attitude': 80.0}
 
 
 def flown_part(config, settings=None, **shipped_gains) -> dict:

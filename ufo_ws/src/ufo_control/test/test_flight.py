@@ -158,3 +158,28 @@ def test_new_settings_are_taken_between_flights_only():
     assert stack.reconfigure(FlightConfig()) == ("the last flight's mission has not ended (in "
                                                  "its takeoff segment)")
     assert stack.config is faster
+
+
+def test_the_take_off_governor_waits_for_a_vehicle_that_lags():
+    """A vehicle that stays on the ground (too heavy to lift yet): the take-off setpoint rises
+    until its error is takeoff_wait_error_m and waits there, at rest; without the governor it
+    climbs on. The wait ends takeoff_max_delay_s late at most: then the take-off ends."""
+    flights = {}
+    for name, config in (('governed', FlightConfig(takeoff_max_delay_s=2.0)),
+                         ('free', FlightConfig(takeoff_wait_error_m=0.0))):
+        stack = FlightStack(config)
+        stack.set_config_matrix(A_CAD, MAX_THRUST)
+        run(stack, 0.0, 1.0)
+        stack.arm()
+        assert stack.takeoff()[0]
+        flights[name] = (stack, run(stack, 1.0, 3.0))
+    governed, free = flights['governed'][1][-1].setpoint, flights['free'][1][-1].setpoint
+    assert free.position[2] > 0.3
+    assert 0.03 < governed.position[2] < 0.075
+    assert np.linalg.norm(governed.velocity) < 0.01 * np.linalg.norm(free.velocity) + 1e-6
+    stack = flights['governed'][0]
+    waiting, ending = run(stack, 4.0, 3.9), run(stack, 7.9, 0.2)     # planned end: 6.0 s
+    assert stack.mode != 'takeoff' and all(out.events == () for out in waiting)
+    assert 'takeoff -> hover' in [event.message for out in ending for event in out.events]
+    with pytest.raises(FlightConfigError, match='slow_error'):
+        FlightConfig(takeoff_slow_error_m=0.1)

@@ -262,7 +262,9 @@ class ControllerGains:
     disturbance_limit_z: float = _gain(4.0, 'disturbance_limit_z: anti-windup bound of the '
                                        'altitude correction (a +30 % payload needs 2.3)',
                                        'm/s^2')
-    disturbance_limit_attitude: float = _gain(40.0, 'disturbance_limit_attitude: anti-windup '
+    # 80, not 40: a payload guessed 40 % low with A-hat 20 % off needs up to 66 on D's skids
+    # before lift-off; at 40 the roll integral stopped there and D tipped 5 deg (23 cm)
+    disturbance_limit_attitude: float = _gain(80.0, 'disturbance_limit_attitude: anti-windup '
                                               'bound of the attitude corrections (one module '
                                               'of A at 70 %: about 20)', 'rad/s^2')
     integral_xy: float = _gain(0.0, 'integral_xy: horizontal position-error integral rate, '

@@ -89,6 +89,9 @@ class FlightConfig:
     lateral_force_time_constant_s: the position filter's low-pass of the body x, y specific
     force in flight, s (core.position_filter; 0: off);
     takeoff_duration_s, landing_duration_s: mission segments, s; hover_position: (3,) m world ENU;
+    takeoff_wait_error_m, takeoff_slow_error_m, takeoff_max_delay_s: the take-off governor (m, m,
+    s; FlightStack: the take-off setpoint slows while the position error exceeds slow_error and
+    waits at wait_error, 0: off);
     failsafe_disarm_after_s: motors stop this long after the failsafe landing ends, s;
     helix: the paper's trajectory flight (a HelixPlan) after the take-off, or None: hover;
     adaptation_bound: the adaptation's projection box, a fraction of each A-hat row's largest
@@ -122,6 +125,19 @@ class FlightConfig:
     takeoff_duration_s: float = parameter(
         5.0, name='mission.takeoff_duration', unit='s', low=0.5, high=60.0,
         description='take-off segment duration')
+    takeoff_wait_error_m: float = parameter(
+        0.07, name='mission.takeoff_governor.wait_error', unit='m', low=0.0, high=1.0,
+        description='take-off governor: the take-off setpoint waits while the position error is '
+                    'this large (0: no governor); above LIFTOFF_HEIGHT, so a heavy vehicle\'s '
+                    'weight search still starts')
+    takeoff_slow_error_m: float = parameter(
+        0.03, name='mission.takeoff_governor.slow_error', unit='m', low=0.0, high=1.0,
+        description='take-off governor: below this position error the take-off setpoint moves '
+                    'at full speed; from here to wait_error ever slower')
+    takeoff_max_delay_s: float = parameter(
+        5.0, name='mission.takeoff_governor.max_delay', unit='s', low=0.0, high=60.0,
+        description='take-off governor: the take-off ends at most this much later than '
+                    'planned (and before a helix starts)')
     landing_duration_s: float = parameter(
         6.0, name='mission.landing_duration', unit='s', low=0.5, high=60.0,
         description='landing segment duration')
@@ -166,6 +182,11 @@ class FlightConfig:
                                     f"{self.position_source!r}")
         if not self.control_rate_hz > 0:
             raise FlightConfigError(f'control_rate_hz: must be > 0, got {self.control_rate_hz}')
+        if self.takeoff_wait_error_m > 0.0 and not \
+                self.takeoff_slow_error_m < self.takeoff_wait_error_m:
+            raise FlightConfigError(
+                f'mission.takeoff_governor.slow_error: must be below wait_error '
+                f'({self.takeoff_wait_error_m} m), got {self.takeoff_slow_error_m}')
         if not self.adaptation_rate_hz >= 0:
             raise FlightConfigError(f'adaptation_rate_hz: must be >= 0, got '
                                     f'{self.adaptation_rate_hz}')
@@ -246,6 +267,8 @@ class FlightStack:
         self._rejections_unreported = 0
         self._rejection_reported_at = -math.inf
         self._takeoff_height = math.nan    # m, z of the take-off point
+        # the take-off governor: position error of the newest step m, its time s, delay left s
+        self._governor = (0.0, math.nan, 0.0)
         # (capture s, position (3,) m) of the newest finite, not frozen mocap sample, accepted
         # or gate-rejected: crash evidence only, never fed to the control
         self._raw_mocap = None
@@ -399,10 +422,13 @@ class FlightStack:
         thrust = np.zeros(self.num_rotors)
         step = setpoint = state = None
         if self.mode in FLYING_MODES:
-            setpoint = self._mission.sample(t)
+            setpoint = self._setpoint(t)
             try:
                 state = self._vehicle_state(t, rotation, angular_velocity, events)
                 step = self.controller.step(state, setpoint)
+                if self.mode == 'takeoff':
+                    self._governor = (float(np.linalg.norm(state.position - setpoint.position)),
+                                      *self._governor[1:])
             except (ControllerInputError, NoMocapError) as err:
                 events.append(FlightEvent('failsafe', 'error', f'control step impossible ({err}): '
                                                                f'motors stopped, disarmed'))
@@ -537,6 +563,9 @@ class FlightStack:
             return False, f'refused: {refusal}'
         self._mission.takeoff(now, position, yaw=0.0)
         self._takeoff_height = float(position[2])
+        helix = self.config.helix
+        self._governor = (0.0, now, min(self.config.takeoff_max_delay_s, math.inf if helix is None
+                                        else helix.start_after_s - self.config.takeoff_duration_s))
         self.mode = 'takeoff'
         return True, (f'taking off from [{position[0]:.2f}, {position[1]:.2f}, '
                       f'{position[2]:.2f}] m ({self._mocap_report()})')
@@ -674,6 +703,30 @@ class FlightStack:
             self.mode = 'disarmed'
             return True
         return False
+
+    def _setpoint(self, t: float) -> FlatOutput:
+        """The mission's setpoint at t s; in the take-off, governed: with the newest position
+        error e above takeoff_slow_error_m the take-off segment runs at the rate r = (wait - e) /
+        (wait - slow) of real time (0 from wait on: the setpoint waits), its derivatives scaled by
+        r^n (time scaling), at most takeoff_max_delay_s late in all. A vehicle that lags on the
+        ground (the weight search) or tips at lift-off (a wrong A-hat) is not left behind by a
+        setpoint that climbs on (docs/sim_profiles.md, "Model error")."""
+        wait, slow = self.config.takeoff_wait_error_m, self.config.takeoff_slow_error_m
+        if self.mode != 'takeoff' or not wait > 0.0:
+            return self._mission.sample(t)
+        error, last_t, delay_left = self._governor
+        dt = max(t - last_t, 0.0)
+        delay = min(dt * min(max((error - slow) / (wait - slow), 0.0), 1.0), delay_left)
+        if delay > 0.0:
+            self._mission.delay_takeoff(delay)
+        self._governor = (error, t, delay_left - delay)
+        setpoint = self._mission.sample(t)
+        rate = 1.0 - delay / dt if dt > 0.0 else 1.0
+        if rate == 1.0:
+            return setpoint
+        return FlatOutput(setpoint.position, setpoint.velocity * rate,
+                          setpoint.acceleration * rate ** 2, setpoint.jerk * rate ** 3,
+                          setpoint.snap * rate ** 4, setpoint.yaw, setpoint.yaw_rate * rate)
 
     def _vehicle_state(self, t, rotation, omega, events) -> VehicleState:
         if self.mode != 'failsafe' and self._mocap_stale(t):

@@ -6,7 +6,7 @@ here is kinematics in the world frame (ENU, z up), SI units, times in s of the c
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional
 
 import numpy as np
@@ -318,6 +318,18 @@ class HoverMission:
         self._landing = False
         self._ground_height = float(self._segment.start[2])
         self._yaw = float(yaw)
+
+    def delay_takeoff(self, delay_s: float) -> None:
+        """Let the take-off segment start ``delay_s`` s (>= 0) later: its setpoint waits (the
+        flight stack's take-off governor); the helix keeps its start. MissionPhaseError unless a
+        take-off segment is set."""
+        delay_s = _finite_scalar(delay_s, 'delay_s')
+        if self._segment is None or self._landing:
+            raise MissionPhaseError('delay_takeoff: no take-off segment')
+        if delay_s < 0.0:
+            raise TrajectoryInputError(f'delay_s: must be >= 0, got {delay_s}')
+        self._segment = replace(self._segment,
+                                start_time_s=self._segment.start_time_s + delay_s)
 
     def land(self, t_now: float, current_position) -> None:
         """Start a vertical landing at ``t_now`` s from ``current_position`` (3,) m.
