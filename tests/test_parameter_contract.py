@@ -285,7 +285,8 @@ ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'takeoff_max_delay_s': 5.0}
 ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
-                     'liftoff_thrust_ramp': 1.0, 'attitude_integral_from_takeoff': True,
+                     'liftoff_thrust_ramp': 1.0, 'liftoff_thrust_start': 0.6,
+                     'attitude_integral_from_takeoff': True,
                      'rotor_drag': 0.0, 'rotor_drag_estimation_s': 0.0,    # item 7: off
                      # changed since (40 then): the take-off with a wrong A-hat needs it
                      'disturbance_limit_attitude': 80.0}

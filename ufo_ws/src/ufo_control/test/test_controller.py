@@ -712,6 +712,26 @@ def test_the_weight_found_at_lift_off_corrects_a_mass_guess_too_low():
     assert np.abs(errors_searching[take_off, 2]).max() < 0.8 * np.abs(errors[take_off, 2]).max()
 
 
+def test_the_weight_search_starts_below_the_guessed_weight():
+    """With the search on, the collective (A_hat row 0 . u) starts at liftoff_thrust_start of
+    the guessed weight and ramps to it at liftoff_thrust_ramp per s, although the setpoint
+    holds at the ground (no search past it there); with 1 it starts at the weight."""
+    on_ground = VehicleState(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3))
+    hold = FlatOutput.hold(np.zeros(3), 0.0)
+    collective = {}
+    for start in (0.6, 1.0):
+        ctl = controller(gains=with_gains(liftoff_thrust_ramp=1.0, liftoff_thrust_start=start))
+        collective[start] = [float(A_CAD['A'][0] @ ctl.step(on_ground, hold).thrust)
+                             for _ in range(150)]           # 1 s at 150 Hz
+    step = 1.0 / 150.0                                      # kappa per step at 1.0 /s
+    assert collective[0.6][0] == pytest.approx((0.6 + step) * G, rel=1e-6)
+    assert collective[0.6][30] == pytest.approx((0.6 + 31 * step) * G, rel=1e-6)
+    assert collective[0.6][-1] == pytest.approx(G, rel=1e-6)
+    assert collective[1.0][0] == pytest.approx(G, rel=1e-6)
+    with pytest.raises(ControllerInputError, match='liftoff_thrust_start'):
+        with_gains(liftoff_thrust_start=0.0)
+
+
 def test_the_weight_search_lifts_a_payload_over_twice_the_guess():
     """A-hat's mass 2.5 times low (a heavy payload, the 50 g per module guess): the search
     goes past MAX_WEIGHT_FACTOR towards full throttle, the vehicle lifts, and A_hat row 0

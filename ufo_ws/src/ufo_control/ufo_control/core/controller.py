@@ -83,7 +83,9 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
      heavier than A_hat says sits on the ground while the take-off setpoint rises (the
      integrals are frozen there). While not airborne and the setpoint is more than
      LIFTOFF_HEIGHT above the ground, the altitude row's command is multiplied by kappa, which
-     grows by liftoff_thrust_ramp per s, up to full throttle (kappa = sum_i A_hat[0, i]
+     grows by liftoff_thrust_ramp per s (from liftoff_thrust_start < 1 at once, so that a
+     wrong A-hat's torque grows gradually and the attitude integral takes it on the skids), up
+     to full throttle (kappa = sum_i A_hat[0, i]
      T_max,i / g, at least MAX_WEIGHT_FACTOR: a vehicle stays on the ground only if its modules
      cannot lift it); at lift-off the collective that lifted is the weight: A_hat row 0 (1 / m)
      is divided by kappa (the adaptation's box of row 0 widened to take it: it is measured) and
@@ -159,7 +161,8 @@ def _gain(default: float, description: str, unit: str = ''):
 # defaulting to the law without it.
 OPTIONAL_GAIN_NAMES = ('tilt_compensation', 'adaptation_from_liftoff', 'adaptation_ramp_s',
                        'adaptation_reference_thrust_sq', 'liftoff_thrust_ramp',
-                       'attitude_integral_from_takeoff') + ROTOR_DRAG_GAIN_NAMES
+                       'liftoff_thrust_start', 'attitude_integral_from_takeoff'
+                       ) + ROTOR_DRAG_GAIN_NAMES
 
 # cond(A_hat A_hat^T) above this: the pseudo-inverse of eqn.controlinput amplifies rounding and
 # model error into useless thrusts (a healthy platform of the paper is at ~1e3).
@@ -225,7 +228,8 @@ class ControllerGains:
     adaptation_reference_thrust_sq, N^2: when > 0, Lambda is scaled by this over |u_hover|^2
     of the calibrated A-hat, so the adaptation's speed does not depend on the vehicle's size
     (23: platform A's, on by default);
-    liftoff_thrust_ramp, 1/s: when > 0, the weight found at lift-off (item 6);
+    liftoff_thrust_ramp, 1/s: when > 0, the weight found at lift-off (item 6), the collective
+    starting at liftoff_thrust_start (0.1-1) of the guessed weight;
     attitude_integral_from_takeoff: the attitude rows' integral runs on the ground too (item 6).
 
     Rotor drag (module docstring, item 7; defaults: off): rotor_drag, 1/s: the mass-normalised
@@ -289,6 +293,14 @@ class ControllerGains:
     liftoff_thrust_ramp: float = _gain(
         1.0, 'liftoff_thrust_ramp: when > 0, the collective grows by this fraction per s while '
              'the vehicle is still on the ground; the weight is taken at lift-off', '1/s')
+    # 0.6, not 1: a torque error of A-hat then tips the vehicle on its skids gradually and the
+    # attitude integral takes it at a smaller tilt (A-hat 20 % off, mass guess 40 % low: B seed
+    # 3's take-off 10.0 -> 8.9 cm, A seed 3's 9.4 -> 8.8 cm; 0.3 is no better)
+    liftoff_thrust_start: float = parameter(
+        0.6, low=0.1, high=1.0,
+        description='liftoff_thrust_start: with the weight search, the collective starts at this '
+                    'fraction of the guessed weight and ramps (liftoff_thrust_ramp) to it at '
+                    'once, past it while the setpoint is above the ground')
     attitude_integral_from_takeoff: bool = parameter(
         True, description="attitude_integral_from_takeoff: the roll, pitch and yaw integrals run "
                            "on the ground from the take-off command")
@@ -312,6 +324,9 @@ class ControllerGains:
                                            f'{getattr(self, name)!r}')
         self._check_non_negative(('adaptation_ramp_s', 'adaptation_reference_thrust_sq',
                                   'liftoff_thrust_ramp'))
+        if not 0.0 < self.liftoff_thrust_start <= 1.0:
+            raise ControllerInputError(f'gains.liftoff_thrust_start: must be in (0, 1], got '
+                                       f'{self.liftoff_thrust_start!r}')
         for name in GAIN_NAMES:
             value = getattr(self, name)
             if isinstance(value, bool):
@@ -631,7 +646,9 @@ class AdaptiveGeometricController(ControlLawProperties):
         self._ground_height = None
         self._airborne = False
         self._steps_airborne = 0
-        self._weight_factor = 1.0      # kappa of the weight search (item 6)
+        # kappa of the weight search (item 6), from liftoff_thrust_start with the search on
+        self._weight_factor = (self._gains.liftoff_thrust_start
+                               if self._gains.liftoff_thrust_ramp > 0.0 else 1.0)
         self._previous = None    # (z' m/s, omega (3,) rad/s, A_hat u (4,)) of the last step
         self._sigma_xy = (0.0, 0.0)    # m s
         self._d_xy = (0.0, 0.0)        # m/s^2
@@ -865,7 +882,7 @@ class AdaptiveGeometricController(ControlLawProperties):
                 self._install(a_hat)
                 self._weight_factor = 1.0
             return kappa
-        if z_d - self._ground_height > LIFTOFF_HEIGHT:
+        if kappa < 1.0 or z_d - self._ground_height > LIFTOFF_HEIGHT:
             self._weight_factor = min(kappa + self._weight_ramp, self._max_weight_factor)
         return self._weight_factor
 

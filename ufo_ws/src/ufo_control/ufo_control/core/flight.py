@@ -710,7 +710,7 @@ class FlightStack:
         (wait - slow) of real time (0 from wait on: the setpoint waits), its derivatives scaled by
         r^n (time scaling), at most takeoff_max_delay_s late in all. A vehicle that lags on the
         ground (the weight search) or tips at lift-off (a wrong A-hat) is not left behind by a
-        setpoint that climbs on (docs/sim_profiles.md, "Model error")."""
+        setpoint that climbs on (docs/sim_profiles.md, "The take-off governor")."""
         wait, slow = self.config.takeoff_wait_error_m, self.config.takeoff_slow_error_m
         if self.mode != 'takeoff' or not wait > 0.0:
             return self._mission.sample(t)
