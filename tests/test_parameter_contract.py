@@ -282,7 +282,7 @@ ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'lateral_force_time_constant_s': 1.0,
                # the take-off governor (it changes the take-off, not the hover)
                'takeoff_wait_error_m': 0.07, 'takeoff_slow_error_m': 0.03,
-               'takeoff_max_delay_s': 5.0}
+               'takeoff_max_delay_s': 2.0}
 ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
                      'liftoff_thrust_ramp': 1.0, 'liftoff_thrust_start': 0.6,

@@ -79,7 +79,8 @@ def test_a_take_off_with_a_dead_rotor_stops_the_motors_on_the_ground():
     run = fly({'type': 'rotor_degradation', 'start': 0.0, 'module': 1, 'factor': 0.0})
     assert upset_s(run, 0.0, contact=False) is None          # never tipped
     stopped = run.summary()['motors_stopped_s']
-    assert stopped is not None and stopped <= 6.0            # the 5 s take-off, then at once
+    # the 5 s take-off and the take-off governor's 2 s of delay at most, then at once
+    assert stopped is not None and stopped <= 8.0
     crashes = crash_events(run)
     assert len(crashes) == 1 and 'on the ground' in crashes[0]['message']
     assert not run.thrust[run.thrust[:, 0] >= run.takeoff_s + stopped - 1e-9, 1:].any()

@@ -134,8 +134,9 @@ class FlightConfig:
         0.03, name='mission.takeoff_governor.slow_error', unit='m', low=0.0, high=1.0,
         description='take-off governor: below this position error the take-off setpoint moves '
                     'at full speed; from here to wait_error ever slower')
+    # 2 s: the model-error take-offs use 0.4-0.5 s; a vehicle that cannot lift sits no longer
     takeoff_max_delay_s: float = parameter(
-        5.0, name='mission.takeoff_governor.max_delay', unit='s', low=0.0, high=60.0,
+        2.0, name='mission.takeoff_governor.max_delay', unit='s', low=0.0, high=60.0,
         description='take-off governor: the take-off ends at most this much later than '
                     'planned (and before a helix starts)')
     landing_duration_s: float = parameter(
