@@ -39,7 +39,8 @@ def test_each_algorithm_changes_only_what_makes_it_that_algorithm():
     assert paper.calibration_options == CalibrationOptions.paper(gyro_lowpass_hz=5.0)
     assert paper.accept_poor_fit and not ours.accept_poor_fit
     assert paper.flight_config == replace(FLIGHT, gains=ControllerGains.hover(),
-                                          allocation='clip', position_source='mocap')
+                                          allocation='clip', position_source='mocap',
+                                          takeoff_wait_error_m=0.0)
     no_adaptation = replace(FLIGHT, gains=replace(FLIGHT.gains, lambda_z=0.0, lambda_phi=0.0,
                                                   lambda_theta=0.0, lambda_psi=0.0))
     ablation = algorithm_settings('paper', no_adaptation, CalibrationOptions())

@@ -7,7 +7,8 @@ the experiments alike: what each changes in the flight config and the calibratio
   the paper's trajectory gains, with our disturbance rejection and rotor drag off and the
   paper's position loop),
   A-hat^+ v clipped instead of our allocation, and no position filter (position_source 'mocap':
-  the paper's line fit through the delayed mocap, without latency compensation); its
+  the paper's line fit through the delayed mocap, without latency compensation), the take-off
+  on the clock (no take-off governor); its
   calibration is flown whatever its fit (the paper has no fit check, and its equations, without
   bias terms, leave the IMU biases in the residual);
 - 'se3': our calibration with the SE(3) baseline (FlightConfig.algorithm 'se3').
@@ -65,9 +66,10 @@ def algorithm_settings(name: str, flight_config: FlightConfig,
                  else replace(flight_config.gains, **EXTENSION_OFF, **PAPER_POSITION_GAINS))
         if not any(getattr(flight_config.gains, rate) for rate in ADAPTATION_RATES):
             gains = replace(gains, **{rate: 0.0 for rate in ADAPTATION_RATES})  # the ablation
+        # the paper's take-off runs on the clock: no take-off governor (ours, FlightStack)
         flight_config = replace(
             flight_config, algorithm='ufo', allocation='clip', position_source='mocap',
-            mocap_latency_compensation=False, gains=gains)
+            mocap_latency_compensation=False, gains=gains, takeoff_wait_error_m=0.0)
         calibration_options = CalibrationOptions.paper(
             gyro_lowpass_hz=calibration_options.gyro_lowpass_hz,
             min_excitation_rad_s=calibration_options.min_excitation_rad_s)
