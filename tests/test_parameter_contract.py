@@ -276,10 +276,11 @@ def shipped_flight_config(*names) -> FlightConfig:
 # Settings added since FLOWN_HOVER was recorded, at their shipped values: the first three fly
 # the law as it was then; item 6's four switches are on (they change the take-off, not the hover:
 # docs/sim_profiles.md); the position filter's lateral low-pass is on (1 s: it changes the
-# hover under vibration, docs/sim_profiles.md).
+# hover under vibration, docs/sim_profiles.md), with its gate (a push passes at 0.02 s).
 ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'allocation': 'ours',
-               'lateral_force_time_constant_s': 1.0}
+               'lateral_force_time_constant_s': 1.0, 'lateral_force_fast_time_constant_s': 0.02,
+               'lateral_force_gate_m_s2': 0.8, 'lateral_force_gate_hold_s': 0.3}
 ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
                      'liftoff_thrust_ramp': 1.0, 'attitude_integral_from_takeoff': True,

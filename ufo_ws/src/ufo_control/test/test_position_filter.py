@@ -370,3 +370,67 @@ def test_lateral_low_pass_keeps_a_steady_force_and_refuses_bad_constants():
     for value in (-0.5, math.nan, 'slow'):
         with pytest.raises(PositionFilterInputError, match='lateral_force_time_constant_s'):
             InertialMocapFilter(lateral_force_time_constant_s=value)
+
+
+def gated_lateral_filter(gate, vibration_sigma, force_step_at_s, seed=3, duration_s=4.0):
+    """(times (K,) s, the body-x acceleration (K,) m/s^2 the dead-reckoned velocity shows from
+    one IMU sample to the next, the gate's openings after the first 0.5 s (the restart from one
+    raw sample may open it)) for a level vehicle at rest in flight with the
+    FlightConfig default lateral
+    low-pass (1 s, fast 0.02 s, hold 0.3 s; its gate 0.8 m/s^2) or gate ``gate``
+    m/s^2, its IMU shaking with vibration_sigma m/s^2 white per sample and axis, and a 1 m/s^2
+    body-x push (a 2 N gust on platform F, half of it on A) from force_step_at_s on."""
+    rng = np.random.default_rng(seed)
+    position_filter = InertialMocapFilter(lateral_force_time_constant_s=1.0,
+                                          lateral_force_fast_time_constant_s=0.02,
+                                          lateral_force_gate=gate, lateral_force_gate_hold_s=0.3,
+                                          history_s=duration_s + 1.0)
+    times = np.arange(int(duration_s * IMU_RATE_HZ)) / IMU_RATE_HZ
+    velocities = []
+    for t in times:
+        if t == 0.5:
+            openings_at_start = position_filter.lateral_gate_openings
+        push = 1.0 if t >= force_step_at_s else 0.0
+        position_filter.add_imu(t, np.eye(3), np.array([push, 0.0, GRAVITY])
+                                + rng.normal(0.0, vibration_sigma, 3))
+        if t == 0.0:
+            position_filter.add_mocap(0.0, np.zeros(3))
+        velocities.append(position_filter.estimate(t)[1][0])
+    return (times[1:], np.diff(velocities) * IMU_RATE_HZ,
+            position_filter.lateral_gate_openings - openings_at_start)
+
+
+def test_lateral_gate_passes_a_push_at_once():
+    # without vibration: the gated low-pass shows 90 % of the push within 0.1 s of it; the
+    # plain 1 s low-pass (no gate) 10 % at most then
+    for gate, seen in ((0.8, 0.9), (math.inf, None)):
+        times, acceleration, openings = gated_lateral_filter(gate, 0.0, 1.0)
+        shown = acceleration[np.searchsorted(times, 1.1)]
+        if seen is None:
+            assert shown < 0.1
+            assert openings == 0
+        else:
+            assert shown > seen
+            assert openings == 1
+            # after the hold the low-pass carries on from the push, not back towards 0
+            assert acceleration[times > 1.5] == pytest.approx(1.0, abs=0.01)
+
+
+def test_lateral_gate_stays_shut_on_the_vibration():
+    # the hardware profile's /ufo/imu vibration (0.3 m/s^2 white per sample and axis at 2.4 N
+    # per rotor) over 60 s opens no gate, so it is filtered as by the plain low-pass
+    times, acceleration, openings = gated_lateral_filter(0.8, 0.3, math.inf, duration_s=60.0)
+    assert openings == 0
+    assert np.sqrt(np.mean(acceleration ** 2)) < 0.3 / 5.0
+    # with the same vibration the push still passes within 0.1 s
+    times, acceleration, openings = gated_lateral_filter(0.8, 0.3, 1.0)
+    assert openings == 1
+    assert acceleration[(times > 1.1) & (times < 1.3)].mean() == pytest.approx(1.0, abs=0.2)
+
+
+def test_lateral_gate_refuses_bad_constants():
+    for key, value in (('lateral_force_gate', 0.0), ('lateral_force_gate', math.nan),
+                       ('lateral_force_fast_time_constant_s', 0.0),
+                       ('lateral_force_gate_hold_s', -1.0)):
+        with pytest.raises(PositionFilterInputError, match=key):
+            InertialMocapFilter(lateral_force_time_constant_s=1.0, **{key: value})

@@ -20,14 +20,23 @@ measures p (H = [1, 0, 0]) with white noise position_noise_m at its capture stam
 
 Lateral low-pass (our extension, issue 9: rotor vibration). In flight the thrust acts along body
 z, so the body x and y specific force is only the horizontal external force over the mass (rotor
-drag in the wind, the side force of tilted rotor axes): slow. On a real vehicle (the hardware sim
-profile: 0.3 m/s^2 white per sample and axis) the rotors' vibration is on top, and the
+drag in the wind, the side force of tilted rotor axes, a push). On a real vehicle (the hardware
+sim profile: 0.3 m/s^2 white per sample and axis) the rotors' vibration is on top, and the
 controller's horizontal observer differences the estimated velocity, which carries it. With
 lateral_force_time_constant_s = tau > 0, body x and y pass a first-order low-pass (time constant
-tau, over the stamps' intervals) before fusion; body z (the collective) is not filtered. Only
+tau, over the stamps' intervals) before fusion; body z (the collective) is not filtered. The
+vibration is white (the rotor tone aliases into the samples), so the band the position loop
+answers (a few rad/s) holds as much of it as any other: a linear filter that keeps it out also
+delays a push by about tau. Hence the gate: a second, fast low-pass (time constant
+lateral_force_fast_time_constant_s = tau_f) runs beside it, and when the two differ by more than
+lateral_force_gate (m/s^2, the norm over body x, y; several sigma of the fast one's vibration)
+the slow one follows the fast one for lateral_force_gate_hold_s (longer than the fast one's
+settling, 5 tau_f, and than the tilt's answer to a push, a few tenths of a second): a step of
+force (a gust, its end) passes within about tau_f, the vibration does not open the gate. Only
 while in_flight (add_imu; the flight stack passes "armed or flying"): the hand-held calibration
 turns the vehicle, and gravity on body x and y is no force to filter (its lag would be learnt as
-a bias). The low-pass restarts from the raw sample at each arming.
+a bias). The low-pass restarts from the raw sample at each arming (the gate may then open
+once: the fast one moves off that one sample's vibration).
 
 A sample taken at capture time t_c arrives 100-300 ms later: the lagged state (at the previous
 capture time t_L <= t_c) is propagated to t_c with the buffered IMU samples (exact double
@@ -99,19 +108,25 @@ class InertialMocapFilter:
     mocap latency). gravity: g, m/s^2. initial_velocity_sigma (m/s) and initial_bias_sigma
     (m/s^2): the prior of the first mocap sample, which sets p (v = b = 0). max_imu_rate_hz:
     sizes the preallocated buffer, ceil(history_s * max_imu_rate_hz) + 1 samples; a faster IMU
-    just shortens the history. lateral_force_time_constant_s (s, >= 0; 0: off): the lateral
-    low-pass of the module docstring. Bad arguments raise PositionFilterInputError naming them.
+    just shortens the history. lateral_force_time_constant_s (s, >= 0; 0: off),
+    lateral_force_fast_time_constant_s (s, > 0), lateral_force_gate (m/s^2, > 0; inf: no
+    gate) and lateral_force_gate_hold_s (s, > 0): the lateral low-pass and its gate of the
+    module docstring. Bad arguments raise
+    PositionFilterInputError naming them.
 
     Counters: dropped_imu_out_of_order (stamp not after the newest), dropped_mocap_non_finite,
     dropped_mocap_out_of_order (capture not after the lagged state's time),
     dropped_mocap_outside_history (captured before the oldest buffered IMU sample), mocap_used,
-    rejected_mocap_gate (failed the innovation gate of :meth:`add_mocap`), position_resets.
+    rejected_mocap_gate (failed the innovation gate of :meth:`add_mocap`), position_resets,
+    lateral_gate_openings (the lateral low-pass's gate opened).
     """
 
     def __init__(self, position_noise_m: float = 0.002, accel_noise: float = 0.3,
                  bias_walk: float = 0.01, history_s: float = 1.0, gravity: float = GRAVITY,
                  initial_velocity_sigma: float = 1.0, initial_bias_sigma: float = 0.5,
-                 max_imu_rate_hz: float = 400.0, lateral_force_time_constant_s: float = 0.0):
+                 max_imu_rate_hz: float = 400.0, lateral_force_time_constant_s: float = 0.0,
+                 lateral_force_fast_time_constant_s: float = 0.02,
+                 lateral_force_gate: float = math.inf, lateral_force_gate_hold_s: float = 0.3):
         self._measurement_variance = _positive(position_noise_m, 'position_noise_m') ** 2
         self._accel_density2 = _positive(accel_noise, 'accel_noise') ** 2
         self._bias_density2 = _positive(bias_walk, 'bias_walk') ** 2
@@ -121,7 +136,17 @@ class InertialMocapFilter:
         if not math.isfinite(self._lateral_tau) or self._lateral_tau < 0.0:
             raise PositionFilterInputError(f'lateral_force_time_constant_s: must be finite and '
                                            f'>= 0, got {self._lateral_tau}')
+        self._lateral_fast_tau = _positive(lateral_force_fast_time_constant_s,
+                                           'lateral_force_fast_time_constant_s')
+        self._lateral_hold_s = _positive(lateral_force_gate_hold_s, 'lateral_force_gate_hold_s')
+        self._lateral_gate = _number(lateral_force_gate, 'lateral_force_gate')
+        if not self._lateral_gate > 0.0:    # inf allowed: no gate
+            raise PositionFilterInputError(f'lateral_force_gate: must be > 0 (inf: no gate), '
+                                           f'got {self._lateral_gate}')
         self._lateral_force = None     # low-passed body x, y specific force (2,) m/s^2
+        self._lateral_fast_force = None    # the same through the fast low-pass (2,) m/s^2
+        self._lateral_gate_until = -math.inf   # s: the slow low-pass follows the fast one until
+        self.lateral_gate_openings = 0
         self._gravity = np.array([0.0, 0.0, -_positive(gravity, 'gravity')])
         self._initial_covariance = np.diag([
             self._measurement_variance,
@@ -174,7 +199,7 @@ class InertialMocapFilter:
         if self._lateral_tau > 0.0 and in_flight:
             specific_force = self._low_passed(stamp, specific_force)
         else:
-            self._lateral_force = None
+            self._lateral_force = self._lateral_fast_force = None
         self._stamps[self._tail] = stamp
         self._accels[self._tail] = rotation @ specific_force + self._gravity
         self._tail += 1
@@ -182,13 +207,27 @@ class InertialMocapFilter:
         return True
 
     def _low_passed(self, stamp: float, specific_force: np.ndarray) -> np.ndarray:
-        """specific_force (3,) m/s^2 with its body x and y replaced by their first-order
-        low-pass (time constant lateral_force_time_constant_s, over the stamps' intervals)."""
+        """specific_force (3,) m/s^2 with its body x and y replaced by their gated first-order
+        low-pass (module docstring: time constant lateral_force_time_constant_s, the fast one
+        lateral_force_fast_time_constant_s, gate lateral_force_gate open for
+        lateral_force_gate_hold_s; over the stamps' intervals)."""
         if self._lateral_force is None:
             self._lateral_force = specific_force[:2].copy()
+            self._lateral_fast_force = specific_force[:2].copy()
+            self._lateral_gate_until = -math.inf
         else:
-            gain = -math.expm1(-(stamp - self._stamps[self._tail - 1]) / self._lateral_tau)
-            self._lateral_force += gain * (specific_force[:2] - self._lateral_force)
+            interval = stamp - self._stamps[self._tail - 1]
+            self._lateral_fast_force += -math.expm1(-interval / self._lateral_fast_tau) * (
+                specific_force[:2] - self._lateral_fast_force)
+            if stamp > self._lateral_gate_until and math.hypot(
+                    *(self._lateral_fast_force - self._lateral_force)) > self._lateral_gate:
+                self._lateral_gate_until = stamp + self._lateral_hold_s
+                self.lateral_gate_openings += 1
+            if stamp <= self._lateral_gate_until:
+                self._lateral_force[:] = self._lateral_fast_force
+            else:
+                gain = -math.expm1(-interval / self._lateral_tau)
+                self._lateral_force += gain * (specific_force[:2] - self._lateral_force)
         return np.array([self._lateral_force[0], self._lateral_force[1], specific_force[2]])
 
     def _evict(self, newest_stamp: float) -> None:
