@@ -280,7 +280,7 @@ def shipped_flight_config(*names) -> FlightConfig:
 ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'allocation': 'ours',
                'lateral_force_time_constant_s': 1.0, 'lateral_force_fast_time_constant_s': 0.02,
-               'lateral_force_gate_m_s2': 0.8, 'lateral_force_gate_hold_s': 0.3}
+               'lateral_force_gate_m_s2': 0.8}
 ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 0.0,
                      'liftoff_thrust_ramp': 1.0, 'attitude_integral_from_takeoff': True,

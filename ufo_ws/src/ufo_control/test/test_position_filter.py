@@ -377,13 +377,13 @@ def gated_lateral_filter(gate, vibration_sigma, force_step_at_s, seed=3, duratio
     one IMU sample to the next, the gate's openings after the first 0.5 s (the restart from one
     raw sample may open it)) for a level vehicle at rest in flight with the
     FlightConfig default lateral
-    low-pass (1 s, fast 0.02 s, hold 0.3 s; its gate 0.8 m/s^2) or gate ``gate``
+    low-pass (1 s, fast 0.02 s; its gate 0.8 m/s^2) or gate ``gate``
     m/s^2, its IMU shaking with vibration_sigma m/s^2 white per sample and axis, and a 1 m/s^2
     body-x push (a 2 N gust on platform F, half of it on A) from force_step_at_s on."""
     rng = np.random.default_rng(seed)
     position_filter = InertialMocapFilter(lateral_force_time_constant_s=1.0,
                                           lateral_force_fast_time_constant_s=0.02,
-                                          lateral_force_gate=gate, lateral_force_gate_hold_s=0.3,
+                                          lateral_force_gate=gate,
                                           history_s=duration_s + 1.0)
     times = np.arange(int(duration_s * IMU_RATE_HZ)) / IMU_RATE_HZ
     velocities = []
@@ -412,7 +412,7 @@ def test_lateral_gate_passes_a_push_at_once():
         else:
             assert shown > seen
             assert openings == 1
-            # after the hold the low-pass carries on from the push, not back towards 0
+            # the low-pass carries on from the push, not back towards 0
             assert acceleration[times > 1.5] == pytest.approx(1.0, abs=0.01)
 
 
@@ -431,6 +431,6 @@ def test_lateral_gate_stays_shut_on_the_vibration():
 def test_lateral_gate_refuses_bad_constants():
     for key, value in (('lateral_force_gate', 0.0), ('lateral_force_gate', math.nan),
                        ('lateral_force_fast_time_constant_s', 0.0),
-                       ('lateral_force_gate_hold_s', -1.0)):
+                       ('lateral_force_fast_time_constant_s', math.inf)):
         with pytest.raises(PositionFilterInputError, match=key):
             InertialMocapFilter(lateral_force_time_constant_s=1.0, **{key: value})

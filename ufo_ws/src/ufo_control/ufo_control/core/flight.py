@@ -87,9 +87,9 @@ class FlightConfig:
     longer than supervisor.mocap_timeout_s ends it); mocap_latency_compensation:
     extrapolate that fit to the IMU time; position_source: 'filter' or 'mocap';
     lateral_force_time_constant_s: the position filter's low-pass of the body x, y specific
-    force in flight, s (core.position_filter; 0: off); lateral_force_fast_time_constant_s (s),
-    lateral_force_gate_m_s2 (m/s^2) and lateral_force_gate_hold_s (s): that low-pass's gate,
-    which lets a step of force through at the fast time constant;
+    force in flight, s (core.position_filter; 0: off); lateral_force_fast_time_constant_s (s)
+    and lateral_force_gate_m_s2 (m/s^2): that low-pass's gate, which lets a step of force
+    through at the fast time constant;
     takeoff_duration_s, landing_duration_s: mission segments, s; hover_position: (3,) m world ENU;
     failsafe_disarm_after_s: motors stop this long after the failsafe landing ends, s;
     helix: the paper's trajectory flight (a HelixPlan) after the take-off, or None: hover;
@@ -127,12 +127,8 @@ class FlightConfig:
                               'the lateral low-pass follows while its gate is open')
     lateral_force_gate_m_s2: float = parameter(
         0.8, name='position_filter.lateral_force_gate', unit='m/s^2', low=0.01, high=100.0,
-        description='position_source filter: the lateral low-pass follows the fast one when '
-                    'they differ by more than this (a push, a gust)')
-    lateral_force_gate_hold_s: float = parameter(
-        0.3, name='position_filter.lateral_force_gate_hold', unit='s', low=0.001, high=10.0,
-        description='position_source filter: how long the lateral low-pass follows the fast one '
-                    'once its gate opened')
+        description='position_source filter: the lateral low-pass restarts from the fast one '
+                    'when they differ by more than this (a push, a gust)')
     takeoff_duration_s: float = parameter(
         5.0, name='mission.takeoff_duration', unit='s', low=0.5, high=60.0,
         description='take-off segment duration')
@@ -245,8 +241,7 @@ class FlightStack:
         self.filter = InertialMocapFilter(
             lateral_force_time_constant_s=config.lateral_force_time_constant_s,
             lateral_force_fast_time_constant_s=config.lateral_force_fast_time_constant_s,
-            lateral_force_gate=config.lateral_force_gate_m_s2,
-            lateral_force_gate_hold_s=config.lateral_force_gate_hold_s)
+            lateral_force_gate=config.lateral_force_gate_m_s2)
         self.controller: Optional[Union[AdaptiveGeometricController, Se3Controller]] = None
         self._calibration = None           # (A-hat (4, N), max thrust (N,) N) as calibrated
         self._configure(config)

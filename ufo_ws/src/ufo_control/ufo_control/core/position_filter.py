@@ -30,12 +30,15 @@ answers (a few rad/s) holds as much of it as any other: a linear filter that kee
 delays a push by about tau. Hence the gate: a second, fast low-pass (time constant
 lateral_force_fast_time_constant_s = tau_f) runs beside it, and when the two differ by more than
 lateral_force_gate (m/s^2, the norm over body x, y; several sigma of the fast one's vibration)
-the slow one follows the fast one for lateral_force_gate_hold_s (longer than the fast one's
-settling, 5 tau_f, and than the tilt's answer to a push, a few tenths of a second): a step of
-force (a gust, its end) passes within about tau_f, the vibration does not open the gate. Only
-while in_flight (add_imu; the flight stack passes "armed or flying"): the hand-held calibration
-turns the vehicle, and gravity on body x and y is no force to filter (its lag would be learnt as
-a bias). The low-pass restarts from the raw sample at each arming (the gate may then open
+the slow one restarts from the fast one's value and its memory grows back: time constant
+tau_f + (t - t_open) / 2, up to tau (about an average of the samples since the step, seeded
+with the fast one's; a hand-over to the 1 s low-pass after a fixed hold instead started it
+from one noisy value of the fast one, which opened the gate again and biased the force for a
+second). A step of force (a gust, its end) passes within about tau_f, the vibration does not
+open the gate. Only while in_flight (add_imu; the flight stack passes "armed or flying"): the
+hand-held calibration turns the vehicle, and gravity on body x and y is no force to filter (its
+lag would be learnt as a bias). The low-pass restarts from the raw sample at each arming (the
+gate may then open
 once: the fast one moves off that one sample's vibration).
 
 A sample taken at capture time t_c arrives 100-300 ms later: the lagged state (at the previous
@@ -109,9 +112,8 @@ class InertialMocapFilter:
     (m/s^2): the prior of the first mocap sample, which sets p (v = b = 0). max_imu_rate_hz:
     sizes the preallocated buffer, ceil(history_s * max_imu_rate_hz) + 1 samples; a faster IMU
     just shortens the history. lateral_force_time_constant_s (s, >= 0; 0: off),
-    lateral_force_fast_time_constant_s (s, > 0), lateral_force_gate (m/s^2, > 0; inf: no
-    gate) and lateral_force_gate_hold_s (s, > 0): the lateral low-pass and its gate of the
-    module docstring. Bad arguments raise
+    lateral_force_fast_time_constant_s (s, > 0) and lateral_force_gate (m/s^2, > 0; inf: no
+    gate): the lateral low-pass and its gate of the module docstring. Bad arguments raise
     PositionFilterInputError naming them.
 
     Counters: dropped_imu_out_of_order (stamp not after the newest), dropped_mocap_non_finite,
@@ -126,7 +128,7 @@ class InertialMocapFilter:
                  initial_velocity_sigma: float = 1.0, initial_bias_sigma: float = 0.5,
                  max_imu_rate_hz: float = 400.0, lateral_force_time_constant_s: float = 0.0,
                  lateral_force_fast_time_constant_s: float = 0.02,
-                 lateral_force_gate: float = math.inf, lateral_force_gate_hold_s: float = 0.3):
+                 lateral_force_gate: float = math.inf):
         self._measurement_variance = _positive(position_noise_m, 'position_noise_m') ** 2
         self._accel_density2 = _positive(accel_noise, 'accel_noise') ** 2
         self._bias_density2 = _positive(bias_walk, 'bias_walk') ** 2
@@ -138,14 +140,13 @@ class InertialMocapFilter:
                                            f'>= 0, got {self._lateral_tau}')
         self._lateral_fast_tau = _positive(lateral_force_fast_time_constant_s,
                                            'lateral_force_fast_time_constant_s')
-        self._lateral_hold_s = _positive(lateral_force_gate_hold_s, 'lateral_force_gate_hold_s')
         self._lateral_gate = _number(lateral_force_gate, 'lateral_force_gate')
         if not self._lateral_gate > 0.0:    # inf allowed: no gate
             raise PositionFilterInputError(f'lateral_force_gate: must be > 0 (inf: no gate), '
                                            f'got {self._lateral_gate}')
         self._lateral_force = None     # low-passed body x, y specific force (2,) m/s^2
         self._lateral_fast_force = None    # the same through the fast low-pass (2,) m/s^2
-        self._lateral_gate_until = -math.inf   # s: the slow low-pass follows the fast one until
+        self._lateral_gate_opened = -math.inf   # s: stamp of the gate's last opening
         self.lateral_gate_openings = 0
         self._gravity = np.array([0.0, 0.0, -_positive(gravity, 'gravity')])
         self._initial_covariance = np.diag([
@@ -209,25 +210,28 @@ class InertialMocapFilter:
     def _low_passed(self, stamp: float, specific_force: np.ndarray) -> np.ndarray:
         """specific_force (3,) m/s^2 with its body x and y replaced by their gated first-order
         low-pass (module docstring: time constant lateral_force_time_constant_s, the fast one
-        lateral_force_fast_time_constant_s, gate lateral_force_gate open for
-        lateral_force_gate_hold_s; over the stamps' intervals)."""
+        lateral_force_fast_time_constant_s, gate lateral_force_gate; over the stamps'
+        intervals)."""
         if self._lateral_force is None:
             self._lateral_force = specific_force[:2].copy()
             self._lateral_fast_force = specific_force[:2].copy()
-            self._lateral_gate_until = -math.inf
+            self._lateral_gate_opened = -math.inf
         else:
             interval = stamp - self._stamps[self._tail - 1]
             self._lateral_fast_force += -math.expm1(-interval / self._lateral_fast_tau) * (
                 specific_force[:2] - self._lateral_fast_force)
-            if stamp > self._lateral_gate_until and math.hypot(
-                    *(self._lateral_fast_force - self._lateral_force)) > self._lateral_gate:
-                self._lateral_gate_until = stamp + self._lateral_hold_s
-                self.lateral_gate_openings += 1
-            if stamp <= self._lateral_gate_until:
+            if math.hypot(*(self._lateral_fast_force - self._lateral_force)) > self._lateral_gate:
+                # a step: restart the average from the fast one's
                 self._lateral_force[:] = self._lateral_fast_force
+                self._lateral_gate_opened = stamp
+                self.lateral_gate_openings += 1
             else:
-                gain = -math.expm1(-interval / self._lateral_tau)
-                self._lateral_force += gain * (specific_force[:2] - self._lateral_force)
+                # the memory grows back from the fast one's to tau: half the time since the
+                # gate opened, the lag of an average of the samples since then
+                tau = min(self._lateral_fast_tau + 0.5 * (stamp - self._lateral_gate_opened),
+                          self._lateral_tau)
+                self._lateral_force += -math.expm1(-interval / tau) * (
+                    specific_force[:2] - self._lateral_force)
         return np.array([self._lateral_force[0], self._lateral_force[1], specific_force[2]])
 
     def _evict(self, newest_stamp: float) -> None:
