@@ -25,7 +25,8 @@
     gains.rotor_drag_estimation_s: 3.0
     # No lateral low-pass in manoeuvres: the body x, y force then is the rotor drag changing at
     # the trajectory's frequency, which a 1 s lag turns into error (circle, A seed 1, hardware:
-    # 0.89 / 0.88 cm with 0, 1.7 cm with 0.2 s, 3.0 cm with the hover's 1 s)
+    # 0.89 / 0.88 cm with 0, 1.7 cm with 0.2 s, 3.0 cm with the hover's 1 s, 1.9 cm with the
+    # hover's 1 s and its gate)
     position_filter.lateral_force_time_constant: 0.0
 
     mission.trajectory: helix
