@@ -124,7 +124,7 @@ class FlightConfig:
     lateral_force_fast_time_constant_s: float = parameter(
         0.02, name='position_filter.lateral_force_fast_time_constant', unit='s', low=0.001,
         high=1.0, description='position_source filter: time constant of the fast low-pass that '
-                              'the lateral low-pass follows while its gate is open')
+                              'the lateral low-pass restarts from when its gate opens')
     lateral_force_gate_m_s2: float = parameter(
         0.8, name='position_filter.lateral_force_gate', unit='m/s^2', low=0.01, high=100.0,
         description='position_source filter: the lateral low-pass restarts from the fast one '

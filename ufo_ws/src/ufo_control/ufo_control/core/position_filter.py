@@ -38,8 +38,7 @@ second). A step of force (a gust, its end) passes within about tau_f, the vibrat
 open the gate. Only while in_flight (add_imu; the flight stack passes "armed or flying"): the
 hand-held calibration turns the vehicle, and gravity on body x and y is no force to filter (its
 lag would be learnt as a bias). The low-pass restarts from the raw sample at each arming (the
-gate may then open
-once: the fast one moves off that one sample's vibration).
+gate may then open once: the fast one moves off that one sample's vibration).
 
 A sample taken at capture time t_c arrives 100-300 ms later: the lagged state (at the previous
 capture time t_L <= t_c) is propagated to t_c with the buffered IMU samples (exact double
