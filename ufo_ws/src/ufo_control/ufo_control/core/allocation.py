@@ -8,8 +8,16 @@ one inside [lower, upper] by redistribution (the "redistributed pseudo-inverse")
 module that is furthest out of its range, solve the remaining modules for what is left of v
 (the closest thrusts to the pseudo-inverse's, so the null space is used), and repeat. When fewer
 than four free modules remain, or their columns are rank deficient, v cannot be met within the
-limits: a bounded least squares over all modules (scipy's BVLS) weighs roll and pitch before
-thrust and yaw (attitude first: a vehicle that keeps its attitude keeps flying).
+limits: :func:`_attitude_first` then gives way in a strict order, yaw first, then the collective,
+roll and pitch last (the priorities of PX4's mixer desaturation and airmode: a vehicle that keeps
+its attitude and its height keeps flying, one that yaws slowly does no harm). It is one linear
+programme over all modules (scipy's HiGHS): the sum of each row's weighted |residual|, the rows
+normalised to N (row / |row|), with weights PRIORITY_WEIGHTS a hundredfold apart. An L1 cost
+is an exact penalty: a row gives way only once the rows before it are met or cannot be, however
+large the error of a later row (a least squares would trade a 90 rad/s^2 yaw demand, a vehicle
+that has yawed half a turn, against the collective and drop the vehicle: random platforms of
+4-6 modules, docs/platforms.md). Among the thrusts of equal cost it takes the closest (L1) to
+the pseudo-inverse's, clipped, so the split moves little from one step to the next.
 
 Without saturation the result is exactly A_hat^+ v, bit for bit. :func:`bounded_thrusts` picks
 between this and the paper's clipping (``allocation``: 'ours' or 'clip'), so the paper's
@@ -18,10 +26,13 @@ eqn.dynamicmodel2 ([m/s^2, rad/s^2 x3]).
 """
 
 import numpy as np
-from scipy.optimize import lsq_linear
+from scipy.optimize import linprog
 
-# Row weights of the fallback least squares: roll and pitch torque, then thrust, then yaw.
-PRIORITY_WEIGHTS = np.array([3.0, 10.0, 10.0, 1.0])
+# Row weights of the fallback's L1 cost, rows [thrust, roll, pitch, yaw] normalised to N: roll
+# and pitch, then the collective, then yaw, each a hundredfold before the next (strict order).
+PRIORITY_WEIGHTS = np.array([1e2, 1e4, 1e4, 1.0])
+# Weight of |u - the pseudo-inverse's u, clipped| (per N) among the thrusts of equal cost.
+TIE_BREAK_WEIGHT = 1e-3
 _BOUND_TOLERANCE = 1e-12     # N
 # 'ours': allocate (the null space); 'clip': the paper's A_hat^+ v clipped into each range
 ALLOCATIONS = ('ours', 'clip')
@@ -62,7 +73,7 @@ def allocate(a_hat: np.ndarray, pseudo_inverse: np.ndarray, v: np.ndarray,
         remaining = v - a_hat[:, ~free] @ fixed[~free]
         columns = a_hat[:, free]
         if columns.shape[1] < 4 or np.linalg.matrix_rank(columns) < 4:
-            return _attitude_first(a_hat, v, lower, upper)
+            return _attitude_first(a_hat, v, lower, upper, pseudo_inverse @ v)
         start = preferred[free]
         correction = np.linalg.lstsq(columns, remaining - columns @ start, rcond=None)[0]
         u = fixed.copy()
@@ -70,8 +81,25 @@ def allocate(a_hat: np.ndarray, pseudo_inverse: np.ndarray, v: np.ndarray,
     return np.clip(u, lower, upper)
 
 
-def _attitude_first(a_hat, v, lower, upper) -> np.ndarray:
-    """Bounded weighted least squares over every module: v cannot be met in range."""
-    weights = PRIORITY_WEIGHTS[:, None]
-    return lsq_linear(weights * a_hat, PRIORITY_WEIGHTS * v, bounds=(lower, upper),
-                      method='bvls').x
+def _attitude_first(a_hat, v, lower, upper, preferred) -> np.ndarray:
+    """Thrusts (N,) N in [lower, upper] minimising sum_r w_r |a_r u - v_r| / |a_r| (w_r the
+    PRIORITY_WEIGHTS, a_r the rows of a_hat (4, N), v (4,)) plus TIE_BREAK_WEIGHT |u -
+    clip(preferred)|_1: v cannot be met in range (module docstring)."""
+    num_rotors = a_hat.shape[1]
+    norms = np.linalg.norm(a_hat, axis=1)
+    rows, target = a_hat / norms[:, None], v / norms
+    anchor = np.clip(preferred, lower, upper)
+    # variables [u (N), t (4): the rows' |residual|, d (N): |u - anchor|]
+    cost = np.concatenate([np.zeros(num_rotors), PRIORITY_WEIGHTS,
+                           np.full(num_rotors, TIE_BREAK_WEIGHT)])
+    eye, zeros_t, zeros_d = np.eye(num_rotors), np.zeros((num_rotors, 4)), np.zeros((4, num_rotors))
+    residual = np.hstack([rows, -np.eye(4), zeros_d])
+    distance = np.hstack([eye, zeros_t, -eye])
+    inequalities = np.vstack([residual, np.hstack([-rows, -np.eye(4), zeros_d]), distance,
+                              np.hstack([-eye, zeros_t, -eye])])
+    bounds_rhs = np.concatenate([target, -target, anchor, -anchor])
+    bounds = ([(lo, hi) for lo, hi in zip(lower, upper)] + [(0.0, None)] * (4 + num_rotors))
+    result = linprog(cost, A_ub=inequalities, b_ub=bounds_rhs, bounds=bounds, method='highs')
+    if result.status != 0:      # cannot happen (the anchor is feasible); never leave the range
+        return anchor
+    return np.clip(result.x[:num_rotors], lower, upper)
