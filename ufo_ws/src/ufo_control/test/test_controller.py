@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from ufo_control.core.controller import (GAIN_NAMES, ITEM_6_OFF, OPTIONAL_GAIN_NAMES,
-                                         AdaptiveGeometricController,
+from ufo_control.core.controller import (EXTENSION_OFF, GAIN_NAMES, ITEM_6_OFF,
+                                         OPTIONAL_GAIN_NAMES, AdaptiveGeometricController,
                                          ControllerGains, ControllerInputError,
                                          SingularConfigurationError, VehicleState)
 from ufo_control.core.trajectory import FlatOutput, HoverMission
@@ -304,7 +304,8 @@ def test_h_dot_matches_finite_difference_of_h():
 # --- adaptation ---------------------------------------------------------------------------------
 def test_adapt_integrates_the_mean_of_s_u_transpose():
     rng = np.random.default_rng(7)
-    gains = TRAJECTORY_GAINS
+    # the paper's law (with item 5's integral it consumes s_I, not s)
+    gains = dataclasses.replace(TRAJECTORY_GAINS, **EXTENSION_OFF)
     ctl = controller(gains=gains)
     before = ctl.a_hat
     products = []
@@ -592,12 +593,14 @@ def test_anti_windup_bounds_the_correction():
     bound = np.abs(k * rate * ctl.integral)
     np.testing.assert_allclose(bound[:2], limit[:2])       # rows driven to their bound
     assert np.all(bound <= limit * (1 + 1e-12))
-    # a saturated step does not integrate
+    # a saturated step integrates only the rows its thrusts meet: the collective gives way (1 N
+    # per rotor cannot hover A), the roll it still makes integrates
     weak = AdaptiveGeometricController(gains, A_CAD['A'], np.full(4, 1.0))
     hold_on_the_ground(weak, 1)
     for _ in range(10):
         saturated = weak.step(tilted, FlatOutput.hold([0.0, 0.0, 0.8], 0.0))
-    assert saturated.saturated and not weak.integral.any()
+    assert saturated.saturated and weak.integral[0] == 0.0
+    assert weak.integral[1] != 0.0
     # the observer's estimate is bounded the same way: a body rate that jumps each step
     observer = controller(gains=with_gains(**LIMITS, **OBSERVER))
     hold_on_the_ground(observer, 1)

@@ -55,7 +55,10 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    /ufo/imu reached d_xy and was most of the hover error under the hardware sim profile.
    Anti-windup: each row's correction (K C sigma, or d_hat) is bounded by disturbance_limit_z
    (m/s^2) / disturbance_limit_attitude (rad/s^2), d_xy and k k_p c_xy sigma_xy by
-   disturbance_limit_xy (m/s^2); the integrals do not integrate on a saturated step; all are
+   disturbance_limit_xy (m/s^2); a row's integral does not integrate on a step whose bounded
+   thrusts miss that row's command (per row: the allocation gives way yaw first, then the
+   collective, so a vehicle that holds a rotor at full thrust keeps its attitude integral;
+   sigma_xy on any saturated step); all are
    zero and frozen until the vehicle has lifted LIFTOFF_HEIGHT above where the first
    step after :meth:`reset_disturbance_estimate` (the flight stack calls it on arming) found it,
    since a vehicle on the ground sees its ground reaction as a disturbance.
@@ -181,8 +184,12 @@ LIFTOFF_HEIGHT = 0.05
 MIN_TILT_COSINE = 0.5
 # The weight search at lift-off (item 6) multiplies the collective by at most this.
 MAX_WEIGHT_FACTOR = 2.0
+# N (per unit of an A_hat row's norm): a row's command missed by more is unmet (anti-windup)
+UNMET_TOLERANCE = 1e-4
 DEFAULT_CONTROL_PERIOD = 1.0 / 150.0   # s, the paper's IMU rate
 NO_DISTURBANCE = read_only_copy((0.0, 0.0, 0.0, 0.0))   # ControlStep.disturbance with them off
+NO_ROW_UNMET = np.zeros(4, dtype=bool)   # every row met (an unsaturated step)
+NO_ROW_UNMET.setflags(write=False)
 
 
 class ControllerInputError(ValueError):
@@ -823,7 +830,8 @@ class AdaptiveGeometricController(ControlLawProperties):
                   if saturated else unbounded)
         # eqn.adaptivelaw consumes the applied (bounded) thrust; with the disturbance terms, the
         # error they hide from s (s_I, or s + d_hat / K; module docstring, item 5).
-        adapted = s if disturbance is None else self._after_step(s, saturated, thrust, vz,
+        unmet = self._unmet_rows(rhs, thrust) if saturated else NO_ROW_UNMET
+        adapted = s if disturbance is None else self._after_step(s, unmet, thrust, vz,
                                                                  state.angular_velocity)
         if horizontal:
             fx, fy = self._drag_applied
@@ -942,25 +950,31 @@ class AdaptiveGeometricController(ControlLawProperties):
             correction += self._d_hat
         return correction
 
-    def _after_step(self, s: np.ndarray, saturated: bool, thrust: np.ndarray, z_rate: float,
+    def _unmet_rows(self, rhs: np.ndarray, thrust: np.ndarray) -> np.ndarray:
+        """(4,) bool: the rows whose command ``rhs`` (4,) the bounded ``thrust`` (N,) N misses
+        by more than UNMET_TOLERANCE N times the row's norm."""
+        return np.abs(self._a_hat @ thrust - rhs) > UNMET_TOLERANCE * np.linalg.norm(
+            self._a_hat, axis=1)
+
+    def _after_step(self, s: np.ndarray, unmet: np.ndarray, thrust: np.ndarray, z_rate: float,
                     omega: np.ndarray) -> np.ndarray:
         """The terms' updates after a step, and the error eqn.adaptivelaw consumes with them on
-        (s_I, or s + d_hat / K): sigma integrates s (not on a saturated step: anti-windup), the
-        observer remembers z' m/s, omega rad/s and A_hat u of the applied thrust."""
+        (s_I, or s + d_hat / K): sigma integrates s in the rows the thrust met (``unmet`` (4,)
+        bool: anti-windup), the observer remembers z' m/s, omega rad/s and A_hat u of the
+        applied thrust."""
+        held = self._dt * ~unmet      # s, per row
         if not self._airborne:
             if self._ground_rows is None:
                 return s
-            if not saturated:
-                self._sigma = np.minimum(np.maximum(
-                    self._sigma + self._ground_rows * self._dt * s, -self._sigma_bound),
-                    self._sigma_bound)
+            self._sigma = np.minimum(np.maximum(
+                self._sigma + self._ground_rows * held * s, -self._sigma_bound),
+                self._sigma_bound)
             return s + self._ground_rows * self._integral_rate * self._sigma
         adapted = s
         if self._with_integral:
             adapted = s + self._integral_rate * self._sigma
-            if not saturated:
-                self._sigma = np.minimum(np.maximum(self._sigma + self._dt * s,
-                                                    -self._sigma_bound), self._sigma_bound)
+            self._sigma = np.minimum(np.maximum(self._sigma + held * s, -self._sigma_bound),
+                                     self._sigma_bound)
         if self._with_observer:
             adapted = adapted + self._d_hat / self._gain_k
             self._previous = (z_rate, omega, self._a_hat @ thrust)
