@@ -9,6 +9,7 @@ from ufo_common.core.modules import load_modules
 
 from ufo_sim.core.platform import build_model, load_platform
 from ufo_sim.core.random_platform import ROTOR_CLEARANCE_M, RandomPlatformError, random_platform
+from ufo_sim.experiments import Job, fly
 from ufo_sim.random_platform import main
 
 MODULES = load_modules(Path(__file__).resolve().parents[2] / 'ufo_bringup' / 'config'
@@ -81,3 +82,14 @@ def test_cli_names_an_output_it_cannot_write_and_leaves_nothing(tmp_path, capsys
     assert main(['--seed', '7', '--modules', '4', '--output', str(tmp_path), '--force']) == 2
     assert 'is a directory' in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ['a_file']
+
+
+def test_a_heavy_lopsided_platform_keeps_flying_when_its_rotors_saturate():
+    """Random platform 46 (5 modules, 2.0 kg for a 1.15 kg guess, 2 of its rotors spinning one
+    way): the weight search drives a rotor to full thrust and the yaw the vehicle needs is not
+    there. The allocation gives way yaw first, then the collective, roll and pitch last, and the
+    attitude integral keeps running while its rows are met: it climbs and hovers (yawing); with
+    a least squares that traded the collective for the yaw it tipped over 7 s after the
+    take-off command. Hardware profile, a short calibration (closed loop, ~30 s of wall time)."""
+    result = fly(Job('random', None, 46, calibration_s=10.0, flight_s=20.0, num_modules=5))
+    assert result['crashed'] is False, result['crash_reason']
