@@ -55,10 +55,11 @@ def crash_events(run):
     ({'type': 'rotor_degradation', 'start': FAULT_START_S, 'module': 1, 'factor': 0.0},
      'upset: tilted'),
     # pinned (40 N down beats full throttle) and pushed along x: mocap rejected, filter reset;
-    # the raw mocap on the ground stops it, or the tilt when the horizontal observer's fight
-    # against the push tips it over first
+    # the on-the-ground rule stops it (raw mocap, or the estimate: the allocation gives way in
+    # the collective before the attitude, so it stays level), or the tilt when the horizontal
+    # observer's fight against the push tips it over first
     ({'type': 'force', 'start': FAULT_START_S, 'duration': 3.0, 'force': [6.0, 0.0, -40.0]},
-     ('crash: on the ground (raw mocap', 'upset: tilted')),
+     ('crash: on the ground', 'upset: tilted')),
 ])
 def test_an_upset_in_the_hover_stops_the_motors_within_a_second(fault, rule):
     run = fly(fault)
