@@ -87,7 +87,10 @@ def test_a_flight_with_a_fault_file_reports_the_summary_s_fault_fields(tmp_path)
     assert result['faults'] == [{'type': 'rotor_degradation', 'start': 8.0, 'module': 1,
                                  'factor': 0.8}]
     assert result['events'][0] == {'t': 0.0, 'kind': 'command', 'message': 'arm: armed'}
-    assert {'t': 5.0, 'kind': 'mode', 'message': 'takeoff -> hover'} in result['events']
+    # the 5 s take-off, up to the take-off governor's 2 s later (FlightConfig.takeoff_max_delay_s)
+    hover_from = [e['t'] for e in result['events']
+                  if e['kind'] == 'mode' and e['message'] == 'takeoff -> hover']
+    assert len(hover_from) == 1 and 5.0 <= hover_from[0] <= 7.0
     assert result['motors_stopped_s'] is not None and result['motors_stopped_s'] > 10.0
 
 
