@@ -361,7 +361,10 @@ def test_bridge_sends_nothing_to_an_fc_with_unsafe_parameters(ros, tmp_path):
     stand_in = FcStandIn(f'udpin:127.0.0.1:{port}',
                          params={**SAFE_PARAMETERS, 'NAV_RCL_ACT': UNSAFE_DEFAULTS['NAV_RCL_ACT']})
     stand_in.start()
-    bridge = start_bridge(tmp_path, 'bridge', f'fcu_url:=udpout:127.0.0.1:{port}')
+    # the subject is the parameter check: on a loaded machine a 0.2 s stall of the stand-in's
+    # IMU stream latched a link loss (it reports armed), and that message took the diagnostic
+    bridge = start_bridge(tmp_path, 'bridge', f'fcu_url:=udpout:127.0.0.1:{port}',
+                          'imu_timeout:=2.0')
     try:
         assert spin_until(executor, lambda: len(harness.imu) > 20, 20.0), \
             (tmp_path / 'bridge.log').read_text()
