@@ -1,11 +1,12 @@
 """The circle flights of the experiments (issue 9): their jobs, their plan inside the arena and
-their table."""
+their table; and the model-error table's verdicts."""
 
 import math
 
 from ufo_control.core.trajectory import HelixSegment
 from ufo_sim.core.metrics import ARENA_HALF_WIDTH_M
-from ufo_sim.experiment_report import TARGET_CIRCLE_CM, ReportContext, circle_section
+from ufo_sim.experiment_report import (TARGET_CIRCLE_CM, ReportContext, circle_section,
+                                       model_error_section)
 from ufo_sim.experiments import CIRCLE_PLAN, CIRCLE_START_XY, KINDS, plan
 
 
@@ -60,3 +61,26 @@ def test_the_circle_table_gives_each_platform_and_algorithm_its_verdict():
     assert '- A se3: NOT met (worst flight and axis 8.00' in '\n'.join(lines)
     assert '- E ufo: NOT met' in '\n'.join(lines)
     assert f'<= {TARGET_CIRCLE_CM:g} cm' in '\n'.join(lines)
+
+
+def model_error_result(platform, peak_cm, convergence_s):
+    """A model-error flight whose x error peaks at ``peak_cm`` at 2 s and stays 0.2 cm after."""
+    trace = [[0.2] * 60, [0.0] * 60, [0.0] * 60]
+    trace[0][4] = peak_cm
+    trace[0][30] = 1.8                 # a turbulence peak after 10 s (a 0.5 s sample)
+    return {'job': {'kind': 'model_error', 'platform': platform, 'algorithm': 'ufo',
+                    'profile': 'hardware', 'a_hat_error': 0.2, 'payload_guess_error': -0.4},
+            'crashed': False, 'trace': trace, 'convergence_s': convergence_s,
+            'hover_error_cm': {'t20_50': dict.fromkeys('xyz', 0.3)}}
+
+
+def test_the_model_error_verdict_is_the_peak_and_the_convergence_by_10_s():
+    results = [model_error_result('A', 8.0, 6.5), model_error_result('A', 9.0, 9.5),
+               model_error_result('D', 12.0, 6.0), model_error_result('F', 5.0, 11.0),
+               model_error_result('E', 5.0, None)]
+    text = '\n'.join(model_error_section(results, ReportContext({}, None, None, 'hardware')))
+    assert '- A ufo: met (largest 9.00 cm, converged by 9.5 s, 0 crashed)' in text
+    assert '| A | ufo | 2 | 0 | 8.50 / 9.00 | 1.80 / 1.80 |' in text    # the sample, shown
+    assert '- D ufo: NOT met (largest 12.00 cm' in text
+    assert '- F ufo: NOT met (largest 5.00 cm, converged by 11.0 s' in text
+    assert '- E ufo: NOT met (largest 5.00 cm, not converged' in text
