@@ -256,15 +256,21 @@ def test_a_take_off_that_tips_over_is_aborted_and_one_that_lags_is_not():
     stack.takeoff()
     outputs = feed(stack, 1.0, 3.0)
     assert not events_of(outputs, 'crash') and stack.mode == 'takeoff'
-    tipped = FlightStack(FlightConfig())
-    tipped.set_config_matrix(A_CAD, MAX_THRUST)
-    feed(tipped, 0.0, 1.0)
-    tipped.arm()
-    tipped.takeoff()
-    outputs = feed(tipped, 1.0, 1.0, rotation=about_x(math.radians(45)))   # below the upset
-    crash = [k for k, o in enumerate(outputs) if any(e.kind == 'crash' for e in o.events)]
-    assert crash and crash[0] * PERIOD <= 0.55
-    assert 'attitude error of 45 deg' in outputs[crash[0]].events[-1].message
+    # tipped 45 deg (below the upset) on the ground: the rotors saturate against it, so the
+    # take-off check stops it after 0.3 s of that (from its first saturated step); without
+    # that check the crash rule after 0.5 s
+    for supervisor, within_s, said in (
+            (SupervisorConfig(), 0.4, 'take-off: attitude not held'),
+            (SupervisorConfig(takeoff_check=False), 0.55, 'attitude error of 45 deg')):
+        tipped = FlightStack(FlightConfig(supervisor=supervisor))
+        tipped.set_config_matrix(A_CAD, MAX_THRUST)
+        feed(tipped, 0.0, 1.0)
+        tipped.arm()
+        tipped.takeoff()
+        outputs = feed(tipped, 1.0, 1.0, rotation=about_x(math.radians(45)))
+        crash = [k for k, o in enumerate(outputs) if any(e.kind == 'crash' for e in o.events)]
+        assert crash and crash[0] * PERIOD <= within_s
+        assert said in outputs[crash[0]].events[-1].message
 
 
 def test_a_landing_disarms_once_down_before_the_timer():

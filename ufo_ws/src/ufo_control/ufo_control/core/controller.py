@@ -58,7 +58,8 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    disturbance_limit_xy (m/s^2); a row's integral does not integrate on a step whose bounded
    thrusts miss that row's command (per row: the allocation gives way yaw first, then the
    collective, so a vehicle that holds a rotor at full thrust keeps its attitude integral;
-   sigma_xy on any saturated step); all are
+   sigma_xy on any saturated step; in the flight stack's failsafe landing, every row's on any
+   saturated step, :meth:`freeze_integral_on_saturation`); all are
    zero and frozen until the vehicle has lifted LIFTOFF_HEIGHT above where the first
    step after :meth:`reset_disturbance_estimate` (the flight stack calls it on arming) found it,
    since a vehicle on the ground sees its ground reaction as a disturbance.
@@ -195,6 +196,8 @@ DEFAULT_CONTROL_PERIOD = 1.0 / 150.0   # s, the paper's IMU rate
 NO_DISTURBANCE = read_only_copy((0.0, 0.0, 0.0, 0.0))   # ControlStep.disturbance with them off
 NO_ROW_UNMET = np.zeros(4, dtype=bool)   # every row met (an unsaturated step)
 NO_ROW_UNMET.setflags(write=False)
+EVERY_ROW_UNMET = np.ones(4, dtype=bool)    # every integral held (freeze_integral_on_saturation)
+EVERY_ROW_UNMET.setflags(write=False)
 
 
 class ControllerInputError(ValueError):
@@ -465,7 +468,9 @@ class ControlStep:
     pseudo-inverse's thrusts left the limits (and core.allocation redistributed them);
     disturbance (4,) [m/s^2, rad/s^2 x 3]: what the altitude and attitude rows' disturbance terms
     (module docstring, item 5) took off g_v - h_dot - K s this step (zeros with their gains at 0
-    or on the ground; the horizontal terms act through h).
+    or on the ground; the horizontal terms act through h); unmet (4,) bool: the rows [collective,
+    roll, pitch, yaw] whose command the bounded thrusts miss (:func:`unmet_rows`; all False on
+    an unsaturated step).
     """
     thrust: np.ndarray
     s: np.ndarray
@@ -476,7 +481,16 @@ class ControlStep:
     yaw_error: float
     saturated: bool
     disturbance: np.ndarray = field(default_factory=lambda: NO_DISTURBANCE)
+    unmet: np.ndarray = field(default_factory=lambda: NO_ROW_UNMET)
 
+
+
+def unmet_rows(a_hat: np.ndarray, rhs: np.ndarray, thrust: np.ndarray) -> np.ndarray:
+    """(4,) bool: the rows of ``a_hat`` (4, N) whose command ``rhs`` (4,) the bounded ``thrust``
+    (N,) N misses by more than UNMET_TOLERANCE N times the row's norm (read-only)."""
+    unmet = np.abs(a_hat @ thrust - rhs) > UNMET_TOLERANCE * np.linalg.norm(a_hat, axis=1)
+    unmet.setflags(write=False)
+    return unmet
 
 
 def checked_pseudo_inverse(a_hat, num_rotors: int):
@@ -654,6 +668,7 @@ class AdaptiveGeometricController(ControlLawProperties):
         docstring, item 5): call on arming."""
         self._sigma = np.zeros(4)
         self._d_hat = np.zeros(4)
+        self._freeze_on_saturation = False
         self._ground_height = None
         self._airborne = False
         self._steps_airborne = 0
@@ -668,6 +683,14 @@ class AdaptiveGeometricController(ControlLawProperties):
         self._drag_applied = (0.0, 0.0)        # a_D of the last step, m/s^2
         # the estimate's window means: v_perp (2) m/s, d (2) m/s^2, |v_perp|^2, d . v_perp
         self._drag_moments = (0.0,) * 6
+
+    def freeze_integral_on_saturation(self) -> None:
+        """From now until :meth:`reset_disturbance_estimate`, a saturated step holds every row's
+        integral, not only the rows the thrusts miss (the flight stack's failsafe landing: its
+        dead-reckoned position cannot see the ground, and at touchdown the collective gives way
+        while the roll and pitch integrals would wind up on the ground's reaction: D tipped
+        13 deg and slid 17 cm on its skids, docs/safety.md)."""
+        self._freeze_on_saturation = True
 
     @property
     def integral(self) -> np.ndarray:
@@ -853,8 +876,9 @@ class AdaptiveGeometricController(ControlLawProperties):
                   if saturated else unbounded)
         # eqn.adaptivelaw consumes the applied (bounded) thrust; with the disturbance terms, the
         # error they hide from s (s_I, or s + d_hat / K; module docstring, item 5).
-        unmet = self._unmet_rows(rhs, thrust) if saturated else NO_ROW_UNMET
-        adapted = s if disturbance is None else self._after_step(s, unmet, thrust, vz,
+        unmet = unmet_rows(self._a_hat, rhs, thrust) if saturated else NO_ROW_UNMET
+        held = EVERY_ROW_UNMET if saturated and self._freeze_on_saturation else unmet
+        adapted = s if disturbance is None else self._after_step(s, held, thrust, vz,
                                                                  state.angular_velocity)
         if horizontal:
             fx, fy = self._drag_applied
@@ -870,7 +894,8 @@ class AdaptiveGeometricController(ControlLawProperties):
             h_dot=read_only_copy((h1_dot, h2_dot, h3_dot, h4_dot)), e=read_only_copy(e),
             v_s=0.5 * (s1 * s1 + s2 * s2 + s3 * s3 + s4 * s4), yaw_error=yaw_error,
             saturated=saturated,
-            disturbance=NO_DISTURBANCE if disturbance is None else read_only_copy(disturbance))
+            disturbance=NO_DISTURBANCE if disturbance is None else read_only_copy(disturbance),
+            unmet=unmet)
 
     # --- disturbance terms (module docstring, item 5) ------------------------------------------
     def _lift_off(self, z: float) -> bool:
@@ -972,12 +997,6 @@ class AdaptiveGeometricController(ControlLawProperties):
                     -self._limit), self._limit)
             correction += self._d_hat
         return correction
-
-    def _unmet_rows(self, rhs: np.ndarray, thrust: np.ndarray) -> np.ndarray:
-        """(4,) bool: the rows whose command ``rhs`` (4,) the bounded ``thrust`` (N,) N misses
-        by more than UNMET_TOLERANCE N times the row's norm."""
-        return np.abs(self._a_hat @ thrust - rhs) > UNMET_TOLERANCE * np.linalg.norm(
-            self._a_hat, axis=1)
 
     def _after_step(self, s: np.ndarray, unmet: np.ndarray, thrust: np.ndarray, z_rate: float,
                     omega: np.ndarray) -> np.ndarray:

@@ -20,11 +20,15 @@ extension); 'mocap' is the paper's way (a line fit through the latest mocap samp
 Failsafe (no accepted mocap for ``supervisor.mocap_timeout`` while flying): the vehicle lands
 where it is. The filter dead-reckons on the IMU alone, the landing segment starts from there, and
 the motors stop ``failsafe_disarm_after`` s after it ends, whatever the mocap does meanwhile.
+From the failsafe on a saturated step holds every row's integral
+(AdaptiveGeometricController.freeze_integral_on_saturation): dead reckoning cannot see the
+ground, and the integrals must not wind up on its reaction at touchdown.
 
 Supervisor (core.supervisor, ``FlightConfig.supervisor``): mocap samples pass an innovation gate
-and a frozen-pose check before they are fused (a rejected one counts as missing); an upset or a
-crash stops the motors; a landing disarms once the vehicle is down (the mission timer stays the
-fallback); :meth:`FlightStack.watchdog` answers moments without an IMU sample.
+and a frozen-pose check before they are fused (a rejected one counts as missing); an upset, a
+crash or a take-off that does not hold its attitude stops the motors; a landing disarms once the
+vehicle is down (the mission timer stays the fallback); :meth:`FlightStack.watchdog` answers
+moments without an IMU sample.
 SupervisorConfig.off() gives the stack as it was before the supervisor.
 
 Units: s, m, rad, N; world ENU, body FLU (the control module's IMU frame).
@@ -53,7 +57,7 @@ from .position_filter import InertialMocapFilter, NoMocapError
 from .se3_controller import Se3Controller, Se3Gains
 from .state_estimation import MocapTracker
 from .supervisor import (CrashDetector, FrozenPoseDetector, LandedDetector, SupervisorConfig,
-                         tilt_rad)
+                         TakeoffCheck, tilt_rad)
 from .trajectory import FlatOutput, HelixPlan, HoverMission
 
 FLYING_MODES = ('takeoff', 'hover', 'trajectory', 'landing', 'failsafe')
@@ -229,9 +233,10 @@ class FlightEvent:
     """Something the flight stack decided or refused. kind: one word a program can match
     ('mode': a mode change or a landing detected; 'failsafe': mocap lost, a landing by dead
     reckoning, or its end; 'refusal'; 'command'; 'rejection': mocap samples the innovation gate
-    or the frozen-pose check rejected, and gate resets; 'crash': an upset or a crash stopped the
-    motors; 'watchdog': /ufo/imu stale in flight, or back; 'adaptation'; 'fault'); level:
-    'info', 'warning' or 'error'; message: one line for a person."""
+    or the frozen-pose check rejected, and gate resets; 'crash': an upset, a crash or the
+    take-off check stopped the motors; 'watchdog': /ufo/imu stale in flight, or back;
+    'adaptation'; 'fault'); level: 'info', 'warning' or 'error'; message: one line for a
+    person."""
     kind: str
     level: str
     message: str
@@ -316,6 +321,7 @@ class FlightStack:
                                      hover_position=np.asarray(config.hover_position),
                                      helix=config.helix)
         self._crash = CrashDetector(sup)
+        self._takeoff_check = TakeoffCheck(sup)
         self._landed = LandedDetector(sup)
         if self._calibration is not None and (config.gains, config.adaptation_bound) != (
                 old.gains, old.adaptation_bound):
@@ -452,7 +458,7 @@ class FlightStack:
                 if self._adapt_every and self.steps % self._adapt_every == 0 \
                         and self.mode != 'failsafe':
                     self._adapt(t, events)
-                if self._supervise(t, state, setpoint, events):
+                if self._supervise(t, state, setpoint, step.unmet, events):
                     thrust = np.zeros(self.num_rotors)
                 else:
                     self._advance_mode(t, events)
@@ -554,6 +560,7 @@ class FlightStack:
                            f'feedback)')
         self.mode = 'armed'
         self._crash.reset()
+        self._takeoff_check.reset()
         self._landed.reset()
         self.controller.reset_accumulator()
         self.controller.reset_disturbance_estimate()
@@ -692,15 +699,25 @@ class FlightStack:
         self._landing_end_height = min(self._takeoff_height, float(position[2]))
         self._landed.reset()
 
-    def _supervise(self, t: float, state: VehicleState, setpoint: FlatOutput, events) -> bool:
-        """The crash and landed checks of one flying step; True when they disarmed."""
+    def _supervise(self, t: float, state: VehicleState, setpoint: FlatOutput, unmet: np.ndarray,
+                   events) -> bool:
+        """The crash, take-off and landed checks of one flying step (unmet: ControlStep.unmet);
+        True when they disarmed."""
         sup = self._supervisor
+        height = float(state.position[2]) - self._takeoff_height
+        if sup.takeoff_check and self.mode == 'takeoff':
+            reason = self._takeoff_check.check(t, state.rotation, setpoint.acceleration, unmet,
+                                               height)
+            if reason:
+                events.append(FlightEvent('crash', 'error', f'{reason}: motors stopped, '
+                                                            f'disarmed'))
+                self.mode = 'disarmed'
+                return True
         if sup.crash_check:
             # In the take-off a heavy platform lags its setpoint on the ground (D: 0.7 m after
             # 1.4 s); only its attitude can tell a tip-over there.
             reason = self._crash.check(t, state.rotation, state.position - setpoint.position,
-                                       setpoint.acceleration,
-                                       float(state.position[2]) - self._takeoff_height,
+                                       setpoint.acceleration, height,
                                        check_position=self.mode != 'takeoff',
                                        raw_mocap=self._raw_mocap_evidence(t, setpoint))
             if reason:
@@ -765,6 +782,7 @@ class FlightStack:
                                                        f's): failsafe landing by dead reckoning'))
         self.failsafe_count += 1
         self.mode = 'failsafe'
+        self.controller.freeze_integral_on_saturation()
         self._start_landing(t, self.filter.estimate(t)[0])
         self._failsafe_end = (t + self._mission.landing_duration_s
                               + self.config.failsafe_disarm_after_s)

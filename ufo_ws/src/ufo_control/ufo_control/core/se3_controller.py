@@ -36,11 +36,13 @@ from ufo_control.core.allocation import ALLOCATIONS, bounded_thrusts
 from ufo_control.core.controller import (
     DEFAULT_CONTROL_PERIOD,
     GRAVITY,
+    NO_ROW_UNMET,
     ControlLawProperties,
     ControllerInputError,
     ControlStep,
     VehicleState,
     checked_pseudo_inverse,
+    unmet_rows,
 )
 from ufo_control.core.trajectory import FlatOutput
 
@@ -127,6 +129,9 @@ class Se3Controller(ControlLawProperties):
         """Nothing to reset: the law has no integral or observer (the flight stack's
         interface)."""
 
+    def freeze_integral_on_saturation(self) -> None:
+        """Nothing to freeze: the law has no integral (the flight stack's interface)."""
+
     def adapt(self, dt: float) -> np.ndarray:
         """No adaptation (the textbook law): A_hat (4, N) unchanged."""
         return self.a_hat
@@ -174,7 +179,8 @@ class Se3Controller(ControlLawProperties):
         """One control step. ControlStep fields for this law: s = [e_v_z m/s, e_Omega rad/s],
         h and h_dot zeros (no composite error), e = e_x (m), v_s = |e_v|^2 / 2 + k_x |e_x|^2 /
         2 + |e_Omega|^2 / 2 + k_R Psi (the attitude and position parts of Lee et al.'s
-        Lyapunov function), yaw_error the wrapped ZYX yaw error, disturbance zeros."""
+        Lyapunov function), yaw_error the wrapped ZYX yaw error, disturbance zeros, unmet as
+        ours."""
         if not isinstance(state, VehicleState):
             raise ControllerInputError(f'state: expected VehicleState, got {type(state).__name__}')
         if not isinstance(setpoint, FlatOutput):
@@ -200,4 +206,5 @@ class Se3Controller(ControlLawProperties):
         zeros = read_only_copy((0.0, 0.0, 0.0, 0.0))
         return ControlStep(thrust=thrust, s=read_only_copy((e_v[2], *e_omega)), h=zeros,
                            h_dot=zeros, e=read_only_copy(e_x), v_s=v_s, yaw_error=yaw_error,
-                           saturated=saturated)
+                           saturated=saturated, unmet=(unmet_rows(self._a_hat, rhs, thrust)
+                                                       if saturated else NO_ROW_UNMET))

@@ -20,6 +20,10 @@ Four watches, each a small object the FlightStack (core.flight) feeds and reads;
   evidence only (``crash_raw_mocap``), on the newest raw mocap sample, gate-rejected or not: a
   vehicle that hits the ground or is pinned there moves so far from the filter's prediction that
   the gate rejects the mocap that shows it. The raw sample never feeds the control.
+- take-off (:class:`TakeoffCheck`): in the take-off, an attitude error beyond
+  ``takeoff_angle_deg`` on steps whose bounded thrusts miss a row of the wrench (the rotors have
+  no authority left) for ``takeoff_time_s`` in all within ``upset_window_s``: the motors stop
+  before the vehicle tips over in the air (PX4 disarms on a failure early in the take-off).
 - landed (:class:`LandedDetector`): during a landing, near the landing's end height, slow and
   not rotating for ``landed_time_s`` (PX4's land detector): disarm before the mission timer.
 - the flight IMU watchdog (FlightStack.watchdog): /ufo/imu older than ``imu_stale_s`` is reported
@@ -59,6 +63,8 @@ class SupervisorConfig:
     above crash_angle_deg or position error above crash_position_m for crash_time_s;
     crash_raw_mocap: the newest raw mocap sample (accepted or gate-rejected, captured within
     mocap_timeout_s) also counts for the height and the position error (crash evidence only).
+    takeoff_check: in the take-off, attitude error above takeoff_angle_deg on saturated steps
+    (a row unmet) for takeoff_time_s in all within upset_window_s -> motors stopped.
     landed_check: disarm once landed: within landed_height_m of the landing's end height, |v_z| <
     landed_speed_z, |v_xy| < landed_speed_xy (m/s), |omega| < landed_rotation_deg_s (deg/s), for
     landed_time_s. imu_watchdog: hold the hover trim from the first late /ufo/imu sample, report
@@ -114,6 +120,16 @@ class SupervisorConfig:
     crash_raw_mocap: bool = parameter(
         True, description='crash: the newest raw mocap sample (gate-rejected too) counts for the '
                           'height and position error (crash evidence only)')
+    takeoff_check: bool = parameter(
+        True, description='stop the motors in the take-off when the attitude is not held with '
+                          'the thrust the rotors have')
+    takeoff_angle_deg: float = parameter(
+        15.0, name='takeoff_angle', unit='deg', low=1.0, high=180.0,
+        description='take-off check: attitude error above this on a step whose thrusts miss a '
+                    'row of the wrench')
+    takeoff_time_s: float = parameter(
+        0.3, name='takeoff_time', unit='s', low=0.0, high=10.0,
+        description='take-off check: for this long in all within upset_window')
     landed_check: bool = parameter(
         True, description='disarm once landed, before the landing timer')
     landed_height_m: float = parameter(
@@ -157,9 +173,10 @@ class SupervisorConfig:
         for name in ('mocap_timeout_s', 'imu_stale_s'):
             if not getattr(self, name) > 0.0:
                 raise SupervisorConfigError(f'{name}: must be > 0, got {getattr(self, name)}')
-        if not self.upset_window_s >= self.upset_time_s:
-            raise SupervisorConfigError(f'upset_window_s: must be >= upset_time_s '
-                                        f'({self.upset_time_s}), got {self.upset_window_s}')
+        for name in ('upset_time_s', 'takeoff_time_s'):
+            if not self.upset_window_s >= getattr(self, name):
+                raise SupervisorConfigError(f'upset_window_s: must be >= {name} '
+                                            f'({getattr(self, name)}), got {self.upset_window_s}')
         if not self.imu_timeout_s >= self.imu_stale_s:
             raise SupervisorConfigError(f'imu_timeout_s: must be >= imu_stale_s '
                                         f'({self.imu_stale_s}), got {self.imu_timeout_s}')
@@ -170,7 +187,8 @@ class SupervisorConfig:
         0.5 s since the newest capture, no crash or landed check, no IMU watchdog (the last
         command is held however old /ufo/imu is)."""
         return cls(mocap_timeout_s=0.5, gate_sigma=0.0, freeze_detection=False,
-                   crash_check=False, landed_check=False, imu_watchdog=False)
+                   crash_check=False, takeoff_check=False, landed_check=False,
+                   imu_watchdog=False)
 
     @property
     def screens_mocap(self) -> bool:
@@ -244,24 +262,50 @@ class FrozenPoseDetector:
         return False
 
 
+class TimeInWindow:
+    """How long a condition held in all within the last ``window_s`` s: :meth:`add` once per
+    step (t s, increasing) with whether it holds; the time a step counts is since the previous
+    step, at most MAX_STEP_S."""
+
+    # s: a step longer than this (a stall of the caller) counts as this long in the window
+    MAX_STEP_S = 0.05
+
+    def __init__(self, window_s: float):
+        self._window = window_s
+        self._held = deque()          # (t s, time s) of the steps it held on, in the window
+        self.total_s = 0.0            # s, the sum of those
+        self._last_t = None           # s, the previous step
+
+    def reset(self) -> None:
+        self._held.clear()
+        self.total_s = 0.0
+        self._last_t = None
+
+    def add(self, t: float, holds: bool) -> Optional[float]:
+        """Take the step at t s; returns the time, s, it held within the window, or None when
+        it held on no step there."""
+        step = 0.0 if self._last_t is None else min(max(t - self._last_t, 0.0), self.MAX_STEP_S)
+        self._last_t = t
+        if holds:
+            self._held.append((t, step))
+            self.total_s += step
+        while self._held and self._held[0][0] <= t - self._window + 1e-9:
+            self.total_s -= self._held.popleft()[1]
+        return self.total_s if self._held else None
+
+
 class CrashDetector:
     """Upset and crash: :meth:`check` once per control step in flight returns why the motors
     must stop, or None (limits of SupervisorConfig)."""
 
-    # s: a step longer than this (a stall of the caller) counts as this long in the tilt window
-    MAX_STEP_S = 0.05
-
     def __init__(self, config: SupervisorConfig):
         self._config = config
-        self._tilted = deque()        # (t s, tilted time s) of the over-tilted steps in the window
-        self._tilted_total = 0.0      # s, the sum of those
-        self._last_t = None           # s, the previous check
+        self._tilted = TimeInWindow(config.upset_window_s)    # over-tilted steps
         self._crashing_since = None   # s, first step of the current ground-contact error
 
     def reset(self) -> None:
-        self._tilted.clear()
-        self._tilted_total = 0.0
-        self._last_t = self._crashing_since = None
+        self._tilted.reset()
+        self._crashing_since = None
 
     def check(self, t: float, rotation: np.ndarray, position_error: np.ndarray,
               setpoint_acceleration: np.ndarray, height_above_takeoff_m: float,
@@ -274,16 +318,10 @@ class CrashDetector:
         against the setpoint), or None (none fresh, or crash_raw_mocap off)."""
         config = self._config
         tilt = tilt_rad(rotation)
-        step = 0.0 if self._last_t is None else min(max(t - self._last_t, 0.0), self.MAX_STEP_S)
-        self._last_t = t
-        if tilt > math.radians(config.upset_tilt_deg):
-            self._tilted.append((t, step))
-            self._tilted_total += step
-        while self._tilted and self._tilted[0][0] <= t - config.upset_window_s + 1e-9:
-            self._tilted_total -= self._tilted.popleft()[1]
-        if self._tilted and self._tilted_total >= config.upset_time_s - 1e-9:
+        tilted_s = self._tilted.add(t, tilt > math.radians(config.upset_tilt_deg))
+        if tilted_s is not None and tilted_s >= config.upset_time_s - 1e-9:
             return (f'upset: tilted {math.degrees(tilt):.0f} deg now, beyond '
-                    f'{config.upset_tilt_deg:.0f} deg for {self._tilted_total:.2f} s of the '
+                    f'{config.upset_tilt_deg:.0f} deg for {tilted_s:.2f} s of the '
                     f'last {config.upset_window_s:g} s')
         angle_error = attitude_error_rad(rotation, setpoint_acceleration)
         heights = [height_above_takeoff_m]
@@ -310,6 +348,37 @@ class CrashDetector:
                         f'{t - self._crashing_since:.2f} s')
         else:
             self._crashing_since = None
+        return None
+
+
+class TakeoffCheck:
+    """The take-off check: :meth:`check` once per control step of the take-off returns why the
+    motors must stop, or None (limits of SupervisorConfig). A vehicle whose rotors cannot give
+    the wrench its attitude needs (a row unmet: the allocation gave way) while it is off the
+    attitude the setpoint needs is not held by its thrust: it would tip over once airborne."""
+
+    def __init__(self, config: SupervisorConfig):
+        self._config = config
+        self._failing = TimeInWindow(config.upset_window_s)
+
+    def reset(self) -> None:
+        self._failing.reset()
+
+    def check(self, t: float, rotation: np.ndarray, setpoint_acceleration: np.ndarray,
+              unmet: np.ndarray, height_above_takeoff_m: float) -> Optional[str]:
+        """t s; rotation (3, 3) world-from-body; setpoint_acceleration (3,) m/s^2 world ENU;
+        unmet (4,) bool: the wrench rows [collective, roll, pitch, yaw] the step's bounded
+        thrusts missed (ControlStep.unmet); height_above_takeoff_m: estimated, m (reported)."""
+        config = self._config
+        angle_error = attitude_error_rad(rotation, setpoint_acceleration)
+        failing_s = self._failing.add(t, bool(np.any(unmet)) and angle_error > math.radians(
+            config.takeoff_angle_deg))
+        if failing_s is not None and failing_s >= config.takeoff_time_s - 1e-9:
+            return (f'take-off: attitude not held with the thrust the rotors have (attitude '
+                    f'error beyond {config.takeoff_angle_deg:.0f} deg with the rotors saturated '
+                    f'for {failing_s:.2f} s of the last {config.upset_window_s:g} s, '
+                    f'{math.degrees(angle_error):.0f} deg now, {height_above_takeoff_m:.2f} m '
+                    f'above the take-off)')
         return None
 
 
