@@ -612,6 +612,35 @@ def test_anti_windup_bounds_the_correction():
     assert np.abs(observer.disturbance_estimate[1]) == pytest.approx(40.0)
 
 
+def test_after_freeze_integral_on_saturation_a_saturated_step_holds_every_row():
+    # 1.5 N per rotor cannot hover A: the collective gives way (and yaw), roll and pitch are met
+    gains = with_gains(**LIMITS, **INTEGRAL)
+    tilted = VehicleState([0.0, 0.0, 0.3], np.zeros(3), rot_x(0.05), np.zeros(3))
+    weak = AdaptiveGeometricController(gains, A_CAD['A'], np.full(4, 1.5))
+    hold_on_the_ground(weak, 1)
+    for _ in range(10):
+        step = weak.step(tilted, FlatOutput.hold([0.0, 0.0, 0.8], 0.0))
+    assert step.saturated and step.unmet[0] and not step.unmet[1]
+    weak.freeze_integral_on_saturation()
+    held = weak.integral
+    for _ in range(10):
+        step = weak.step(tilted, FlatOutput.hold([0.0, 0.0, 0.8], 0.0))
+        assert step.saturated
+    assert step.unmet[0] and not step.unmet[1]         # ControlStep.unmet: still the truth
+    np.testing.assert_array_equal(weak.integral, held)
+    # an unsaturated step still integrates, and arming (the reset) ends the hold
+    strong = AdaptiveGeometricController(gains, A_CAD['A'], np.full(4, 100.0))
+    hold_on_the_ground(strong, 1)
+    strong.freeze_integral_on_saturation()
+    assert not strong.step(tilted, FlatOutput.hold([0.0, 0.0, 0.8], 0.0)).saturated
+    assert strong.integral[1] != 0.0
+    weak.reset_disturbance_estimate()
+    hold_on_the_ground(weak, 1)
+    for _ in range(10):
+        weak.step(tilted, FlatOutput.hold([0.0, 0.0, 0.8], 0.0))
+    assert weak.integral[0] == 0.0 and weak.integral[1] != 0.0
+
+
 def test_the_flight_stack_resets_the_terms_on_arming():
     from ufo_control.core.flight import FlightConfig, FlightStack
     gains = with_gains(**LIMITS, **INTEGRAL)

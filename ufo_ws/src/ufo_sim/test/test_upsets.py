@@ -1,7 +1,8 @@
 """Upsets in the ROS-free closed loop with the default configuration: a dead rotor flips the
 quadrotor A in the hover, a vehicle pinned on the ground and pushed along it, a take-off that tips
 over; each time the motors stop within 1 s of the upset (tilt beyond 60 deg or ground contact,
-from the sim's ground truth); and an outlier burst in the hover stops nothing. Short missions: a
+from the sim's ground truth); a take-off that cannot hold its attitude is stopped near the
+ground; and an outlier burst in the hover stops nothing. Short missions: a
 few seconds each."""
 
 from pathlib import Path
@@ -77,7 +78,7 @@ def test_a_take_off_with_a_dead_rotor_stops_the_motors_on_the_ground():
     # module 1 dead from the start: the attitude integral (from the take-off command) holds it
     # level on its skids, so it does not tip over; it cannot lift, and the supervisor's
     # on-the-ground rule stops the motors within the take-off (at 10 % the same; at 30 % it
-    # flies out: docs/faults.md, takeoff_tip)
+    # lifts: the take-off check below)
     run = fly({'type': 'rotor_degradation', 'start': 0.0, 'module': 1, 'factor': 0.0})
     assert upset_s(run, 0.0, contact=False) is None          # never tipped
     stopped = run.summary()['motors_stopped_s']
@@ -85,6 +86,25 @@ def test_a_take_off_with_a_dead_rotor_stops_the_motors_on_the_ground():
     assert stopped is not None and stopped <= 8.0
     crashes = crash_events(run)
     assert len(crashes) == 1 and 'on the ground' in crashes[0]['message']
+    assert not run.thrust[run.thrust[:, 0] >= run.takeoff_s + stopped - 1e-9, 1:].any()
+
+
+def test_a_take_off_that_cannot_hold_its_attitude_is_stopped_near_the_ground():
+    # module 1 at 30 % from the take-off command: the attitude-first allocation keeps roll and
+    # pitch (it believes the rotor's full thrust) and gives yaw away; A lifted to 0.8 m and
+    # flipped there. The take-off check (attitude error beyond 15 deg with the rotors saturated
+    # for 0.3 s of 1 s) stops it near the ground, before it tips
+    run = fly({'type': 'rotor_degradation', 'start': 0.0, 'module': 1, 'factor': 0.3})
+    summary = run.summary()
+    stopped = summary['motors_stopped_s']
+    crashes = crash_events(run)
+    assert len(crashes) == 1 and crashes[0]['message'].startswith('take-off: attitude not held')
+    assert stopped is not None and stopped <= 5.0
+    assert upset_s(run, 0.0, contact=False) is None or upset_s(run, 0.0, contact=False) > stopped
+    t = run.truth[:, 0] - run.takeoff_s
+    height = run.truth[:, 3] - run.truth[np.searchsorted(t, 0.0), 3]
+    flown = (t >= 0.0) & (t <= stopped)
+    assert height[flown].max() < 0.15                      # never left the ground's vicinity
     assert not run.thrust[run.thrust[:, 0] >= run.takeoff_s + stopped - 1e-9, 1:].any()
 
 
