@@ -2,8 +2,8 @@
 quadrotor A in the hover, a vehicle pinned on the ground and pushed along it, a take-off that tips
 over; each time the motors stop within 1 s of the upset (tilt beyond 60 deg or ground contact,
 from the sim's ground truth); a take-off that cannot hold its attitude is stopped near the
-ground; and an outlier burst in the hover stops nothing. Short missions: a
-few seconds each."""
+ground; an outlier burst in the hover stops nothing; the failsafe landing by dead reckoning
+sets D down level. Short missions: a few seconds each."""
 
 from pathlib import Path
 
@@ -29,14 +29,21 @@ UPSET_TILT_RAD = np.radians(60.0)
 GROUND_M = 0.05         # truth within this of its take-off height: on the ground
 
 
-def fly(*entries, end_after_crash_s=None):
+def fly(*entries, end_after_crash_s=None, model=MODEL, mission=MISSION, seed=2, flight=None):
     sim = sim_config_from_parameters({**load_node_parameters(
         SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim'), 'profile': 'ideal'})
-    flight = FlightConfig.from_parameters(load_node_parameters(
+    flight = flight or FlightConfig.from_parameters(load_node_parameters(
         SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller'))
-    return fly_mission(MODEL, MODULES, MISSION, np.random.default_rng(2), sim, flight,
-                       faults=load_faults({'faults': list(entries)}, MODEL.num_rotors),
+    return fly_mission(model, MODULES, mission, np.random.default_rng(seed), sim, flight,
+                       faults=load_faults({'faults': list(entries)}, model.num_rotors),
                        end_after_crash_s=end_after_crash_s)
+
+
+def fly_without_takeoff_check(*entries):
+    flight = FlightConfig.from_parameters({**load_node_parameters(
+        SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller'),
+        'supervisor.takeoff_check': False})
+    return fly(*entries, flight=flight)
 
 
 def upset_s(run, after_s, contact=True):
@@ -75,18 +82,24 @@ def test_an_upset_in_the_hover_stops_the_motors_within_a_second(fault, rule):
 
 
 def test_a_take_off_with_a_dead_rotor_stops_the_motors_on_the_ground():
-    # module 1 dead from the start: the attitude integral (from the take-off command) holds it
-    # level on its skids, so it does not tip over; it cannot lift, and the supervisor's
-    # on-the-ground rule stops the motors within the take-off (at 10 % the same; at 30 % it
-    # lifts: the take-off check below)
+    # module 1 dead from the start: it cannot lift, and the rotors that are left saturate while
+    # it tilts on its skids (19 deg): the take-off check stops the motors at 3.6 s, before the
+    # on-the-ground rule would at the take-off's end (its 5 s and the governor's 2 s; at 30 %
+    # it lifts: the test below)
     run = fly({'type': 'rotor_degradation', 'start': 0.0, 'module': 1, 'factor': 0.0})
     assert upset_s(run, 0.0, contact=False) is None          # never tipped
     stopped = run.summary()['motors_stopped_s']
-    # the 5 s take-off and the take-off governor's 2 s of delay at most, then at once
-    assert stopped is not None and stopped <= 8.0
+    assert stopped is not None and stopped <= 5.0
     crashes = crash_events(run)
-    assert len(crashes) == 1 and 'on the ground' in crashes[0]['message']
+    assert len(crashes) == 1 and crashes[0]['message'].startswith('take-off: attitude not held')
     assert not run.thrust[run.thrust[:, 0] >= run.takeoff_s + stopped - 1e-9, 1:].any()
+    # without the take-off check the on-the-ground rule stops it within the take-off
+    without = fly_without_takeoff_check({'type': 'rotor_degradation', 'start': 0.0, 'module': 1,
+                                         'factor': 0.0})
+    stopped = without.summary()['motors_stopped_s']
+    assert stopped is not None and stopped <= 8.0
+    crashes = crash_events(without)
+    assert len(crashes) == 1 and 'on the ground' in crashes[0]['message']
 
 
 def test_a_take_off_that_cannot_hold_its_attitude_is_stopped_near_the_ground():
@@ -117,6 +130,21 @@ def test_an_outlier_burst_in_the_hover_cuts_nothing():
     assert any(e['kind'] == 'rejection' for e in summary['events'])
     assert not crash_events(run)
     assert summary['motors_stopped_s'] is None
+
+
+def test_the_failsafe_landing_by_dead_reckoning_sets_d_down_level():
+    # mocap frozen from 7 s: the failsafe lands by dead reckoning from 8 s. At touchdown the
+    # estimate, blind to the ground, climbed away from the setpoint, the collective gave way and
+    # the roll and pitch integrals wound up on the ground's reaction: D tipped 29 deg on its
+    # skids (seed 1). From the failsafe on, a saturated step holds every row's integral: 4 deg
+    platform_d = build_model(load_platform(paper_platform_path('D')), MODULES)
+    run = fly({'type': 'mocap_freeze', 'start': FAULT_START_S}, model=platform_d, seed=1,
+              mission=Mission(calibration_s=12.0, flight_s=16.0, landing_reserve_s=1.0))
+    events = run.summary()['events']
+    assert [e['kind'] for e in events if e['kind'] in ('failsafe', 'crash')] == ['failsafe']
+    t = run.truth[:, 0] - run.takeoff_s
+    assert np.degrees(tilt_angles(run.truth[t >= FAULT_START_S, 4:8])).max() < 10.0
+    assert run.summary()['motors_stopped_s'] is not None
 
 
 def test_a_crashed_flight_ends_early_with_the_verdict_of_the_whole_flight():
