@@ -292,6 +292,9 @@ ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'rotor_drag': 0.0, 'rotor_drag_estimation_s': 0.0,    # item 7: off
                      # changed since (40 then): the take-off with a wrong A-hat needs it
                      'disturbance_limit_attitude': 80.0}
+# the take-off check (it stops a take-off that cannot hold its attitude; no flight that holds it
+# comes near it: docs/safety.md)
+ADDED_SUPERVISOR_SINCE = {'takeoff_check': True, 'takeoff_angle_deg': 15.0, 'takeoff_time_s': 0.3}
 
 
 def flown_part(config, settings=None, **shipped_gains) -> dict:
@@ -302,6 +305,8 @@ def flown_part(config, settings=None, **shipped_gains) -> dict:
         assert values.pop(key) == value, key
     for key, value in {**ADDED_GAINS_SINCE, **shipped_gains}.items():
         assert values['gains'].pop(key) == value, key
+    for key, value in ADDED_SUPERVISOR_SINCE.items():
+        assert values['supervisor'].pop(key) == value, key
     return values
 
 
