@@ -1,6 +1,6 @@
 """The flight stack's supervisor on synthetic sequences: the mocap gate and its reset, frozen poses,
 dropouts, upsets (a tumble too), a vehicle pinned on the ground, a take-off stuck on the ground,
-landed detection, the IMU watchdog, and off()."""
+the take-off check, landed detection, the IMU watchdog, and off()."""
 
 import math
 import sys
@@ -11,7 +11,7 @@ import pytest
 
 from ufo_control.core.flight import FlightConfig, FlightConfigError, FlightStack
 from ufo_control.core.supervisor import (FrozenPoseDetector, SupervisorConfig,
-                                         SupervisorConfigError)
+                                         SupervisorConfigError, TakeoffCheck)
 from ufo_control.core.trajectory import RestToRestSegment
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -273,6 +273,42 @@ def test_a_take_off_that_tips_over_is_aborted_and_one_that_lags_is_not():
         assert said in outputs[crash[0]].events[-1].message
 
 
+@pytest.mark.parametrize('angle_deg, unmet, fires', [
+    (20.0, (False, False, False, True), True),      # yaw given away: the rotors have no more
+    (20.0, (True, False, False, False), True),
+    (20.0, (False, False, False, False), False),    # tilted, but the thrusts still meet it
+    (10.0, (False, True, True, True), False),       # saturated, but the attitude is held
+])
+def test_the_take_off_check_needs_the_attitude_off_and_the_rotors_saturated(angle_deg, unmet,
+                                                                            fires):
+    check = TakeoffCheck(SupervisorConfig())
+    rotation = about_x(math.radians(angle_deg))
+    fired = [k for k in range(150) if check.check(k * PERIOD, rotation, np.zeros(3),
+                                                  np.array(unmet), 0.02)]
+    if fires:
+        assert fired and fired[0] * PERIOD == pytest.approx(0.3, abs=PERIOD)
+        assert check.check(1.0, rotation, np.zeros(3), np.array(unmet), 0.02).startswith(
+            'take-off: attitude not held')
+    else:
+        assert not fired
+
+
+def test_the_take_off_check_counts_within_the_window():
+    # failing for the last 0.1 s of every 0.2 s: 0.3 s of it within 1 s at the end of the third
+    # (0.6 s); the last 0.1 s of every 0.5 s never adds up to 0.3 s within 1 s
+    rotation = about_x(math.radians(20.0))
+    for period_s, first_s in ((0.2, 0.6), (0.5, None)):
+        check = TakeoffCheck(SupervisorConfig())
+        fired = [k * PERIOD for k in range(300) if check.check(
+            k * PERIOD, rotation, np.zeros(3), np.array([False, True, False, False])
+            if (k * PERIOD + 1e-9) % period_s >= period_s - 0.1 else np.zeros(4, dtype=bool),
+            0.02)]
+        if first_s is None:
+            assert not fired
+        else:
+            assert fired and fired[0] == pytest.approx(first_s, abs=2 * PERIOD)
+
+
 def test_a_landing_disarms_once_down_before_the_timer():
     stack = flying_stack()
     assert stack.land() == (True, 'landing')
@@ -335,3 +371,6 @@ def test_supervisor_parameters_are_plumbed_and_bad_ones_named():
         SupervisorConfig(crash_check=1)
     with pytest.raises(SupervisorConfigError, match='upset_window_s: must be >= upset_time_s'):
         SupervisorConfig(upset_time_s=0.5, upset_window_s=0.3)
+    with pytest.raises(SupervisorConfigError, match='upset_window_s: must be >= takeoff_time_s'):
+        SupervisorConfig(takeoff_time_s=1.5)
+    assert not SupervisorConfig.off().takeoff_check
