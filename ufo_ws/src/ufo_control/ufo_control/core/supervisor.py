@@ -1,6 +1,6 @@
 """The flight stack's supervisor, ROS-free: what it trusts of the mocap, when it stops the motors.
 
-Four watches, each a small object the FlightStack (core.flight) feeds and reads; the limits are one
+Five watches, each a small object the FlightStack (core.flight) feeds and reads; the limits are one
 :class:`SupervisorConfig` (docs/safety.md justifies every default):
 
 - mocap plausibility: the position filter's chi-square innovation gate (InertialMocapFilter.
