@@ -277,11 +277,12 @@ def shipped_flight_config(*names) -> FlightConfig:
 # the law as it was then; item 6's four switches are on (they change the take-off, not the hover:
 # docs/sim_profiles.md) and its normalised rates (23 N^2, A's: A adapts as before;
 # docs/platforms.md); the position filter's lateral low-pass is on (1 s: it changes the hover
-# under vibration, docs/sim_profiles.md), with its gate (a push passes at 0.02 s).
+# under vibration, docs/sim_profiles.md), with its gate (a push passes at 0.02 s), at least 4.5
+# RMS of the measured vibration (A's keeps the 0.8 floor).
 ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'allocation': 'ours',
                'lateral_force_time_constant_s': 1.0, 'lateral_force_fast_time_constant_s': 0.02,
-               'lateral_force_gate_m_s2': 0.8,
+               'lateral_force_gate_m_s2': 0.8, 'lateral_force_gate_sigmas': 4.5,
                # the take-off governor (it changes the take-off, not the hover)
                'takeoff_wait_error_m': 0.07, 'takeoff_slow_error_m': 0.03,
                'takeoff_max_delay_s': 2.0}

@@ -372,26 +372,29 @@ def test_lateral_low_pass_keeps_a_steady_force_and_refuses_bad_constants():
             InertialMocapFilter(lateral_force_time_constant_s=value)
 
 
-def gated_lateral_filter(gate, vibration_sigma, force_step_at_s, seed=3, duration_s=4.0):
+def gated_lateral_filter(gate, vibration_sigma, force_step_at_s, seed=3, duration_s=4.0,
+                         gate_sigmas=0.0, push=1.0):
     """(times (K,) s, the body-x acceleration (K,) m/s^2 the dead-reckoned velocity shows from
     one IMU sample to the next, the gate's openings after the first 0.5 s (the restart from one
     raw sample may open it)) for a level vehicle at rest in flight with the
     FlightConfig default lateral
     low-pass (1 s, fast 0.02 s; its gate 0.8 m/s^2) or gate ``gate``
-    m/s^2, its IMU shaking with vibration_sigma m/s^2 white per sample and axis, and a 1 m/s^2
-    body-x push (a 2 N gust on platform F, half of it on A) from force_step_at_s on."""
+    m/s^2 (at least gate_sigmas RMS of the measured vibration), its IMU shaking with
+    vibration_sigma m/s^2 white per sample and axis, and a ``push`` m/s^2 body-x push (1: a 2 N
+    gust on platform F, half of it on A) from force_step_at_s on."""
     rng = np.random.default_rng(seed)
     position_filter = InertialMocapFilter(lateral_force_time_constant_s=1.0,
                                           lateral_force_fast_time_constant_s=0.02,
                                           lateral_force_gate=gate,
+                                          lateral_force_gate_sigmas=gate_sigmas,
                                           history_s=duration_s + 1.0)
     times = np.arange(int(duration_s * IMU_RATE_HZ)) / IMU_RATE_HZ
     velocities = []
     for t in times:
         if t == 0.5:
             openings_at_start = position_filter.lateral_gate_openings
-        push = 1.0 if t >= force_step_at_s else 0.0
-        position_filter.add_imu(t, np.eye(3), np.array([push, 0.0, GRAVITY])
+        force = push if t >= force_step_at_s else 0.0
+        position_filter.add_imu(t, np.eye(3), np.array([force, 0.0, GRAVITY])
                                 + rng.normal(0.0, vibration_sigma, 3))
         if t == 0.0:
             position_filter.add_mocap(0.0, np.zeros(3))
@@ -426,6 +429,34 @@ def test_lateral_gate_stays_shut_on_the_vibration():
     times, acceleration, openings = gated_lateral_filter(0.8, 0.3, 1.0)
     assert openings == 1
     assert acceleration[(times > 1.1) & (times < 1.3)].mean() == pytest.approx(1.0, abs=0.2)
+
+
+def test_lateral_gate_follows_the_measured_vibration():
+    # a vehicle whose rotors hover at twice A's thrust per rotor (the 0.12 kg scaled draw of
+    # seed 3: 0.6 m/s^2 white): the fixed 0.8 m/s^2 gate opens on the vibration alone, the gate
+    # of 4.5 RMS of the measured vibration does not, and the 0.3 m/s^2 of A keeps the 0.8 floor
+    assert gated_lateral_filter(0.8, 0.6, math.inf, duration_s=30.0)[2] > 5
+    times, acceleration, openings = gated_lateral_filter(0.8, 0.6, math.inf, duration_s=30.0,
+                                                         gate_sigmas=4.5)
+    assert openings == 0
+    assert np.sqrt(np.mean(acceleration[times > 5.0] ** 2)) < 0.6 / 5.0
+    for sigma, low, high in ((0.3, 0.8, 0.8), (0.6, 1.4, 1.75)):
+        position_filter = InertialMocapFilter(lateral_force_time_constant_s=1.0,
+                                              lateral_force_gate=0.8,
+                                              lateral_force_gate_sigmas=4.5)
+        rng = np.random.default_rng(5)
+        for t in np.arange(1500) / IMU_RATE_HZ:
+            position_filter.add_imu(t, np.eye(3), np.array([0.0, 0.0, GRAVITY])
+                                    + rng.normal(0.0, sigma, 3))
+        assert low <= position_filter.lateral_gate <= high, (sigma, position_filter.lateral_gate)
+    # a 2 m/s^2 push still opens it at once and its step hardly moves the measurement
+    times, acceleration, openings = gated_lateral_filter(0.8, 0.6, 5.0, duration_s=8.0,
+                                                         gate_sigmas=4.5, push=2.0)
+    assert openings == 1
+    assert acceleration[(times > 5.1) & (times < 5.5)].mean() == pytest.approx(2.0, abs=0.3)
+    for value in (-1.0, math.nan):
+        with pytest.raises(PositionFilterInputError, match='lateral_force_gate_sigmas'):
+            InertialMocapFilter(lateral_force_gate_sigmas=value)
 
 
 def test_lateral_gate_refuses_bad_constants():

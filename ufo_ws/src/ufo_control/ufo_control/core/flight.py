@@ -89,7 +89,8 @@ class FlightConfig:
     lateral_force_time_constant_s: the position filter's low-pass of the body x, y specific
     force in flight, s (core.position_filter; 0: off); lateral_force_fast_time_constant_s (s)
     and lateral_force_gate_m_s2 (m/s^2): that low-pass's gate, which lets a step of force
-    through at the fast time constant;
+    through at the fast time constant; lateral_force_gate_sigmas: the gate at least this many
+    RMS of the measured vibration (0: the fixed gate);
     takeoff_duration_s, landing_duration_s: mission segments, s; hover_position: (3,) m world ENU;
     takeoff_wait_error_m, takeoff_slow_error_m, takeoff_max_delay_s: the take-off governor (m, m,
     s; FlightStack: the take-off setpoint slows while the position error exceeds slow_error and
@@ -132,6 +133,12 @@ class FlightConfig:
         0.8, name='position_filter.lateral_force_gate', unit='m/s^2', low=0.01, high=100.0,
         description='position_source filter: the lateral low-pass restarts from the fast one '
                     'when they differ by more than this (a push, a gust)')
+    # 4.5: platform A's vibration keeps the 0.8 floor; a vehicle whose rotors hover nearer their
+    # maximum shakes harder and its gate follows (core.position_filter; docs/sim_profiles.md)
+    lateral_force_gate_sigmas: float = parameter(
+        4.5, name='position_filter.lateral_force_gate_sigmas', low=0.0, high=100.0,
+        description='position_source filter: the gate is at least this many times the measured '
+                    'RMS vibration of the fast low-pass (0: the fixed lateral_force_gate)')
     takeoff_duration_s: float = parameter(
         5.0, name='mission.takeoff_duration', unit='s', low=0.5, high=60.0,
         description='take-off segment duration')
@@ -263,7 +270,8 @@ class FlightStack:
         self.filter = InertialMocapFilter(
             lateral_force_time_constant_s=config.lateral_force_time_constant_s,
             lateral_force_fast_time_constant_s=config.lateral_force_fast_time_constant_s,
-            lateral_force_gate=config.lateral_force_gate_m_s2)
+            lateral_force_gate=config.lateral_force_gate_m_s2,
+            lateral_force_gate_sigmas=config.lateral_force_gate_sigmas)
         self.controller: Optional[Union[AdaptiveGeometricController, Se3Controller]] = None
         self._calibration = None           # (A-hat (4, N), max thrust (N,) N) as calibrated
         self._configure(config)

@@ -35,7 +35,16 @@ tau_f + (t - t_open) / 2, up to tau (about an average of the samples since the s
 with the fast one's; a hand-over to the 1 s low-pass after a fixed hold instead started it
 from one noisy value of the fast one, which opened the gate again and biased the force for a
 second). A step of force (a gust, its end) passes within about tau_f, the vibration does not
-open the gate. Only while in_flight (add_imu; the flight stack passes "armed or flying"): the
+open the gate. The gate holds for every vehicle with lateral_force_gate_sigmas = n > 0: it is
+then max(lateral_force_gate, n sigma_f), sigma_f the RMS of the fast one's vibration (its norm
+over body x, y) measured in flight: the vibration sigma per axis of the raw samples, from an
+exponential mean (VIBRATION_WINDOW_S) of the squared sample-to-sample increments (a step of
+force is one increment: it hardly moves it), times sqrt(2 alpha / (2 - alpha)), alpha the fast
+one's weight per sample. The vibration goes as the rotors' thrust, and a vehicle whose rotors
+hover at 75 % of their maximum shakes twice as hard as platform A (37 %): at the fixed 0.8 m/s^2
+the gate opened on the vibration alone (18 times a minute on the 0.12 kg scaled vehicle of seed
+3) and each opening restarted the slow one from a noisy value of the fast one. Only while
+in_flight (add_imu; the flight stack passes "armed or flying"): the
 hand-held calibration turns the vehicle, and gravity on body x and y is no force to filter (its
 lag would be learnt as a bias). The low-pass restarts from the raw sample at each arming (the
 gate may then open once: the fast one moves off that one sample's vibration).
@@ -66,6 +75,10 @@ import math
 import numpy as np
 from ufo_common.core.arrays import checked_array
 from ufo_common.core.constants import GRAVITY
+
+# s: the window of the lateral gate's vibration measurement (module docstring; a few hundred
+# samples, short against a battery's drain of the thrust)
+VIBRATION_WINDOW_S = 2.0
 
 
 class PositionFilterInputError(ValueError):
@@ -111,15 +124,17 @@ class InertialMocapFilter:
     (m/s^2): the prior of the first mocap sample, which sets p (v = b = 0). max_imu_rate_hz:
     sizes the preallocated buffer, ceil(history_s * max_imu_rate_hz) + 1 samples; a faster IMU
     just shortens the history. lateral_force_time_constant_s (s, >= 0; 0: off),
-    lateral_force_fast_time_constant_s (s, > 0) and lateral_force_gate (m/s^2, > 0; inf: no
-    gate): the lateral low-pass and its gate of the module docstring. Bad arguments raise
+    lateral_force_fast_time_constant_s (s, > 0), lateral_force_gate (m/s^2, > 0; inf: no
+    gate) and lateral_force_gate_sigmas (>= 0; 0: the gate is lateral_force_gate): the lateral
+    low-pass and its gate of the module docstring. Bad arguments raise
     PositionFilterInputError naming them.
 
     Counters: dropped_imu_out_of_order (stamp not after the newest), dropped_mocap_non_finite,
     dropped_mocap_out_of_order (capture not after the lagged state's time),
     dropped_mocap_outside_history (captured before the oldest buffered IMU sample), mocap_used,
     rejected_mocap_gate (failed the innovation gate of :meth:`add_mocap`), position_resets,
-    lateral_gate_openings (the lateral low-pass's gate opened).
+    lateral_gate_openings (the lateral low-pass's gate opened); lateral_gate (m/s^2): the gate
+    in force now.
     """
 
     def __init__(self, position_noise_m: float = 0.002, accel_noise: float = 0.3,
@@ -127,7 +142,8 @@ class InertialMocapFilter:
                  initial_velocity_sigma: float = 1.0, initial_bias_sigma: float = 0.5,
                  max_imu_rate_hz: float = 400.0, lateral_force_time_constant_s: float = 0.0,
                  lateral_force_fast_time_constant_s: float = 0.02,
-                 lateral_force_gate: float = math.inf):
+                 lateral_force_gate: float = math.inf,
+                 lateral_force_gate_sigmas: float = 0.0):
         self._measurement_variance = _positive(position_noise_m, 'position_noise_m') ** 2
         self._accel_density2 = _positive(accel_noise, 'accel_noise') ** 2
         self._bias_density2 = _positive(bias_walk, 'bias_walk') ** 2
@@ -143,10 +159,18 @@ class InertialMocapFilter:
         if not self._lateral_gate > 0.0:    # inf allowed: no gate
             raise PositionFilterInputError(f'lateral_force_gate: must be > 0 (inf: no gate), '
                                            f'got {self._lateral_gate}')
+        self._lateral_gate_sigmas = _number(lateral_force_gate_sigmas,
+                                            'lateral_force_gate_sigmas')
+        if not math.isfinite(self._lateral_gate_sigmas) or self._lateral_gate_sigmas < 0.0:
+            raise PositionFilterInputError(f'lateral_force_gate_sigmas: must be finite and >= 0, '
+                                           f'got {self._lateral_gate_sigmas}')
+        self._vibration_variance = 0.0    # (m/s^2)^2 per body axis, of the raw samples
+        self._lateral_raw = None          # the previous raw body x, y specific force (2,) m/s^2
         self._lateral_force = None     # low-passed body x, y specific force (2,) m/s^2
         self._lateral_fast_force = None    # the same through the fast low-pass (2,) m/s^2
         self._lateral_gate_opened = -math.inf   # s: stamp of the gate's last opening
         self.lateral_gate_openings = 0
+        self.lateral_gate = self._lateral_gate   # m/s^2, the gate in force
         self._gravity = np.array([0.0, 0.0, -_positive(gravity, 'gravity')])
         self._initial_covariance = np.diag([
             self._measurement_variance,
@@ -199,7 +223,7 @@ class InertialMocapFilter:
         if self._lateral_tau > 0.0 and in_flight:
             specific_force = self._low_passed(stamp, specific_force)
         else:
-            self._lateral_force = self._lateral_fast_force = None
+            self._lateral_force = self._lateral_fast_force = self._lateral_raw = None
         self._stamps[self._tail] = stamp
         self._accels[self._tail] = rotation @ specific_force + self._gravity
         self._tail += 1
@@ -217,9 +241,11 @@ class InertialMocapFilter:
             self._lateral_gate_opened = -math.inf
         else:
             interval = stamp - self._stamps[self._tail - 1]
-            self._lateral_fast_force += -math.expm1(-interval / self._lateral_fast_tau) * (
-                specific_force[:2] - self._lateral_fast_force)
-            if math.hypot(*(self._lateral_fast_force - self._lateral_force)) > self._lateral_gate:
+            alpha = -math.expm1(-interval / self._lateral_fast_tau)
+            self._lateral_fast_force += alpha * (specific_force[:2] - self._lateral_fast_force)
+            if self._lateral_gate_sigmas > 0.0:
+                self._measure_vibration(interval, specific_force[:2], alpha)
+            if math.hypot(*(self._lateral_fast_force - self._lateral_force)) > self.lateral_gate:
                 # a step: restart the average from the fast one's
                 self._lateral_force[:] = self._lateral_fast_force
                 self._lateral_gate_opened = stamp
@@ -232,6 +258,21 @@ class InertialMocapFilter:
                 self._lateral_force += -math.expm1(-interval / tau) * (
                     specific_force[:2] - self._lateral_force)
         return np.array([self._lateral_force[0], self._lateral_force[1], specific_force[2]])
+
+    def _measure_vibration(self, interval: float, lateral: np.ndarray, alpha: float) -> None:
+        """Update the vibration variance per body axis ((m/s^2)^2) from the increment of the
+        raw body x, y specific force ``lateral`` (2,) m/s^2 over ``interval`` s (white noise:
+        E|increment|^2 = 4 sigma^2 over two axes), and the gate: lateral_force_gate_sigmas
+        times the RMS norm of the fast low-pass's vibration (weight ``alpha`` per sample:
+        variance alpha / (2 - alpha) sigma^2 per axis), at least lateral_force_gate."""
+        if self._lateral_raw is not None:
+            increment = lateral - self._lateral_raw
+            weight = -math.expm1(-interval / VIBRATION_WINDOW_S)
+            self._vibration_variance += weight * (0.25 * float(increment @ increment)
+                                                  - self._vibration_variance)
+            self.lateral_gate = max(self._lateral_gate, self._lateral_gate_sigmas * math.sqrt(
+                2.0 * alpha / (2.0 - alpha) * self._vibration_variance))
+        self._lateral_raw = lateral.copy()
 
     def _evict(self, newest_stamp: float) -> None:
         """Drop the oldest samples until the buffer spans just history_s (and fits); the lagged
