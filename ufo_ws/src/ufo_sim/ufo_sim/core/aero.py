@@ -12,6 +12,9 @@ Models (docs/sim_profiles.md gives the sizes and sources):
 - parasitic drag of the body and payload: F = -1/2 rho C_d A_j |v| v_j per body axis j.
 """
 
+import math
+from typing import Optional
+
 import numpy as np
 from ufo_common.core.arrays import checked_array
 
@@ -41,12 +44,19 @@ def rotor_drag_force(hub_airspeed: np.ndarray, thrust: np.ndarray, axes: np.ndar
 
 
 def rotor_drag_unchecked(hub_airspeed: np.ndarray, thrust: np.ndarray, axes: np.ndarray,
-                         coefficient: float) -> np.ndarray:
+                         coefficient: float, axial: Optional[np.ndarray] = None) -> np.ndarray:
     """rotor_drag_force without its checks, for a physics step's loop over float arrays it
-    checked once (the checks cost as much as the formula)."""
-    axial = np.einsum('ij,ij->i', hub_airspeed, axes)
+    checked once (the checks cost as much as the formula). ``axial``: (N,) m/s, the hubs'
+    airspeeds along their axes (axial_airspeed) when the caller has them already."""
+    if axial is None:
+        axial = axial_airspeed(hub_airspeed, axes)
     across = hub_airspeed - axial[:, None] * axes
     return -coefficient * np.sqrt(np.maximum(thrust, 0.0))[:, None] * across
+
+
+def axial_airspeed(hub_airspeed: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """(N,) m/s, each hub's airspeed (N,3) along its unit rotor axis (N,3)."""
+    return np.einsum('ij,ij->i', hub_airspeed, axes)
 
 
 def hover_induced_velocity(thrust: np.ndarray, disc_area_m2: float) -> np.ndarray:
@@ -73,8 +83,10 @@ def inflow_factor_unchecked(axial_airspeed: np.ndarray, thrust: np.ndarray, disc
     """inflow_thrust_factor without its checks, for a physics step's loop over float arrays of
     one shape."""
     induced = hover_induced_velocity(thrust, disc_area_m2)
-    ratio = np.divide(axial_airspeed, induced, out=np.zeros_like(induced), where=induced > 0.0)
-    return np.clip(1.0 - sensitivity * ratio, *INFLOW_FACTOR_LIMITS)
+    ratio = np.divide(axial_airspeed, induced, out=np.zeros(induced.shape), where=induced > 0.0)
+    # np.clip's own values, without its wrapper (a third of this function's time)
+    return np.minimum(np.maximum(1.0 - sensitivity * ratio, INFLOW_FACTOR_LIMITS[0]),
+                      INFLOW_FACTOR_LIMITS[1])
 
 
 def parasitic_drag_force(airspeed: np.ndarray, drag_areas_m2: np.ndarray) -> np.ndarray:
@@ -86,7 +98,8 @@ def parasitic_drag_force(airspeed: np.ndarray, drag_areas_m2: np.ndarray) -> np.
 
 def parasitic_drag_unchecked(airspeed: np.ndarray, drag_areas_m2: np.ndarray) -> np.ndarray:
     """parasitic_drag_force without its checks, for a physics step's loop over float arrays."""
-    return -0.5 * AIR_DENSITY * np.linalg.norm(airspeed) * drag_areas_m2 * airspeed
+    speed = math.sqrt(airspeed.dot(airspeed))      # np.linalg.norm's value, without its wrapper
+    return -0.5 * AIR_DENSITY * speed * drag_areas_m2 * airspeed
 
 
 def box_drag_areas(half_extents: np.ndarray, drag_coefficient: float) -> np.ndarray:

@@ -12,7 +12,7 @@ import numpy as np
 import pybullet
 
 from ufo_common.core.rigid_body import configuration_matrix, parallel_axis
-from ufo_sim.core.aero import (box_drag_areas, inflow_factor_unchecked,
+from ufo_sim.core.aero import (axial_airspeed, box_drag_areas, inflow_factor_unchecked,
                                parasitic_drag_unchecked, rotor_drag_unchecked)
 from ufo_sim.core.physics import PhysicsError, RigidBodySim
 from ufo_sim.core.platform import RigidBodyModel, payload_inertia
@@ -134,6 +134,7 @@ class HardwareRigidBodySim(RigidBodySim):
                                    1.0)
         principal_from_body = self._body_from_principal.T
         self._rotors_p = model.rotor_positions_cm @ principal_from_body.T    # (N,3) principal
+        self._rotor_columns = tuple(self._rotors_p.T.copy())                 # x, y, z: (N,) each
         self._axes_p = np.asarray(draw.rotor_axes) @ principal_from_body.T
         self._gains = np.asarray(draw.thrust_gains, dtype=float)
         self._drag_ratios = np.asarray(model.drag_torque_ratios, dtype=float)
@@ -177,43 +178,64 @@ class HardwareRigidBodySim(RigidBodySim):
                  else body_from_principal.T @ np.asarray(body_torque, float))
         rotor, battery = self._rotor, self._battery
         discharge = self.dt / battery.pack_seconds
+        # The loop's constants and bound methods once: it runs physics_rate_hz times a second
+        # of sim on 3-vectors and (N,) arrays, where each lookup and wrapper costs as much as
+        # the arithmetic. The arithmetic itself is the formulas' (same operations, same order).
+        principal_from_body = body_from_principal.T
+        rotors_p, axes_p, lag_gains, gains = self._rotors_p, self._axes_p, self._lag_gains, \
+            self._gains
+        rotors_x, rotors_y, rotors_z = self._rotor_columns
+        drag_ratios, drag_areas, wind = self._drag_ratios, self._drag_areas_body, self._wind
+        sag, reference_thrust = battery.sag_over_pack, battery.reference_thrust
+        disc_area, inflow_sensitivity = self._disc_area, rotor.inflow_sensitivity
+        rotor_drag_coefficient = rotor.drag_coefficient
+        motor, charge_used, thrust = self._thrust, self._charge_used, self._real_thrust
+        base_pose, base_velocity = pybullet.getBasePositionAndOrientation, \
+            pybullet.getBaseVelocity
+        matrix_from_quaternion = pybullet.getMatrixFromQuaternion
+        apply_force, apply_torque = pybullet.applyExternalForce, pybullet.applyExternalTorque
+        step_simulation, link_frame = pybullet.stepSimulation, pybullet.LINK_FRAME
+        origin = [0.0, 0.0, 0.0]
+        array, subtract, empty = np.array, np.subtract, np.empty
         for k in range(num_steps):
-            position, q_world_principal = pybullet.getBasePositionAndOrientation(
-                body, physicsClientId=client)
-            linear, angular = pybullet.getBaseVelocity(body, physicsClientId=client)
-            world_from_principal = np.array(pybullet.getMatrixFromQuaternion(
-                q_world_principal, physicsClientId=client)).reshape(3, 3)
-            airspeed = world_from_principal.T @ (np.array(linear) - self._wind)
-            rates = world_from_principal.T @ np.array(angular)
-            self._thrust = self._thrust + self._lag_gains * (command - self._thrust)
-            static = self._gains * self.battery_factors * self._thrust
-            hub = airspeed + _cross(rates, self._rotors_p)                         # (N,3)
-            axial = np.einsum('ij,ij->i', hub, self._axes_p)
+            position, q_world_principal = base_pose(body, physicsClientId=client)
+            linear, angular = base_velocity(body, physicsClientId=client)
+            principal_from_world = array(matrix_from_quaternion(
+                q_world_principal, physicsClientId=client)).reshape(3, 3).T
+            airspeed = principal_from_world @ (array(linear) - wind)
+            rates = principal_from_world @ array(angular)
+            motor = motor + lag_gains * (command - motor)
+            static = gains * (1.0 - sag * charge_used) * motor     # battery_factors
+            # hub = airspeed + rates x rotors_p (_cross's operations, rates a 3-vector)
+            rate_x, rate_y, rate_z = rates.tolist()
+            hub = empty(rotors_p.shape)
+            subtract(rate_y * rotors_z, rate_z * rotors_y, out=hub[:, 0])
+            subtract(rate_z * rotors_x, rate_x * rotors_z, out=hub[:, 1])
+            subtract(rate_x * rotors_y, rate_y * rotors_x, out=hub[:, 2])
+            hub = airspeed + hub                                                    # (N,3)
+            axial = axial_airspeed(hub, axes_p)
             # the aero formulas unchecked: their arrays are this loop's own
-            thrust = static * inflow_factor_unchecked(axial, static, self._disc_area,
-                                                      rotor.inflow_sensitivity)
-            rotor_forces = (thrust[:, None] * self._axes_p
-                            + rotor_drag_unchecked(hub, thrust, self._axes_p,
-                                                   rotor.drag_coefficient))
-            drag = body_from_principal.T @ parasitic_drag_unchecked(
-                body_from_principal @ airspeed, self._drag_areas_body)
+            thrust = static * inflow_factor_unchecked(axial, static, disc_area,
+                                                      inflow_sensitivity)
+            rotor_forces = (thrust[:, None] * axes_p
+                            + rotor_drag_unchecked(hub, thrust, axes_p, rotor_drag_coefficient,
+                                                   axial))
+            drag = principal_from_body @ parasitic_drag_unchecked(
+                body_from_principal @ airspeed, drag_areas)
             force = rotor_forces.sum(axis=0) + drag
-            torque = (_cross(self._rotors_p, rotor_forces).sum(axis=0)
-                      + (self._drag_ratios * thrust) @ self._axes_p + knock)
+            torque = (_cross(rotors_p, rotor_forces).sum(axis=0)
+                      + (drag_ratios * thrust) @ axes_p + knock)
             # power ~ T^1.5 (momentum theory): a pack lasts pack_seconds at reference_thrust
-            self._charge_used = np.minimum(
-                1.0, self._charge_used
-                + (thrust / battery.reference_thrust) ** 1.5 * discharge)
+            charge_used = np.minimum(
+                1.0, charge_used + (thrust / reference_thrust) ** 1.5 * discharge)
             if gust is not None:
-                pybullet.applyExternalForce(body, -1, gust, position, pybullet.WORLD_FRAME,
-                                            physicsClientId=client)
-            pybullet.applyExternalForce(body, -1, force.tolist(), [0.0, 0.0, 0.0],
-                                        pybullet.LINK_FRAME, physicsClientId=client)
-            pybullet.applyExternalTorque(body, -1, torque.tolist(), pybullet.LINK_FRAME,
-                                         physicsClientId=client)
+                apply_force(body, -1, gust, position, pybullet.WORLD_FRAME,
+                            physicsClientId=client)
+            apply_force(body, -1, force.tolist(), origin, link_frame, physicsClientId=client)
+            apply_torque(body, -1, torque.tolist(), link_frame, physicsClientId=client)
             if k == num_steps - 1:
                 self._velocity_before = (linear, angular)
-            pybullet.stepSimulation(physicsClientId=client)
-            self._real_thrust = thrust
+            step_simulation(physicsClientId=client)
+        self._thrust, self._charge_used, self._real_thrust = motor, charge_used, thrust
         if num_steps:
             self._velocity_after = pybullet.getBaseVelocity(body, physicsClientId=client)
