@@ -20,6 +20,7 @@ names the module a calibration without sets is missing.
 Units: s, rad/s, m/s^2; each module's sample in its own frame.
 """
 
+import math
 import re
 from collections import deque
 from dataclasses import dataclass
@@ -101,7 +102,10 @@ def grid_offset(phases_s, period_s: float) -> float:
     phases, jitter and scheduling delays included, span less than a period all lie within half a
     period of a tick."""
     phases = np.sort(np.mod(np.asarray(phases_s, dtype=float), period_s))
-    gaps = np.diff(phases, append=phases[0] + period_s)
+    # np.diff(phases, append=phases[0] + period_s)'s values, without its wrapper (per tick)
+    gaps = np.empty_like(phases)
+    np.subtract(phases[1:], phases[:-1], out=gaps[:-1])
+    gaps[-1] = (phases[0] + period_s) - phases[-1]
     widest = int(np.argmax(gaps))
     start = phases[(widest + 1) % phases.size]
     return float(np.mod(start + 0.5 * (period_s - gaps[widest]), period_s))
@@ -251,8 +255,8 @@ class ImuAligner:
     def _drop_reason(self, module_id, stamp_s, gyro, accel):
         if not isinstance(module_id, (int, np.integer)) or not 0 <= module_id < self.num_modules:
             return 'unknown_module'
-        if not (np.isfinite(stamp_s) and np.all(np.isfinite(gyro))
-                and np.all(np.isfinite(accel))):
+        if not (math.isfinite(stamp_s) and np.isfinite(gyro).all()
+                and np.isfinite(accel).all()):
             return 'non_finite'
         if stamp_s <= self._last_stamp[module_id]:
             return 'duplicate'
@@ -312,7 +316,7 @@ class ImuAligner:
                 buffer.popleft()
 
     def _decide_ticks(self):
-        if any(not buffer for buffer in self._buffers):
+        if not all(self._buffers):      # a module without a sample
             return
         if self._next_tick is None and min(map(len, self._phase_stamps)) < WARMUP_SAMPLES:
             return
@@ -357,8 +361,8 @@ class ImuAligner:
                 buffer.popleft()
             samples.append(buffer.popleft())
         stamps = np.array([sample[0] for sample in samples])
-        gyro = np.stack([sample[1] for sample in samples])
-        accel = np.stack([sample[2] for sample in samples])
+        gyro = np.array([sample[1] for sample in samples])      # (M, 3): np.stack's, faster
+        accel = np.array([sample[2] for sample in samples])
         for array in (stamps, gyro, accel):
             array.setflags(write=False)
         if len(self._pending) == self._pending.maxlen:

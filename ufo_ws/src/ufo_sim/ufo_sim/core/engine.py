@@ -46,6 +46,8 @@ PHASE_CALIBRATION = 'calibration'
 PHASE_FLIGHT = 'flight'
 _JITTER_SIGMAS = 6.0          # IMU measurements are scheduled this many jitter sigmas ahead
 _TIME_EPS = 1e-9              # s, tolerance of time comparisons on the step grid
+_GRAVITY_UP = np.array([0.0, 0.0, GRAVITY])     # m/s^2, world: -g, read only
+_GRAVITY_UP.setflags(write=False)
 
 
 class SimConfigError(ValueError):
@@ -543,7 +545,7 @@ class SimulationEngine:
         lever = np.array([[-wy * wy - wz * wz, wx * wy - az, wx * wz + ay],
                           [wx * wy + az, -wx * wx - wz * wz, wy * wz - ax],
                           [wx * wz - ay, wy * wz + ax, -wx * wx - wy * wy]])
-        gravity_free = kinematics.acceleration + np.array([0.0, 0.0, GRAVITY])
+        gravity_free = kinematics.acceleration + _GRAVITY_UP
         return kinematics.rotation.T @ gravity_free + points @ lever.T
 
     def _schedule_imu(self, end_s: float) -> None:
@@ -571,7 +573,7 @@ class SimulationEngine:
         accels = np.matmul(to_module, forces[:, :, None])[:, :, 0]        # (K, 3)
         rotor_thrust = self._physics.applied_thrust if self._vibration is not None else None
         for pending, gyro_true, accel_true in zip(measurements, gyros, accels):
-            gyro, accel = self._imus[pending.module_id].measure(gyro_true, accel_true)
+            gyro, accel = self._imus[pending.module_id].measure_unchecked(gyro_true, accel_true)
             if rotor_thrust is not None and not self._is_calibration_time(pending.stamp_s):
                 # a propelling module shakes with its rotor, the control module with the mean
                 thrust = (rotor_thrust[pending.module_id - 1] if pending.module_id
@@ -622,7 +624,7 @@ class SimulationEngine:
         noise = rotation_vector_quaternion(
             self._attitude_rng.normal(0.0, self.config.attitude_noise_rad, 3))
         force = self._specific_force_body(kinematics, self._imu_from_cm[:1])[0]
-        gyro, accel = self._attitude_imu.measure(kinematics.angular_velocity, force)
+        gyro, accel = self._attitude_imu.measure_unchecked(kinematics.angular_velocity, force)
         if self._attitude_vibration is not None and not self._is_calibration_time(t):
             gyro_shake, accel_shake = self._attitude_vibration.sample(
                 float(self._physics.applied_thrust.mean()))

@@ -140,6 +140,12 @@ class ImuSensor:
         gyro_true = checked_array(gyro_true, 'gyro_true', (3,), SensorConfigError, finite=False)
         accel_true = checked_array(accel_true, 'accel_true', (3,), SensorConfigError,
                                    finite=False)
+        return self.measure_unchecked(gyro_true, accel_true)
+
+    def measure_unchecked(self, gyro_true: np.ndarray,
+                          accel_true: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """measure without its checks, for the engine's (3,) float arrays (the checks cost as
+        much as the readings)."""
         gyro = self.gyro_scale * gyro_true + self.gyro_bias
         accel = self.accel_scale * accel_true + self.accel_bias
         if self._noisy:
