@@ -50,8 +50,10 @@ def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
 
 def quaternion_multiply(a, b) -> np.ndarray:
     """Hamilton product a * b of quaternions [x, y, z, w] (4,) -> (4,): the rotation b, then a."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
+    # an array's elements as Python floats: the same products, at a fraction of numpy
+    # scalars' cost (the sim and the controller multiply quaternions every tick)
+    ax, ay, az, aw = a.tolist() if isinstance(a, np.ndarray) else a
+    bx, by, bz, bw = b.tolist() if isinstance(b, np.ndarray) else b
     return np.array([aw * bx + ax * bw + ay * bz - az * by,
                      aw * by - ax * bz + ay * bw + az * bx,
                      aw * bz + ax * by - ay * bx + az * bw,

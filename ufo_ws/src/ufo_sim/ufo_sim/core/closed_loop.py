@@ -149,7 +149,7 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
             attitude_missing.append(t)
             flown = stack.watchdog(t)
         else:
-            flown = stack.step(t, quaternion_to_matrix(*attitude.quaternion),
+            flown = stack.step(t, quaternion_to_matrix(*attitude.quaternion.tolist()),
                                attitude.gyro, attitude.accel)
         events.extend((t, event) for event in flown.events)
         # no A-hat yet: the stack commands no rotor, the sim applies zeros

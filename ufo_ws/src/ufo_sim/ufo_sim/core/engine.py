@@ -351,6 +351,9 @@ class SimulationEngine:
         else:
             self._calibration_end_step = 0
             self._hand = None
+        # _is_calibration_time's bound, s (-inf without calibration), asked per IMU sample
+        self._calibration_until_s = (self.calibration_end_s + _TIME_EPS if self._hand is not None
+                                     else -math.inf)
         self._placed_on_ground = False
         self._imu_lead_s = (config.imu_errors.read_delay_max_s
                             + _JITTER_SIGMAS * config.imu_errors.time_jitter_sigma_s + self.dt)
@@ -412,7 +415,7 @@ class SimulationEngine:
         return PHASE_FLIGHT
 
     def _is_calibration_time(self, t: float) -> bool:
-        return self._hand is not None and t <= self.calibration_end_s + _TIME_EPS
+        return t <= self._calibration_until_s
 
     # --- ticks --------------------------------------------------------------------------------
     def start(self) -> TickOutput:
@@ -514,7 +517,7 @@ class SimulationEngine:
             quaternion = quaternion_multiply(self._yaw_quaternion, motion.quaternion[k])
             result.append(_Kinematics(
                 position=motion.position[k], quaternion=quaternion,
-                rotation=quaternion_to_matrix(*quaternion, normalise=False),
+                rotation=quaternion_to_matrix(*quaternion.tolist(), normalise=False),
                 velocity=motion.velocity[k],
                 acceleration=motion.acceleration[k], angular_velocity=motion.angular_velocity[k],
                 angular_acceleration=motion.angular_acceleration[k]))
@@ -539,8 +542,9 @@ class SimulationEngine:
     def _specific_force_body(kinematics: _Kinematics, points: np.ndarray) -> np.ndarray:
         """(K,3) specific force at ``points`` (K,3) m from the CM, body axes (eqn.imu0):
         R^T (a - g) + alpha x p + omega x (omega x p) = R^T (a - g) + (alpha_x + omega_x^2) p."""
-        wx, wy, wz = kinematics.angular_velocity
-        ax, ay, az = kinematics.angular_acceleration
+        # Python floats: the same products as numpy scalars', at a fraction of their cost
+        wx, wy, wz = kinematics.angular_velocity.tolist()
+        ax, ay, az = kinematics.angular_acceleration.tolist()
         # eqn.imu2: R^T R'' = omega_x omega_x + alpha_x
         lever = np.array([[-wy * wy - wz * wz, wx * wy - az, wx * wz + ay],
                           [wx * wy + az, -wx * wx - wz * wz, wy * wz - ax],
@@ -615,7 +619,8 @@ class SimulationEngine:
 
     def _reference_pose(self, kinematics: _Kinematics) -> Tuple[np.ndarray, np.ndarray]:
         """(position (3,) world, velocity (3,) world) of the GC of the IMUs."""
-        (wx, wy, wz), (gx, gy, gz) = kinematics.angular_velocity, self.model.gc_from_cm
+        (wx, wy, wz), (gx, gy, gz) = (kinematics.angular_velocity.tolist(),
+                                      self.model.gc_from_cm.tolist())
         omega_cross_arm = np.array([wy * gz - wz * gy, wz * gx - wx * gz, wx * gy - wy * gx])
         return (kinematics.position + kinematics.rotation @ self.model.gc_from_cm,
                 kinematics.velocity + kinematics.rotation @ omega_cross_arm)

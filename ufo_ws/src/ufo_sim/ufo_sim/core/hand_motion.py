@@ -13,6 +13,8 @@ far from the gimbal singularity at 90 deg pitch.
 
 from typing import NamedTuple, Tuple
 
+import math
+
 import numpy as np
 
 FREQUENCY_BANDS_HZ = ((0.1, 0.55), (0.55, 1.0))   # one sinusoid per band and axis
@@ -58,12 +60,13 @@ def euler_zyx_quaternion(roll, pitch, yaw) -> np.ndarray:
 
 def rotation_vector_quaternion(rotation_vector: np.ndarray) -> np.ndarray:
     """(4,) xyzw quaternion of a rotation vector (3,), rad."""
-    angle = float(np.linalg.norm(rotation_vector))
+    rotation_vector = np.asarray(rotation_vector, dtype=float).ravel()
+    # np.linalg.norm's value (sqrt of x . x), without its wrapper: once per tick and sample
+    angle = math.sqrt(rotation_vector.dot(rotation_vector))
     if angle < 1e-12:
-        return np.array([*(0.5 * np.asarray(rotation_vector)), 1.0])
+        return np.array([*(0.5 * rotation_vector), 1.0])
     # np.append, not np.r_: the same values without np.r_'s parsing, once per control tick
-    return np.append(np.sin(angle / 2.0) / angle * np.asarray(rotation_vector),
-                     np.cos(angle / 2.0))
+    return np.append(np.sin(angle / 2.0) / angle * rotation_vector, np.cos(angle / 2.0))
 
 
 def euler_zyx_body_rates(angles, rates, accels) -> Tuple[np.ndarray, np.ndarray]:
