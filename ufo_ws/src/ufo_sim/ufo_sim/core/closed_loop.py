@@ -124,6 +124,10 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
     sim_config = replace(base, calibration_seconds=mission.calibration_s)
     engine = SimulationEngine(model, sim_config, rng, faults=faults,
                               takeoff_s=mission.takeoff_s)
+    # As the sim node (its default): no module IMU sample after the calibration, whose sets
+    # are all this loop aligns them for; the rest of the run is bit for bit the same
+    # (test_engine), and the aligner's work in flight was a third of a random platform's CPU.
+    engine.module_imus_in_flight = False
     stack = FlightStack(flight_config)
     aligner = ImuAligner(model.num_rotors + 1, period_s=aligner_period_s,
                          tolerance_s=aligner_tolerance_s, max_age_s=aligner_max_age_s)

@@ -98,19 +98,6 @@ def body_drag_areas(model: RigidBodyModel, drag_coefficient: float) -> np.ndarra
     return payload_areas + box_drag_areas(modules, drag_coefficient)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis of (..., 3) arrays (broadcast): np.cross's products and
-    differences in its order, so bit for bit the same, without its axis handling (np.cross on
-    these small arrays cost a third of a hardware physics step)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    product = np.empty(np.broadcast(a, b).shape)
-    np.subtract(a1 * b2, a2 * b1, out=product[..., 0])
-    np.subtract(a2 * b0, a0 * b2, out=product[..., 1])
-    np.subtract(a0 * b1, a1 * b0, out=product[..., 2])
-    return product
-
-
 class HardwareRigidBodySim(RigidBodySim):
     """RigidBodySim whose rotors are hardware-like (docs/sim_profiles.md): per rotor i, each
     physics step, the motor state m_i lags the command with its own tau_i; the thrust is
@@ -198,15 +185,17 @@ class HardwareRigidBodySim(RigidBodySim):
         origin = [0.0, 0.0, 0.0]
         array, subtract, empty = np.array, np.subtract, np.empty
         for k in range(num_steps):
-            position, q_world_principal = base_pose(body, physicsClientId=client)
-            linear, angular = base_velocity(body, physicsClientId=client)
+            # the client id positional: pybullet's keyword parsing costs more than these calls
+            position, q_world_principal = base_pose(body, client)
+            linear, angular = base_velocity(body, client)
             principal_from_world = array(matrix_from_quaternion(
-                q_world_principal, physicsClientId=client)).reshape(3, 3).T
+                q_world_principal, client)).reshape(3, 3).T
             airspeed = principal_from_world @ (array(linear) - wind)
             rates = principal_from_world @ array(angular)
             motor = motor + lag_gains * (command - motor)
             static = gains * (1.0 - sag * charge_used) * motor     # battery_factors
-            # hub = airspeed + rates x rotors_p (_cross's operations, rates a 3-vector)
+            # hub = airspeed + rates x rotors_p, on the columns: np.cross's products and
+            # differences in its order, so bit for bit the same, without its axis handling
             rate_x, rate_y, rate_z = rates.tolist()
             hub = empty(rotors_p.shape)
             subtract(rate_y * rotors_z, rate_z * rotors_y, out=hub[:, 0])
@@ -223,19 +212,23 @@ class HardwareRigidBodySim(RigidBodySim):
             drag = principal_from_body @ parasitic_drag_unchecked(
                 body_from_principal @ airspeed, drag_areas)
             force = rotor_forces.sum(axis=0) + drag
-            torque = (_cross(rotors_p, rotor_forces).sum(axis=0)
-                      + (drag_ratios * thrust) @ axes_p + knock)
+            # rotors_p x rotor_forces, as the hub's cross product
+            force_x, force_y, force_z = rotor_forces.T
+            moments = empty(rotors_p.shape)
+            subtract(rotors_y * force_z, rotors_z * force_y, out=moments[:, 0])
+            subtract(rotors_z * force_x, rotors_x * force_z, out=moments[:, 1])
+            subtract(rotors_x * force_y, rotors_y * force_x, out=moments[:, 2])
+            torque = moments.sum(axis=0) + (drag_ratios * thrust) @ axes_p + knock
             # power ~ T^1.5 (momentum theory): a pack lasts pack_seconds at reference_thrust
             charge_used = np.minimum(
                 1.0, charge_used + (thrust / reference_thrust) ** 1.5 * discharge)
             if gust is not None:
-                apply_force(body, -1, gust, position, pybullet.WORLD_FRAME,
-                            physicsClientId=client)
-            apply_force(body, -1, force.tolist(), origin, link_frame, physicsClientId=client)
-            apply_torque(body, -1, torque.tolist(), link_frame, physicsClientId=client)
+                apply_force(body, -1, gust, position, pybullet.WORLD_FRAME, client)
+            apply_force(body, -1, force.tolist(), origin, link_frame, client)
+            apply_torque(body, -1, torque.tolist(), link_frame, client)
             if k == num_steps - 1:
                 self._velocity_before = (linear, angular)
-            step_simulation(physicsClientId=client)
+            step_simulation(client)
         self._thrust, self._charge_used, self._real_thrust = motor, charge_used, thrust
         if num_steps:
             self._velocity_after = pybullet.getBaseVelocity(body, physicsClientId=client)

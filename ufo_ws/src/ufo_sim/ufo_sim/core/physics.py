@@ -238,17 +238,18 @@ class RigidBodySim:
         link_frame = pybullet.LINK_FRAME
         gust = None if world_force is None or not np.any(world_force) else \
             [float(v) for v in world_force]
+        # the client id positional: pybullet's keyword parsing costs more than these calls
         for k in range(num_steps):
             if gust is not None:
-                cm, _ = pybullet.getBasePositionAndOrientation(body, physicsClientId=client)
-                apply_force(body, -1, gust, cm, pybullet.WORLD_FRAME, physicsClientId=client)
+                cm, _ = pybullet.getBasePositionAndOrientation(body, client)
+                apply_force(body, -1, gust, cm, pybullet.WORLD_FRAME, client)
             # LINK_FRAME = principal axes at the CM: the force acts through the CM and the
             # rotors' moments go into the torque (verified numerically in test_engine.py).
-            apply_force(body, -1, forces[k], origin, link_frame, physicsClientId=client)
-            apply_torque(body, -1, torques[k], link_frame, physicsClientId=client)
+            apply_force(body, -1, forces[k], origin, link_frame, client)
+            apply_torque(body, -1, torques[k], link_frame, client)
             if k == num_steps - 1:
-                self._velocity_before = pybullet.getBaseVelocity(body, physicsClientId=client)
-            pybullet.stepSimulation(physicsClientId=client)
+                self._velocity_before = pybullet.getBaseVelocity(body, client)
+            pybullet.stepSimulation(client)
         self._thrust = thrusts[-1]
         self._velocity_after = pybullet.getBaseVelocity(body, physicsClientId=client)
 
@@ -256,13 +257,11 @@ class RigidBodySim:
     def state(self) -> RigidBodyState:
         """The true state now (see :class:`RigidBodyState`)."""
         client = self._client
-        position, q_world_principal = pybullet.getBasePositionAndOrientation(
-            self._body, physicsClientId=client)
+        # the client id positional, as in step
+        position, q_world_principal = pybullet.getBasePositionAndOrientation(self._body, client)
         _, q_world_body = pybullet.multiplyTransforms(
-            [0.0, 0.0, 0.0], q_world_principal, [0.0, 0.0, 0.0],
-            self._q_principal_body, physicsClientId=client)
-        rotation = np.array(pybullet.getMatrixFromQuaternion(
-            q_world_body, physicsClientId=client)).reshape(3, 3)
+            [0.0, 0.0, 0.0], q_world_principal, [0.0, 0.0, 0.0], self._q_principal_body, client)
+        rotation = np.array(pybullet.getMatrixFromQuaternion(q_world_body, client)).reshape(3, 3)
         (v0, w0), (v1, w1) = self._velocity_before, self._velocity_after
         velocity = np.array(v1)
         angular_world = np.array(w1)
