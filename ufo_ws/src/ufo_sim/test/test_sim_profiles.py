@@ -5,6 +5,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pybullet
 import pytest
 import yaml
 from ufo_control.core.flight import FlightConfig
@@ -124,6 +125,66 @@ def test_a_tilted_rotor_pushes_sideways_and_a_weak_curve_gives_less_thrust(model
         acceleration = sim.state().acceleration
     assert acceleration[:2] == pytest.approx(force[:2] / model.mass, rel=0.02, abs=1e-4)
     assert np.linalg.norm(acceleration[:2]) > 0.05
+
+
+def _plain_hardware_steps(sim, command, steps):
+    """HardwareRigidBodySim.step's formulas written plainly, for ``steps`` physics steps: the
+    checked aero functions, np.cross, np.clip, keyword arguments (the loop's speed-ups must
+    not change a bit)."""
+    client, body = sim._client, sim._body
+    rotor, battery = sim._rotor, sim._battery
+    body_from_principal = sim._body_from_principal
+    for _ in range(steps):
+        _, q_world_principal = pybullet.getBasePositionAndOrientation(body, physicsClientId=client)
+        linear, angular = pybullet.getBaseVelocity(body, physicsClientId=client)
+        world_from_principal = np.array(pybullet.getMatrixFromQuaternion(
+            q_world_principal, physicsClientId=client)).reshape(3, 3)
+        airspeed = world_from_principal.T @ (np.array(linear) - sim._wind)
+        rates = world_from_principal.T @ np.array(angular)
+        sim._thrust = sim._thrust + sim._lag_gains * (command - sim._thrust)
+        static = sim._gains * sim.battery_factors * sim._thrust
+        hub = airspeed + np.cross(rates, sim._rotors_p)
+        axial = np.einsum('ij,ij->i', hub, sim._axes_p)
+        thrust = static * inflow_thrust_factor(axial, static, sim._disc_area,
+                                                rotor.inflow_sensitivity)
+        forces = thrust[:, None] * sim._axes_p + rotor_drag_force(hub, thrust, sim._axes_p,
+                                                                  rotor.drag_coefficient)
+        drag = body_from_principal.T @ parasitic_drag_force(body_from_principal @ airspeed,
+                                                            sim._drag_areas_body)
+        torque = (np.cross(sim._rotors_p, forces).sum(axis=0)
+                  + (sim._drag_ratios * thrust) @ sim._axes_p + np.zeros(3))
+        sim._charge_used = np.minimum(1.0, sim._charge_used + (
+            thrust / battery.reference_thrust) ** 1.5 * (sim.dt / battery.pack_seconds))
+        pybullet.applyExternalForce(body, -1, (forces.sum(axis=0) + drag).tolist(),
+                                    [0.0, 0.0, 0.0], pybullet.LINK_FRAME, physicsClientId=client)
+        pybullet.applyExternalTorque(body, -1, torque.tolist(), pybullet.LINK_FRAME,
+                                     physicsClientId=client)
+        pybullet.stepSimulation(physicsClientId=client)
+
+
+def test_the_hardware_step_is_its_formulas_bit_for_bit(model):
+    """A spinning, climbing body in a wind, every hardware effect on: the physics loop (its
+    constants hoisted, cross products on columns, no wrappers) moves it exactly as the plain
+    formulas do, to the last bit."""
+    draw = draw_hardware(HARDWARE, model.num_rotors, 0.03, np.random.default_rng(5))
+    command = hover_thrust(model) * np.array([1.1, 0.9, 1.05, 0.95])
+    tilt = np.array([0.05, -0.1, 0.2, 1.0]) / np.linalg.norm([0.05, -0.1, 0.2, 1.0])
+    states = []
+    for fast in (True, False):
+        with HardwareRigidBodySim(model, DT, HARDWARE, draw) as sim:
+            sim.set_kinematic([0.0, 0.0, 1.0], tilt, [0.3, -0.2, 0.4], [0.5, -0.4, 0.3])
+            sim.reset_motors(hover_thrust(model))
+            sim.set_wind([2.0, 1.0, -0.5])
+            if fast:
+                sim.step(command, 24)
+            else:
+                _plain_hardware_steps(sim, command, 24)
+            # PyBullet's own state (RigidBodySim.state reads velocities the step records)
+            pose = pybullet.getBasePositionAndOrientation(sim._body, physicsClientId=sim._client)
+            velocity = pybullet.getBaseVelocity(sim._body, physicsClientId=sim._client)
+            states.append(np.concatenate([*pose, *velocity, sim.battery_factors]))
+    assert np.linalg.norm(states[0][7:10] - [0.3, -0.2, 0.4]) > 0.01     # it accelerated
+    np.testing.assert_array_equal(states[0], states[1])
 
 
 def test_a_torque_fault_turns_the_hardware_body_as_the_ideal_one(model):
