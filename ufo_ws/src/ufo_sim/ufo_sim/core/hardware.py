@@ -183,7 +183,12 @@ class HardwareRigidBodySim(RigidBodySim):
         apply_force, apply_torque = pybullet.applyExternalForce, pybullet.applyExternalTorque
         step_simulation, link_frame = pybullet.stepSimulation, pybullet.LINK_FRAME
         origin = [0.0, 0.0, 0.0]
-        array, subtract, empty = np.array, np.subtract, np.empty
+        array, subtract = np.array, np.subtract
+        # scratch (N,3) arrays for the cross products, their columns as views: each step's
+        # hub and moments are new arrays computed from them at once
+        cross, moments = np.empty(rotors_p.shape), np.empty(rotors_p.shape)
+        cross_x, cross_y, cross_z = cross.T
+        moment_x, moment_y, moment_z = moments.T
         for k in range(num_steps):
             # the client id positional: pybullet's keyword parsing costs more than these calls
             position, q_world_principal = base_pose(body, client)
@@ -197,11 +202,10 @@ class HardwareRigidBodySim(RigidBodySim):
             # hub = airspeed + rates x rotors_p, on the columns: np.cross's products and
             # differences in its order, so bit for bit the same, without its axis handling
             rate_x, rate_y, rate_z = rates.tolist()
-            hub = empty(rotors_p.shape)
-            subtract(rate_y * rotors_z, rate_z * rotors_y, out=hub[:, 0])
-            subtract(rate_z * rotors_x, rate_x * rotors_z, out=hub[:, 1])
-            subtract(rate_x * rotors_y, rate_y * rotors_x, out=hub[:, 2])
-            hub = airspeed + hub                                                    # (N,3)
+            subtract(rate_y * rotors_z, rate_z * rotors_y, out=cross_x)
+            subtract(rate_z * rotors_x, rate_x * rotors_z, out=cross_y)
+            subtract(rate_x * rotors_y, rate_y * rotors_x, out=cross_z)
+            hub = airspeed + cross                                                  # (N,3)
             axial = axial_airspeed(hub, axes_p)
             # the aero formulas unchecked: their arrays are this loop's own
             thrust = static * inflow_factor_unchecked(axial, static, disc_area,
@@ -214,10 +218,9 @@ class HardwareRigidBodySim(RigidBodySim):
             force = rotor_forces.sum(axis=0) + drag
             # rotors_p x rotor_forces, as the hub's cross product
             force_x, force_y, force_z = rotor_forces.T
-            moments = empty(rotors_p.shape)
-            subtract(rotors_y * force_z, rotors_z * force_y, out=moments[:, 0])
-            subtract(rotors_z * force_x, rotors_x * force_z, out=moments[:, 1])
-            subtract(rotors_x * force_y, rotors_y * force_x, out=moments[:, 2])
+            subtract(rotors_y * force_z, rotors_z * force_y, out=moment_x)
+            subtract(rotors_z * force_x, rotors_x * force_z, out=moment_y)
+            subtract(rotors_x * force_y, rotors_y * force_x, out=moment_z)
             torque = moments.sum(axis=0) + (drag_ratios * thrust) @ axes_p + knock
             # power ~ T^1.5 (momentum theory): a pack lasts pack_seconds at reference_thrust
             charge_used = np.minimum(
