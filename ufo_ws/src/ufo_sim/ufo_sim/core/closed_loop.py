@@ -3,11 +3,12 @@ process, for sweeps and experiments that need hundreds of flights.
 
 It drives the very objects the nodes wrap, in the order the lockstep graph delivers their inputs
 (docs/architecture.md, "Lockstep"): per control tick the module IMU samples go to the
-ImuAligner (imu_aggregator), the mocap deliveries and then the tick's attitude sample to the
-FlightStack (controller), whose thrusts drive the next tick. The operator's calls come at the
-demo's pause ticks (the Mission's timeline, ufo_sim.core.mission), after the flight stack has
-answered the tick, as the demo makes them: the sets of the calibration window are solved at its
-end, then arm and take off, then land.
+ImuAligner (imu_aggregator; up to the calibration's end, as the sim node delivers them), the
+mocap deliveries and then the tick's attitude sample to the FlightStack (controller), whose
+thrusts drive the next tick. The operator's calls come at the demo's pause ticks (the
+Mission's timeline, ufo_sim.core.mission), after the flight stack has answered the tick, as the
+demo makes them: the sets of the calibration window are solved at its end, then arm and take
+off, then land.
 
 Only the transport is left out, so a run is exactly repeatable for a seed. Units: s, m, N; world
 ENU, body FLU.
