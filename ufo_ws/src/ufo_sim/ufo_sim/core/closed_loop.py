@@ -3,11 +3,12 @@ process, for sweeps and experiments that need hundreds of flights.
 
 It drives the very objects the nodes wrap, in the order the lockstep graph delivers their inputs
 (docs/architecture.md, "Lockstep"): per control tick the module IMU samples go to the
-ImuAligner (imu_aggregator), the mocap deliveries and then the tick's attitude sample to the
-FlightStack (controller), whose thrusts drive the next tick. The operator's calls come at the
-demo's pause ticks (the Mission's timeline, ufo_sim.core.mission), after the flight stack has
-answered the tick, as the demo makes them: the sets of the calibration window are solved at its
-end, then arm and take off, then land.
+ImuAligner (imu_aggregator; up to the calibration's end, as the sim node delivers them), the
+mocap deliveries and then the tick's attitude sample to the FlightStack (controller), whose
+thrusts drive the next tick. The operator's calls come at the demo's pause ticks (the
+Mission's timeline, ufo_sim.core.mission), after the flight stack has answered the tick, as the
+demo makes them: the sets of the calibration window are solved at its end, then arm and take
+off, then land.
 
 Only the transport is left out, so a run is exactly repeatable for a seed. Units: s, m, N; world
 ENU, body FLU.
@@ -124,6 +125,10 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
     sim_config = replace(base, calibration_seconds=mission.calibration_s)
     engine = SimulationEngine(model, sim_config, rng, faults=faults,
                               takeoff_s=mission.takeoff_s)
+    # As the sim node (its default): no module IMU sample after the calibration, whose sets
+    # are all this loop aligns them for; the rest of the run is bit for bit the same
+    # (test_engine), and the aligner's work in flight was a third of a random platform's CPU.
+    engine.module_imus_in_flight = False
     stack = FlightStack(flight_config)
     aligner = ImuAligner(model.num_rotors + 1, period_s=aligner_period_s,
                          tolerance_s=aligner_tolerance_s, max_age_s=aligner_max_age_s)
@@ -149,7 +154,7 @@ def fly_mission(model: RigidBodyModel, modules: ModuleSpec, mission: Mission,
             attitude_missing.append(t)
             flown = stack.watchdog(t)
         else:
-            flown = stack.step(t, quaternion_to_matrix(*attitude.quaternion),
+            flown = stack.step(t, quaternion_to_matrix(*attitude.quaternion.tolist()),
                                attitude.gyro, attitude.accel)
         events.extend((t, event) for event in flown.events)
         # no A-hat yet: the stack commands no rotor, the sim applies zeros

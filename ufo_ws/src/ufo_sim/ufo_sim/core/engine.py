@@ -46,6 +46,8 @@ PHASE_CALIBRATION = 'calibration'
 PHASE_FLIGHT = 'flight'
 _JITTER_SIGMAS = 6.0          # IMU measurements are scheduled this many jitter sigmas ahead
 _TIME_EPS = 1e-9              # s, tolerance of time comparisons on the step grid
+_GRAVITY_UP = np.array([0.0, 0.0, GRAVITY])     # m/s^2, world: -g, read only
+_GRAVITY_UP.setflags(write=False)
 
 
 class SimConfigError(ValueError):
@@ -349,6 +351,9 @@ class SimulationEngine:
         else:
             self._calibration_end_step = 0
             self._hand = None
+        # _is_calibration_time's bound, s (-inf without calibration), asked per IMU sample
+        self._calibration_until_s = (self.calibration_end_s + _TIME_EPS if self._hand is not None
+                                     else -math.inf)
         self._placed_on_ground = False
         self._imu_lead_s = (config.imu_errors.read_delay_max_s
                             + _JITTER_SIGMAS * config.imu_errors.time_jitter_sigma_s + self.dt)
@@ -410,7 +415,7 @@ class SimulationEngine:
         return PHASE_FLIGHT
 
     def _is_calibration_time(self, t: float) -> bool:
-        return self._hand is not None and t <= self.calibration_end_s + _TIME_EPS
+        return t <= self._calibration_until_s
 
     # --- ticks --------------------------------------------------------------------------------
     def start(self) -> TickOutput:
@@ -512,7 +517,7 @@ class SimulationEngine:
             quaternion = quaternion_multiply(self._yaw_quaternion, motion.quaternion[k])
             result.append(_Kinematics(
                 position=motion.position[k], quaternion=quaternion,
-                rotation=quaternion_to_matrix(*quaternion, normalise=False),
+                rotation=quaternion_to_matrix(*quaternion.tolist(), normalise=False),
                 velocity=motion.velocity[k],
                 acceleration=motion.acceleration[k], angular_velocity=motion.angular_velocity[k],
                 angular_acceleration=motion.angular_acceleration[k]))
@@ -537,13 +542,14 @@ class SimulationEngine:
     def _specific_force_body(kinematics: _Kinematics, points: np.ndarray) -> np.ndarray:
         """(K,3) specific force at ``points`` (K,3) m from the CM, body axes (eqn.imu0):
         R^T (a - g) + alpha x p + omega x (omega x p) = R^T (a - g) + (alpha_x + omega_x^2) p."""
-        wx, wy, wz = kinematics.angular_velocity
-        ax, ay, az = kinematics.angular_acceleration
+        # Python floats: the same products as numpy scalars', at a fraction of their cost
+        wx, wy, wz = kinematics.angular_velocity.tolist()
+        ax, ay, az = kinematics.angular_acceleration.tolist()
         # eqn.imu2: R^T R'' = omega_x omega_x + alpha_x
         lever = np.array([[-wy * wy - wz * wz, wx * wy - az, wx * wz + ay],
                           [wx * wy + az, -wx * wx - wz * wz, wy * wz - ax],
                           [wx * wz - ay, wy * wz + ax, -wx * wx - wy * wy]])
-        gravity_free = kinematics.acceleration + np.array([0.0, 0.0, GRAVITY])
+        gravity_free = kinematics.acceleration + _GRAVITY_UP
         return kinematics.rotation.T @ gravity_free + points @ lever.T
 
     def _schedule_imu(self, end_s: float) -> None:
@@ -571,7 +577,7 @@ class SimulationEngine:
         accels = np.matmul(to_module, forces[:, :, None])[:, :, 0]        # (K, 3)
         rotor_thrust = self._physics.applied_thrust if self._vibration is not None else None
         for pending, gyro_true, accel_true in zip(measurements, gyros, accels):
-            gyro, accel = self._imus[pending.module_id].measure(gyro_true, accel_true)
+            gyro, accel = self._imus[pending.module_id].measure_unchecked(gyro_true, accel_true)
             if rotor_thrust is not None and not self._is_calibration_time(pending.stamp_s):
                 # a propelling module shakes with its rotor, the control module with the mean
                 thrust = (rotor_thrust[pending.module_id - 1] if pending.module_id
@@ -613,7 +619,8 @@ class SimulationEngine:
 
     def _reference_pose(self, kinematics: _Kinematics) -> Tuple[np.ndarray, np.ndarray]:
         """(position (3,) world, velocity (3,) world) of the GC of the IMUs."""
-        (wx, wy, wz), (gx, gy, gz) = kinematics.angular_velocity, self.model.gc_from_cm
+        (wx, wy, wz), (gx, gy, gz) = (kinematics.angular_velocity.tolist(),
+                                      self.model.gc_from_cm.tolist())
         omega_cross_arm = np.array([wy * gz - wz * gy, wz * gx - wx * gz, wx * gy - wy * gx])
         return (kinematics.position + kinematics.rotation @ self.model.gc_from_cm,
                 kinematics.velocity + kinematics.rotation @ omega_cross_arm)
@@ -622,7 +629,7 @@ class SimulationEngine:
         noise = rotation_vector_quaternion(
             self._attitude_rng.normal(0.0, self.config.attitude_noise_rad, 3))
         force = self._specific_force_body(kinematics, self._imu_from_cm[:1])[0]
-        gyro, accel = self._attitude_imu.measure(kinematics.angular_velocity, force)
+        gyro, accel = self._attitude_imu.measure_unchecked(kinematics.angular_velocity, force)
         if self._attitude_vibration is not None and not self._is_calibration_time(t):
             gyro_shake, accel_shake = self._attitude_vibration.sample(
                 float(self._physics.applied_thrust.mean()))
