@@ -93,13 +93,15 @@ def test_a_take_off_with_a_dead_rotor_stops_the_motors_on_the_ground():
     crashes = crash_events(run)
     assert len(crashes) == 1 and crashes[0]['message'].startswith('take-off: attitude not held')
     assert not run.thrust[run.thrust[:, 0] >= run.takeoff_s + stopped - 1e-9, 1:].any()
-    # without the take-off check the on-the-ground rule stops it within the take-off
+    # without the take-off check it is stopped later, within the take-off, by the on-the-ground
+    # rule or, once it has rolled over on its skids, by the upset rule
     without = fly_without_takeoff_check({'type': 'rotor_degradation', 'start': 0.0, 'module': 1,
                                          'factor': 0.0})
     stopped = without.summary()['motors_stopped_s']
     assert stopped is not None and stopped <= 8.0
     crashes = crash_events(without)
-    assert len(crashes) == 1 and 'on the ground' in crashes[0]['message']
+    assert len(crashes) == 1 and crashes[0]['message'].startswith(
+        ('crash: on the ground', 'upset: tilted'))
 
 
 def test_a_take_off_that_cannot_hold_its_attitude_is_stopped_near_the_ground():
