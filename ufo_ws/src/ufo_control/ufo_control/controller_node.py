@@ -94,6 +94,7 @@ class ControllerNode(Node):
         self._state_msg, self._setpoint_msg = ControllerState(), FlatSetpoint()
         self._state_msg.header.frame_id = self._setpoint_msg.header.frame_id = 'world'
         self._imu_arrival_ns = None      # node clock when the newest /ufo/imu sample was taken
+        self._command_listeners = []     # in-process readers handed every command (hand_off)
 
         self._thrust_pub = self.create_publisher(RotorThrusts, ROTOR_THRUSTS.name,
                                                  topic_qos(ROTOR_THRUSTS))
@@ -106,8 +107,8 @@ class ControllerNode(Node):
         reliability = config.sensor_reliability
         self._imu_sub = self.create_subscription(Imu, IMU.name, self._on_imu,
                                                  topic_qos(IMU, reliability))
-        self.create_subscription(PoseStamped, MOCAP_POSE.name, self._on_mocap,
-                                 topic_qos(MOCAP_POSE, reliability))
+        self._mocap_sub = self.create_subscription(PoseStamped, MOCAP_POSE.name, self._on_mocap,
+                                                   topic_qos(MOCAP_POSE, reliability))
         self._config_sub = self.create_subscription(ConfigurationMatrix, CONFIG_MATRIX.name,
                                                     self._on_config, topic_qos(CONFIG_MATRIX))
         for service, command in ((ARM, self._flight.arm), (DISARM, self._flight.disarm),
@@ -131,6 +132,25 @@ class ControllerNode(Node):
     @property
     def failsafe_count(self) -> int:
         return self._flight.failsafe_count
+
+    def hand_off_sensors(self):
+        """In-process hand-off (sim_graph): drops the /ufo/imu and /ufo/mocap/pose
+        subscriptions and returns (on_mocap, on_imu), the callbacks the in-process sim calls
+        with each message it publishes instead (the topics stay on DDS for every other
+        reader)."""
+        self.destroy_subscription(self._imu_sub)
+        self.destroy_subscription(self._mocap_sub)
+        return self._on_mocap, self._on_imu
+
+    def add_command_listener(self, listener) -> None:
+        """``listener(msg)`` is called with every /ufo/rotor_thrusts message right after its
+        publication (sim_graph's in-process hand-off to the sim)."""
+        self._command_listeners.append(listener)
+
+    def _send_command(self, msg: RotorThrusts) -> None:
+        self._thrust_pub.publish(msg)
+        for listener in self._command_listeners:
+            listener(msg)
 
     # --- inputs -------------------------------------------------------------------------------
     def _on_config(self, msg: ConfigurationMatrix) -> None:
@@ -156,7 +176,7 @@ class ControllerNode(Node):
         if last is not None and t <= last:
             # A repeated sample (the sim resends a tick it got no answer for): answer it again.
             if self._last_command is not None and t == last:
-                self._thrust_pub.publish(self._last_command)
+                self._send_command(self._last_command)
             return
         q, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
         try:
@@ -174,9 +194,11 @@ class ControllerNode(Node):
         for event in out.events:
             self._report(event, msg.header.stamp)
         command = self._command_msg     # publish serialises it: one object, refilled
-        command.header.stamp = msg.header.stamp
+        # copied, not shared: a sample handed over in process (hand_off) is refilled by the sim
+        command.header.stamp.sec = msg.header.stamp.sec
+        command.header.stamp.nanosec = msg.header.stamp.nanosec
         command.thrust = float64_field(out.thrust)
-        self._thrust_pub.publish(command)
+        self._send_command(command)
         self._last_command = command
         if out.step is not None and self._flight.steps % self._state_divider == 0:
             self._publish_state(msg.header.stamp, t, out)
@@ -200,7 +222,7 @@ class ControllerNode(Node):
             command.header.stamp = stamp
             command.header.frame_id = 'base_link'
             command.thrust = out.thrust.tolist()
-            self._thrust_pub.publish(command)
+            self._send_command(command)
 
     def _publish_diagnostics(self) -> None:
         now = self.get_clock().now()

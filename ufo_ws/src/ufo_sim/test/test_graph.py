@@ -3,8 +3,10 @@ sim last; a bad one or a bad node parameter is one line and exit code 2."""
 
 import os
 import subprocess
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ufo_sim.graph import GraphArgumentError, graph_arguments, parse_graph_arguments
@@ -58,8 +60,6 @@ def test_a_bad_node_parameter_is_one_line_naming_the_node():
 def test_the_graph_s_sim_time_nodes_share_one_clock_subscription():
     """share_clock: one /clock subscription for the sim-time nodes, and every one of their
     clocks follows it over DDS; a wall-clock node keeps its own time."""
-    import time
-
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
@@ -100,3 +100,99 @@ def test_the_graph_s_sim_time_nodes_share_one_clock_subscription():
             node.destroy_node()
     finally:
         rclpy.try_shutdown()
+
+
+def _fly_in_one_process(direct: bool) -> list:
+    """The sim and the controller nodes in one process on one executor, as sim_graph builds
+    them, with (``direct``) or without the in-process hand-off: a 3 s lockstep run of platform A
+    (ideal profile, seed 4) with the exact A-hat, armed and taken off at the pause at 1 s.
+    Returns every /ufo/rotor_thrusts a separate reader took over DDS, [(stamp ns, thrusts)]."""
+    import rclpy
+    from ament_index_python.packages import get_package_share_directory
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import Trigger
+    from ufo_common.core.modules import load_modules
+    from ufo_msgs.msg import ConfigurationMatrix, RotorThrusts
+
+    from ufo_control.controller_node import ControllerNode
+    from ufo_sim.core.platform import build_model, load_platform, paper_platform_path
+    from ufo_sim.graph import hand_off, share_clock
+    from ufo_sim.sim_node import SimNode
+
+    config = Path(get_package_share_directory('ufo_bringup')) / 'config'
+    model = build_model(load_platform(paper_platform_path('A')),
+                        load_modules(config / 'modules_paper.yaml'))
+    rclpy.init()
+    try:
+        specs = [('controller', ['--ros-args', '--params-file', str(config / 'controller.yaml'),
+                                 '-p', 'use_sim_time:=true', '-p', 'sensor_reliability:=reliable']),
+                 ('sim', ['--ros-args', '--params-file', str(config / 'sim.yaml'), '-p',
+                          'use_sim_time:=true', '-p', 'profile:=ideal', '-p', 'seed:=4', '-p',
+                          'calibration_seconds:=0.0', '-p', 'duration:=3.0', '-p',
+                          'pause_times:=[1.0]', '-p', 'discovery_settle:=0.2', '-p',
+                          "wait_for_subscribers:=['/ufo/imu', '/ufo/mocap/pose']"])]
+        controller = ControllerNode(cli_args=specs[0][1], use_global_arguments=False)
+        sim = SimNode(cli_args=specs[1][1], use_global_arguments=False)
+        nodes = [controller, sim]
+        time_source = share_clock(nodes)     # noqa: F841 (held for the run)
+        if direct:
+            assert hand_off(specs, nodes)
+        mission = Node('hand_off_mission')
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        mission.create_publisher(ConfigurationMatrix, '/ufo/config_matrix', latched).publish(
+            ConfigurationMatrix(num_rotors=4, matrix=model.config_matrix.ravel().tolist(),
+                                mass=model.mass, max_thrust=model.max_thrust.tolist()))
+        thrusts = []
+        mission.create_subscription(
+            RotorThrusts, '/ufo/rotor_thrusts',
+            lambda msg: thrusts.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                                        np.array(msg.thrust))),
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        clients = [mission.create_client(Trigger, name)
+                   for name in ('/ufo/arm', '/ufo/takeoff', '/ufo/sim/resume')]
+
+        def call_in_turn(remaining):        # arm, take off, resume: each once the last answered
+            if remaining:
+                future = remaining[0].call_async(Trigger.Request())
+                future.add_done_callback(lambda _: call_in_turn(remaining[1:]))
+
+        paused = []
+
+        def on_clock(msg):
+            if msg.clock.sec * 10**9 + msg.clock.nanosec > 999_000_000 and not paused:
+                paused.append(msg.clock)                           # the pause at 1 s
+                call_in_turn(clients)
+        mission.create_subscription(Clock, '/clock', on_clock, 10)
+        executor = EventsExecutor()
+        for node in (*nodes, mission):
+            executor.add_node(node)
+        for client in clients:
+            assert client.wait_for_service(timeout_sec=10.0)
+        sim.run(executor)
+        deadline = time.monotonic() + 5.0       # the last commands still on their way
+        while len(thrusts) < sim.commands_received and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        executor.shutdown()
+        for node in (mission, sim, controller):
+            node.destroy_node()
+        return thrusts
+    finally:
+        rclpy.try_shutdown()
+
+
+def test_the_in_process_hand_off_flies_the_commands_of_the_dds_path():
+    """hand_off (sim_graph's default): the controller takes /ufo/imu and mocap, and the sim
+    the commands, as direct calls; the commands, which another reader still takes over DDS,
+    are those of the DDS path bit for bit, in flight (the take-off at 1 s)."""
+    direct, over_dds = _fly_in_one_process(True), _fly_in_one_process(False)
+    # 3 s at 150 Hz: 450 ticks (the answer to the last sample, which no tick waits for, may be
+    # left untaken over DDS when the run ends)
+    assert len(direct) >= 450 and len(over_dds) >= 450
+    direct, over_dds = direct[:450], over_dds[:450]
+    assert [stamp for stamp, _ in direct] == [stamp for stamp, _ in over_dds]
+    assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(direct, over_dds))
+    assert max(float(np.max(thrust)) for _, thrust in direct) > 1.0      # N: flying

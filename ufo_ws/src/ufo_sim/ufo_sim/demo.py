@@ -303,6 +303,9 @@ def _parse_args(argv):
     parser.add_argument('--single-process', action='store_true',
                         help='run every node of the sim graph in one process on one executor '
                              '(sim_graph; faster lockstep) instead of one process per node')
+    parser.add_argument('--no-hand-off', action='store_true',
+                        help='with --single-process: /ufo/imu, mocap and the commands between '
+                             'the sim and the controller over DDS too (sim_graph --no-hand-off)')
     parser.add_argument('--profile', default=DEFAULT_PROFILE, metavar='ideal|hardware|FILE',
                         help=f'the sim profile (default {DEFAULT_PROFILE}; docs/sim_profiles.md)')
     parser.add_argument('--namespace', type=_namespace, default=DEFAULT_NAMESPACE,
@@ -573,7 +576,8 @@ def _start_graph(procs: NodeProcesses, node: DemoNode, args, mission: Mission, p
              for name, (package, executable, ros_args) in graph.items()}
     if args.single_process:
         graph['sim'][2].extend(['-p', 'start_paused:=true'])
-        procs.start('ufo_sim', 'sim_graph', graph_arguments(
+        options = ['--no-hand-off'] if args.no_hand_off else []
+        procs.start('ufo_sim', 'sim_graph', options + graph_arguments(
             (executable, ros_args) for _, executable, ros_args in graph.values()))
         _wait_for_subscriber(node, procs, topic(IMU_SET))     # the calibration node is up
         node.call(CALIBRATION_START)

@@ -11,9 +11,11 @@ ROS arguments before the first ``--node`` are the process's (``--log-level``). E
 (params files, ``-p`` overrides, ``-r __node:=NAME`` remaps): the node is built from them alone,
 so a graph given the demo's arguments is the demo's graph. The nodes talk over DDS as between
 processes (same topics, QoS and messages); one EventsExecutor runs every callback, driven by the
-sim's lockstep loop (SimNode.run: its waits spin the executor, so the controller's answer to
-/ufo/imu is computed inside the sim's wait for it). The sim is the one node that drives the
-graph: it comes last, and there is exactly one.
+sim's lockstep loop (SimNode.run: its waits spin the executor). The sim is the one node that
+drives the graph: it comes last, and there is exactly one. The sim and the controller hand
+/ufo/imu, /ufo/mocap/pose and /ufo/rotor_thrusts to each other directly (hand_off; still
+published for the recorders and any other reader), in the order of events of the DDS path, so
+the results are the same; ``--no-hand-off`` before the first ``--node`` keeps them on DDS.
 """
 
 import importlib
@@ -118,8 +120,31 @@ def share_clock(nodes):
     return shared
 
 
+def hand_off(specs, nodes) -> bool:
+    """Connects the sim and the controller of ``nodes`` (built from ``specs``) directly
+    (SimNode.hand_off, ControllerNode.hand_off_sensors): each tick's /ufo/imu and mocap reach
+    the controller, and its command the sim, without a DDS take (about 2.5 of a lockstep tick's
+    7.6 executor events). False, nothing changed, unless there is exactly one controller."""
+    controllers = [node for (executable, _), node in zip(specs, nodes)
+                   if executable == 'controller']
+    if len(controllers) != 1:
+        return False
+    controllers[0].add_command_listener(nodes[-1].hand_off(*controllers[0].hand_off_sensors()))
+    return True
+
+
+def split_process_options(argv) -> tuple:
+    """(whether to hand off, ``argv`` without sim_graph's own option): ``--no-hand-off``
+    before the first ``--node`` keeps /ufo/imu, mocap and the commands on DDS (the layout the
+    hand-off is compared with)."""
+    first = argv.index('--node') if '--node' in argv else len(argv)
+    head = [token for token in argv[:first] if token != '--no-hand-off']
+    return len(head) == first, [*head, *argv[first:]]
+
+
 def main(args=None):
     argv = sys.argv[1:] if args is None else args
+    direct, argv = split_process_options(argv)
     try:
         process_args, specs = parse_graph_arguments(argv)
     except GraphArgumentError as err:
@@ -132,6 +157,8 @@ def main(args=None):
         for executable, ros_args in specs:
             nodes.append(make_node_or_exit(executable, lambda: build_node(executable, ros_args)))
         time_source = share_clock(nodes)     # noqa: F841 (held for the run)
+        if direct:
+            hand_off(specs, nodes)
         executor = EventsExecutor()
         for node in nodes:
             executor.add_node(node)

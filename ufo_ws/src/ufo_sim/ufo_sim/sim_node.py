@@ -191,6 +191,7 @@ class SimNode(Node):
         self._awaited_stamp = None      # the stamp _wait_for_command waits for an answer to
         self._answer = None             # the RotorThrusts stamped with it, once arrived
         self.commands_received = 0
+        self._mocap_reader = self._imu_reader = None    # the in-process controller's (hand_off)
 
         n = self.model.num_rotors
         self._clock_pub = self.create_publisher(Clock, CLOCK.name, topic_qos(CLOCK))
@@ -238,6 +239,20 @@ class SimNode(Node):
                 and msg.header.stamp == self._awaited_stamp:
             self._answer = msg              # the lockstep's: _wait_for_command returns it
 
+    def hand_off(self, on_mocap, on_imu):
+        """In-process hand-off (sim_graph): ``on_mocap(msg)`` and ``on_imu(msg)`` are called
+        with each /ufo/mocap/pose and /ufo/imu message as it is published (still published for
+        every other reader), and the node drops its /ufo/rotor_thrusts subscription: the
+        returned callback is to be called with every command instead. The calls keep the order
+        of events of the DDS path: a mocap sample at its publication, /ufo/imu after the tick's
+        last publication (where its DDS reader took it: after the tick's earlier events and
+        before the /clock of that tick takes effect), and a lockstep tick ends only once every
+        event queued before its answer is handled (_drain). Each reader counts as a subscriber
+        of its topic for wait_for_subscribers."""
+        self.destroy_subscription(self._command_sub)
+        self._mocap_reader, self._imu_reader = on_mocap, on_imu
+        return self._on_command
+
     def _on_resume(self, _request, response):
         self._resumed = True
         response.success, response.message = True, f'resumed at {self.engine.time_s:.3f} s'
@@ -274,6 +289,8 @@ class SimNode(Node):
             _fill_vector(msg.pose.position, sample.position)
             _fill_quaternion(msg.pose.orientation, sample.quaternion)
             self._mocap_pub.publish(msg)
+            if self._mocap_reader is not None:
+                self._mocap_reader(msg)
         if out.attitude is not None:
             self._publish_attitude(out.attitude)
         # At a pause tick /clock waits for the pause itself (see _pause_if_due).
@@ -298,6 +315,8 @@ class SimNode(Node):
             _fill_vector(odom.twist.twist.linear, rotation_t @ truth.velocity)
             _fill_vector(odom.twist.twist.angular, truth.angular_velocity)
             self._truth_pub.publish(odom)
+        if out.attitude is not None and self._imu_reader is not None:
+            self._imu_reader(self._attitude_msg)
 
     def _publish_attitude(self, attitude) -> None:
         msg = self._attitude_msg        # kept: _wait_for_command sends it again
@@ -324,9 +343,9 @@ class SimNode(Node):
         while rclpy.ok():
             waiting = [f'{self.resolve_topic_name(topic, only_expand=True)} ({count} '
                        f'subscribers)' for topic, count in required
-                       if self.count_subscribers(topic) < count]
+                       if self.count_subscribers(topic) + self._direct_readers(topic) < count]
             if self.count_publishers(ROTOR_THRUSTS.name) == 0:
-                waiting.append(f'a publisher of {self._command_sub.topic_name}')
+                waiting.append(f'a publisher of {self._command_topic}')
             if not waiting:
                 settled = time.monotonic() + self._discovery_settle
                 while rclpy.ok() and time.monotonic() < settled:
@@ -337,12 +356,34 @@ class SimNode(Node):
                 self.get_logger().info(f'waiting for {", ".join(waiting)}')
                 last_log = time.monotonic()
 
+    def _direct_readers(self, topic: str) -> int:
+        """1 for /ufo/imu and /ufo/mocap/pose when they are handed to a reader in process."""
+        if self._imu_reader is None:
+            return 0
+        name = self.resolve_topic_name(topic)
+        return int(name in (self._imu_pub.topic_name, self._mocap_pub.topic_name))
+
+    @property
+    def _command_topic(self) -> str:
+        return self.resolve_topic_name(ROTOR_THRUSTS.name)
+
+    def _drain(self, executor) -> None:
+        """Handles every event queued so far (the executor runs tasks and events in the order
+        queued): with the answer handed over in process, the tick's other events (every node's
+        callbacks, /clock) still come before the next tick, as when the answer's DDS delivery
+        ended the wait."""
+        drained = executor.create_task(_nothing)
+        while rclpy.ok() and not drained.done():
+            executor.spin_once(timeout_sec=self._resend_timeout)
+
     def _wait_for_command(self, executor, stamp) -> np.ndarray:
         # _on_command compares each command's stamp with the awaited one, so this loop, which
         # runs once per event of the tick (every node's callbacks in sim_graph), does not.
         command = self._command
         if command is not None and command.header.stamp == stamp:
-            return np.asarray(command.thrust, dtype=float)
+            if self._imu_reader is not None:
+                self._drain(executor)
+            return np.array(command.thrust, dtype=float)
         self._awaited_stamp, self._answer = stamp, None
         sent = time.monotonic()
         while rclpy.ok():
@@ -351,9 +392,11 @@ class SimNode(Node):
             executor.spin_once(timeout_sec=self._resend_timeout)
             if time.monotonic() - sent > self._resend_timeout:
                 self.get_logger().warning(
-                    f'no {self._command_sub.topic_name} for t={stamp_seconds(stamp):.3f} s: '
+                    f'no {self._command_topic} for t={stamp_seconds(stamp):.3f} s: '
                     f'sending the tick again', throttle_duration_sec=5.0)
                 self._imu_pub.publish(self._attitude_msg)
+                if self._imu_reader is not None:
+                    self._imu_reader(self._attitude_msg)
                 sent = time.monotonic()
         return self._zero
 
@@ -428,7 +471,7 @@ class SimNode(Node):
                 thrust = self._zero       # a controller without an A-hat commands no rotor
             elif thrust.shape != self._zero.shape or not np.all(np.isfinite(thrust)):
                 self.get_logger().error(
-                    f'{self._command_sub.topic_name} with {thrust.size} values (need '
+                    f'{self._command_topic} with {thrust.size} values (need '
                     f'{self._zero.size}, finite): motors off for this tick',
                     throttle_duration_sec=1.0)
                 thrust = self._zero
@@ -451,6 +494,10 @@ def _resync(wall_start: float, sim_time: float, rtf: float) -> float:
     """Real-time mode: never try to catch up more than a tick after a stall."""
     behind = time.monotonic() - (wall_start + sim_time / rtf)
     return wall_start + behind if behind > 0.05 else wall_start
+
+
+def _nothing() -> None:
+    """The task _drain queues behind the tick's events."""
 
 
 def _default_modules_file() -> str:
