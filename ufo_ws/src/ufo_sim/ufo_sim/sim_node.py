@@ -372,9 +372,7 @@ class SimNode(Node):
         queued): with the answer handed over in process, the tick's other events (every node's
         callbacks, /clock) still come before the next tick, as when the answer's DDS delivery
         ended the wait."""
-        drained = executor.create_task(_nothing)
-        while rclpy.ok() and not drained.done():
-            executor.spin_once(timeout_sec=self._resend_timeout)
+        executor.spin_until_future_complete(executor.create_task(_nothing))
 
     def _wait_for_command(self, executor, stamp) -> np.ndarray:
         # _on_command compares each command's stamp with the awaited one, so this loop, which
