@@ -2,10 +2,12 @@
 """Benchmarks of the flight loop, printed as a table:
 
 1. the controller's step compute time (core only; median and p99; target <= 50 us),
-2. the latency from a /ufo/imu sample to the /ufo/rotor_thrusts it causes, through DDS, with the
-   probe playing the sim in real time at 150 Hz and the controller node in its own process
-   (target <= 2 ms p99) and in the probe's process on the probe's executor, as in sim_graph
-   (target <= 1 ms p99),
+2. the latency from a /ufo/imu sample to the /ufo/rotor_thrusts it causes, with the probe
+   playing the sim in real time at 150 Hz: through DDS with the controller node in its own
+   process (target <= 2 ms p99), and in the probe's process on the probe's executor, through
+   DDS and handed over directly as in sim_graph (ufo_sim.graph.hand_off: the probe publishes
+   each sample and calls the controller with it, the controller calls the probe with its
+   command; target <= 1 ms p99),
 3. the lockstep real-time factor of the whole demo graph for N = 4 (platform A) and N = 8 (C),
    one process per node and all nodes in one process (demo --single-process; target: at least
    2x the multi-process one, and 8x for N = 4). The two layouts run alternately in the same
@@ -89,9 +91,9 @@ class LatencyProbe(Node):
         self.config_pub = self.create_publisher(ConfigurationMatrix, '/ufo/config_matrix', LATCHED)
         self.sent = {}
         self.latencies = []
-        self.create_subscription(RotorThrusts, '/ufo/rotor_thrusts', self._on_thrust, 10)
+        self.create_subscription(RotorThrusts, '/ufo/rotor_thrusts', self.on_thrust, 10)
 
-    def _on_thrust(self, msg):
+    def on_thrust(self, msg):
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         sent = self.sent.pop(key, None)
         if sent is not None:
@@ -109,9 +111,10 @@ def _call(executor, node, name):
         raise RuntimeError(f'{name}: {future.result().message}')
 
 
-def bench_latency(in_process: bool, samples: int = 1500) -> dict:
+def bench_latency(in_process: bool, samples: int = 1500, hand_off: bool = False) -> dict:
     """The probe plays the sim in real time at 150 Hz; the controller node runs as its own
-    process or (``in_process``) in the probe's process on the probe's executor."""
+    process or (``in_process``) in the probe's process on the probe's executor, there with
+    ``hand_off`` taking the samples and giving its commands as sim_graph's controller does."""
     config = Path(get_package_share_directory('ufo_bringup')) / 'config' / 'controller.yaml'
     controller_args = ['--ros-args', '--params-file', str(config)]
     proc = None
@@ -127,13 +130,18 @@ def bench_latency(in_process: bool, samples: int = 1500) -> dict:
                   if in_process else None)
     if controller is not None:
         executor.add_node(controller)
+    on_mocap = on_imu = None
+    if hand_off:
+        on_mocap, on_imu = controller.hand_off_sensors()
+        controller.add_command_listener(probe.on_thrust)
     try:
         model = paper_model('A')
         msg = ConfigurationMatrix(num_rotors=4, matrix=model.config_matrix.ravel().tolist(),
                                   mass=model.mass, max_thrust=model.max_thrust.tolist())
         probe.config_pub.publish(msg)
         deadline = time.monotonic() + 20.0
-        while probe.count_subscribers('/ufo/imu') == 0 and time.monotonic() < deadline:
+        while (probe.count_subscribers('/ufo/imu') == 0 and not hand_off
+               and time.monotonic() < deadline):
             executor.spin_once(timeout_sec=0.05)
         period = 1.0 / 150.0
         armed = False
@@ -146,6 +154,8 @@ def bench_latency(in_process: bool, samples: int = 1500) -> dict:
                 pose.header.stamp.sec, pose.header.stamp.nanosec = stamp
                 pose.pose.position.z, pose.pose.orientation.w = 0.05, 1.0
                 probe.mocap_pub.publish(pose)
+                if on_mocap is not None:
+                    on_mocap(pose)
             imu = Imu()
             imu.header.stamp.sec, imu.header.stamp.nanosec = stamp
             imu.orientation.w, imu.linear_acceleration.z = 1.0, 9.81
@@ -153,6 +163,8 @@ def bench_latency(in_process: bool, samples: int = 1500) -> dict:
                 probe.latencies.clear()  # measure while flying: the full control step runs
             probe.sent[stamp] = time.perf_counter()
             probe.imu_pub.publish(imu)
+            if on_imu is not None:
+                on_imu(imu)
             if k == 30 and not armed:
                 _call(executor, probe, '/ufo/arm')
                 _call(executor, probe, '/ufo/takeoff')
@@ -214,9 +226,11 @@ def main():
         step = bench_step(name)
         rows.append((f'controller step, N={n}', f'median {step["median_us"]:.1f} us',
                      f'p99 {step["p99_us"]:.1f} us', '<= 50 us'))
-    for in_process, label, target in ((False, 'between processes', '<= 2 ms p99'),
-                                      (True, 'in one process', '<= 1 ms p99')):
-        latency = bench_latency(in_process)
+    for in_process, hand_off, label, target in (
+            (False, False, 'between processes', '<= 2 ms p99'),
+            (True, False, 'in one process, over DDS', ''),
+            (True, True, 'in one process, handed off (sim_graph)', '<= 1 ms p99')):
+        latency = bench_latency(in_process, hand_off=hand_off)
         rows.append((f'/ufo/imu -> /ufo/rotor_thrusts, {label}',
                      f'p50 {latency["p50_ms"]:.2f} ms', f'p99 {latency["p99_ms"]:.2f} ms',
                      target))
