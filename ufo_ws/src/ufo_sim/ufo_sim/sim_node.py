@@ -324,7 +324,11 @@ class SimNode(Node):
         _fill_quaternion(msg.orientation, attitude.quaternion)
         _fill_vector(msg.angular_velocity, attitude.gyro)
         _fill_vector(msg.linear_acceleration, attitude.accel)
-        self._imu_pub.publish(msg)
+        # Handed off, /ufo/imu often has no DDS reader left (the demo records none): a volatile
+        # writer's sample without a matched reader is lost to every later one anyway, and the
+        # publication (40-60 us in the graph) is the larger part of the tick's saving.
+        if self._imu_reader is None or self._imu_pub.get_subscription_count():
+            self._imu_pub.publish(msg)
 
     def _publish_clock(self, t: float) -> None:
         _fill_stamp(self._clock_msg.clock, t)
