@@ -133,6 +133,13 @@ class ControllerNode(Node):
     def failsafe_count(self) -> int:
         return self._flight.failsafe_count
 
+    @property
+    def hand_off_topics(self) -> tuple:
+        """The resolved /ufo/imu, /ufo/mocap/pose and /ufo/rotor_thrusts names the node reads
+        and writes (the in-process hand-off connects it to a sim with the same three)."""
+        return (self._imu_sub.topic_name, self._mocap_sub.topic_name,
+                self._thrust_pub.topic_name)
+
     def hand_off_sensors(self):
         """In-process hand-off (sim_graph): drops the /ufo/imu and /ufo/mocap/pose
         subscriptions and returns (on_mocap, on_imu), the callbacks the in-process sim calls

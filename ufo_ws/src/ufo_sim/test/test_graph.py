@@ -196,3 +196,32 @@ def test_the_in_process_hand_off_flies_the_commands_of_the_dds_path():
     assert [stamp for stamp, _ in direct] == [stamp for stamp, _ in over_dds]
     assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(direct, over_dds))
     assert max(float(np.max(thrust)) for _, thrust in direct) > 1.0      # N: flying
+
+
+def test_the_hand_off_leaves_a_controller_remapped_elsewhere_on_dds():
+    """hand_off connects the controller only when it reads the sim's /ufo/imu and mocap and
+    writes the /ufo/rotor_thrusts the sim reads: remapped elsewhere, both stay on DDS."""
+    import rclpy
+
+    from ufo_control.controller_node import ControllerNode
+    from ufo_sim.graph import hand_off
+    from ufo_sim.sim_node import SimNode
+
+    rclpy.init()
+    try:
+        sim = SimNode(cli_args=['--ros-args', '-p', 'calibration_seconds:=0.0'],
+                      use_global_arguments=False)
+        specs = [('controller', []), ('sim', [])]
+        remapped = ControllerNode(cli_args=['--ros-args', '-r', 'imu:=other/imu'],
+                                  use_global_arguments=False)
+        assert remapped.hand_off_topics[0] == '/ufo/other/imu'
+        assert hand_off(specs, [remapped, sim]) is False
+        controller = ControllerNode(use_global_arguments=False)
+        subscriptions = len(list(controller.subscriptions))
+        assert len(list(remapped.subscriptions)) == subscriptions  # none dropped
+        assert hand_off(specs, [controller, sim]) is True
+        assert len(list(controller.subscriptions)) == subscriptions - 2  # imu, mocap
+        for node in (remapped, controller, sim):
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()

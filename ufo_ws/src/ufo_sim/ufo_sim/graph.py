@@ -124,12 +124,14 @@ def hand_off(specs, nodes) -> bool:
     """Connects the sim and the controller of ``nodes`` (built from ``specs``) directly
     (SimNode.hand_off, ControllerNode.hand_off_sensors): each tick's /ufo/imu and mocap reach
     the controller, and its command the sim, without a DDS take (about 2.5 of a lockstep tick's
-    7.6 executor events). False, nothing changed, unless there is exactly one controller."""
+    7.6 executor events). False, nothing changed, unless there is exactly one controller and
+    it reads and writes the sim's three topics (a remap may have moved them)."""
     controllers = [node for (executable, _), node in zip(specs, nodes)
                    if executable == 'controller']
-    if len(controllers) != 1:
+    sim = nodes[-1]
+    if len(controllers) != 1 or controllers[0].hand_off_topics != sim.hand_off_topics:
         return False
-    controllers[0].add_command_listener(nodes[-1].hand_off(*controllers[0].hand_off_sensors()))
+    controllers[0].add_command_listener(sim.hand_off(*controllers[0].hand_off_sensors()))
     return True
 
 

@@ -239,6 +239,13 @@ class SimNode(Node):
                 and msg.header.stamp == self._awaited_stamp:
             self._answer = msg              # the lockstep's: _wait_for_command returns it
 
+    @property
+    def hand_off_topics(self) -> tuple:
+        """The resolved /ufo/imu, /ufo/mocap/pose and /ufo/rotor_thrusts names the node
+        writes and reads (the in-process hand-off connects it to a controller with the same
+        three)."""
+        return (self._imu_pub.topic_name, self._mocap_pub.topic_name, self._command_topic)
+
     def hand_off(self, on_mocap, on_imu):
         """In-process hand-off (sim_graph): ``on_mocap(msg)`` and ``on_imu(msg)`` are called
         with each /ufo/mocap/pose and /ufo/imu message as it is published (still published for
