@@ -40,7 +40,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
-from ufo_msgs.msg import ConfigurationMatrix, RotorThrusts
+from ufo_msgs.msg import ConfigurationMatrix, FlatSetpoint, RotorThrusts
 
 from ufo_control.controller_node import ControllerNode
 from ufo_control.core.controller import AdaptiveGeometricController, ControllerGains, VehicleState
@@ -92,6 +92,14 @@ class LatencyProbe(Node):
         self.sent = {}
         self.latencies = []
         self.create_subscription(RotorThrusts, '/ufo/rotor_thrusts', self.on_thrust, 10)
+        # The vehicle the probe plays tracks the setpoint exactly: its mocap reports the newest
+        # setpoint position (a vehicle left on the ground would saturate the rotors, run the
+        # allocation's linear programme on every step and be disarmed by the crash check).
+        self.position = [0.0, 0.0, 0.05]    # m, world ENU
+        self.create_subscription(FlatSetpoint, '/ufo/setpoint', self.on_setpoint, 10)
+
+    def on_setpoint(self, msg):
+        self.position = [msg.position.x, msg.position.y, msg.position.z]
 
     def on_thrust(self, msg):
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
@@ -152,7 +160,9 @@ def bench_latency(in_process: bool, samples: int = 1500, hand_off: bool = False)
             if k % 2 == 0:
                 pose = PoseStamped()
                 pose.header.stamp.sec, pose.header.stamp.nanosec = stamp
-                pose.pose.position.z, pose.pose.orientation.w = 0.05, 1.0
+                position = pose.pose.position
+                position.x, position.y, position.z = probe.position
+                pose.pose.orientation.w = 1.0
                 probe.mocap_pub.publish(pose)
                 if on_mocap is not None:
                     on_mocap(pose)
