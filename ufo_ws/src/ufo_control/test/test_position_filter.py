@@ -459,6 +459,26 @@ def test_lateral_gate_follows_the_measured_vibration():
             InertialMocapFilter(lateral_force_gate_sigmas=value)
 
 
+def test_lateral_gate_keeps_its_vibration_while_not_measuring():
+    # the failsafe landing by dead reckoning (flight stack: measure_vibration off): its force
+    # changes are no vibration, and a gate raised by them kept the 1 s low-pass lagging
+    # (dropout_permanent on D: 21 cm instead of 10 cm, docs/safety.md)
+    def gate_after(measure_in_landing):
+        position_filter = InertialMocapFilter(lateral_force_time_constant_s=1.0,
+                                              lateral_force_gate=0.8,
+                                              lateral_force_gate_sigmas=4.5)
+        rng = np.random.default_rng(6)
+        for t in np.arange(1500) / IMU_RATE_HZ:
+            hover = t < 1000 / IMU_RATE_HZ
+            sigma = 0.3 if hover else 1.2
+            position_filter.add_imu(t, np.eye(3), np.array([0.0, 0.0, GRAVITY])
+                                    + rng.normal(0.0, sigma, 3),
+                                    measure_vibration=hover or measure_in_landing)
+        return position_filter.lateral_gate
+    assert gate_after(False) == pytest.approx(0.8)
+    assert gate_after(True) > 2.0
+
+
 def test_lateral_gate_refuses_bad_constants():
     for key, value in (('lateral_force_gate', 0.0), ('lateral_force_gate', math.nan),
                        ('lateral_force_fast_time_constant_s', 0.0),

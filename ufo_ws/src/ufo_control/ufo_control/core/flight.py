@@ -444,7 +444,10 @@ class FlightStack:
         self.imu_watchdog_active = self._watchdog_reported = self._holding_trim = False
         self._last_imu_time = t
         self._last_tilt = tilt_rad(rotation)
-        self.filter.add_imu(t, rotation, specific_force, in_flight=self.mode != 'disarmed')
+        # the failsafe's manoeuvres are no vibration: a gate raised by them kept the low-pass
+        # lagging in the blind landing (dropout_permanent on D: 21 cm, 10 cm without)
+        self.filter.add_imu(t, rotation, specific_force, in_flight=self.mode != 'disarmed',
+                            measure_vibration=self.mode != 'failsafe')
         self._frozen.observe_imu(angular_velocity, specific_force)
         thrust = np.zeros(self.num_rotors)
         step = setpoint = state = None

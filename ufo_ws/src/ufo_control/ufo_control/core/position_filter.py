@@ -199,10 +199,14 @@ class InertialMocapFilter:
         self.last_gate_distance = math.nan    # SD, of the newest sample the gate judged
 
     # --- inputs -------------------------------------------------------------------------------
-    def add_imu(self, stamp_s: float, rotation, specific_force, in_flight: bool = True) -> bool:
+    def add_imu(self, stamp_s: float, rotation, specific_force, in_flight: bool = True,
+                measure_vibration: bool = True) -> bool:
         """Buffer one control-module IMU sample: stamp_s, s; rotation (3, 3) world-from-body;
         specific_force (3,) m/s^2, body axes (about +g on the up axis at rest); in_flight: the
-        rotors carry the vehicle (the lateral low-pass applies only then). Returns False
+        rotors carry the vehicle (the lateral low-pass applies only then); measure_vibration: the
+        sample counts for the lateral gate's vibration (the flight stack: not in the failsafe
+        landing by dead reckoning, whose force changes are no vibration; the gate keeps the
+        vibration measured before). Returns False
         (and counts it) if stamp_s is not after the newest buffered stamp.
         PositionFilterInputError naming the field for a wrong shape or a non-finite value."""
         stamp = _number(stamp_s, 'stamp_s')
@@ -221,7 +225,7 @@ class InertialMocapFilter:
             self._accels[:count] = self._accels[self._head:self._tail]
             self._head, self._tail = 0, count
         if self._lateral_tau > 0.0 and in_flight:
-            specific_force = self._low_passed(stamp, specific_force)
+            specific_force = self._low_passed(stamp, specific_force, measure_vibration)
         else:
             self._lateral_force = self._lateral_fast_force = self._lateral_raw = None
         self._stamps[self._tail] = stamp
@@ -230,7 +234,8 @@ class InertialMocapFilter:
         self._evict(stamp)
         return True
 
-    def _low_passed(self, stamp: float, specific_force: np.ndarray) -> np.ndarray:
+    def _low_passed(self, stamp: float, specific_force: np.ndarray,
+                    measure_vibration: bool) -> np.ndarray:
         """specific_force (3,) m/s^2 with its body x and y replaced by their gated first-order
         low-pass (module docstring: time constant lateral_force_time_constant_s, the fast one
         lateral_force_fast_time_constant_s, gate lateral_force_gate; over the stamps'
@@ -243,7 +248,7 @@ class InertialMocapFilter:
             interval = stamp - self._stamps[self._tail - 1]
             alpha = -math.expm1(-interval / self._lateral_fast_tau)
             self._lateral_fast_force += alpha * (specific_force[:2] - self._lateral_fast_force)
-            if self._lateral_gate_sigmas > 0.0:
+            if self._lateral_gate_sigmas > 0.0 and measure_vibration:
                 self._measure_vibration(interval, specific_force[:2], alpha)
             if math.hypot(*(self._lateral_fast_force - self._lateral_force)) > self.lateral_gate:
                 # a step: restart the average from the fast one's
