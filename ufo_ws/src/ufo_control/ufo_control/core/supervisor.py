@@ -370,10 +370,12 @@ class TakeoffCheck:
         unmet (4,) bool: the wrench rows [collective, roll, pitch, yaw] the step's bounded
         thrusts missed (ControlStep.unmet); height_above_takeoff_m: estimated, m (reported)."""
         config = self._config
-        angle_error = attitude_error_rad(rotation, setpoint_acceleration)
-        failing_s = self._failing.add(t, bool(np.any(unmet)) and angle_error > math.radians(
-            config.takeoff_angle_deg))
+        # the attitude error only on a saturated step (rare): the rule needs both
+        failing = bool(np.any(unmet)) and attitude_error_rad(
+            rotation, setpoint_acceleration) > math.radians(config.takeoff_angle_deg)
+        failing_s = self._failing.add(t, failing)
         if failing_s is not None and failing_s >= config.takeoff_time_s - 1e-9:
+            angle_error = attitude_error_rad(rotation, setpoint_acceleration)
             return (f'take-off: attitude not held with the thrust the rotors have (attitude '
                     f'error beyond {config.takeoff_angle_deg:.0f} deg with the rotors saturated '
                     f'for {failing_s:.2f} s of the last {config.upset_window_s:g} s, '

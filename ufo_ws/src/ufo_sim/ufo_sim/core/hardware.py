@@ -98,6 +98,15 @@ def body_drag_areas(model: RigidBodyModel, drag_coefficient: float) -> np.ndarra
     return payload_areas + box_drag_areas(modules, drag_coefficient)
 
 
+def _cross_into(a_x, a_y, a_z, b_x, b_y, b_z, out_x, out_y, out_z) -> None:
+    """a x b on columns: each argument a (N,) array or a float, out_* (N,) arrays written in
+    place. np.cross's products and differences in its order, so bit for bit the same, without
+    its axis handling (it cost a third of a hardware physics step on these small arrays)."""
+    np.subtract(a_y * b_z, a_z * b_y, out=out_x)
+    np.subtract(a_z * b_x, a_x * b_z, out=out_y)
+    np.subtract(a_x * b_y, a_y * b_x, out=out_z)
+
+
 class HardwareRigidBodySim(RigidBodySim):
     """RigidBodySim whose rotors are hardware-like (docs/sim_profiles.md): per rotor i, each
     physics step, the motor state m_i lags the command with its own tau_i; the thrust is
@@ -183,7 +192,7 @@ class HardwareRigidBodySim(RigidBodySim):
         apply_force, apply_torque = pybullet.applyExternalForce, pybullet.applyExternalTorque
         step_simulation, link_frame = pybullet.stepSimulation, pybullet.LINK_FRAME
         origin = [0.0, 0.0, 0.0]
-        array, subtract = np.array, np.subtract
+        array = np.array
         # scratch (N,3) arrays for the cross products, their columns as views: each step's
         # hub and moments are new arrays computed from them at once
         cross, moments = np.empty(rotors_p.shape), np.empty(rotors_p.shape)
@@ -199,12 +208,9 @@ class HardwareRigidBodySim(RigidBodySim):
             rates = principal_from_world @ array(angular)
             motor = motor + lag_gains * (command - motor)
             static = gains * (1.0 - sag * charge_used) * motor     # battery_factors
-            # hub = airspeed + rates x rotors_p, on the columns: np.cross's products and
-            # differences in its order, so bit for bit the same, without its axis handling
-            rate_x, rate_y, rate_z = rates.tolist()
-            subtract(rate_y * rotors_z, rate_z * rotors_y, out=cross_x)
-            subtract(rate_z * rotors_x, rate_x * rotors_z, out=cross_y)
-            subtract(rate_x * rotors_y, rate_y * rotors_x, out=cross_z)
+            # hub = airspeed + rates x rotors_p, on the columns
+            _cross_into(*rates.tolist(), rotors_x, rotors_y, rotors_z, cross_x, cross_y,
+                        cross_z)
             hub = airspeed + cross                                                  # (N,3)
             axial = axial_airspeed(hub, axes_p)
             # the aero formulas unchecked: their arrays are this loop's own
@@ -216,11 +222,9 @@ class HardwareRigidBodySim(RigidBodySim):
             drag = principal_from_body @ parasitic_drag_unchecked(
                 body_from_principal @ airspeed, drag_areas)
             force = rotor_forces.sum(axis=0) + drag
-            # rotors_p x rotor_forces, as the hub's cross product
-            force_x, force_y, force_z = rotor_forces.T
-            subtract(rotors_y * force_z, rotors_z * force_y, out=moment_x)
-            subtract(rotors_z * force_x, rotors_x * force_z, out=moment_y)
-            subtract(rotors_x * force_y, rotors_y * force_x, out=moment_z)
+            # rotors_p x rotor_forces, on the columns
+            _cross_into(rotors_x, rotors_y, rotors_z, *rotor_forces.T, moment_x, moment_y,
+                        moment_z)
             torque = moments.sum(axis=0) + (drag_ratios * thrust) @ axes_p + knock
             # power ~ T^1.5 (momentum theory): a pack lasts pack_seconds at reference_thrust
             charge_used = np.minimum(
