@@ -72,7 +72,23 @@ class ImuAggregatorNode(Node):
             self.create_subscription(Imu, module_imu(module_id).name, self._on_sample(module_id),
                                      module_qos)
             for module_id in range(self._num_modules)]
+        self._module_topics = [subscription.topic_name for subscription in self._module_subs]
         self.create_timer(1.0, self._publish_diagnostics)
+
+    @property
+    def hand_off_topics(self) -> tuple:
+        """The resolved module IMU topics the node reads, module 0 first (the in-process
+        hand-off connects it to a sim that writes the same)."""
+        return tuple(self._module_topics)
+
+    def hand_off_samples(self) -> list:
+        """In-process hand-off (sim_graph): drops the module IMU subscriptions and returns the
+        callbacks, module 0 first, that the in-process sim calls with each sample it publishes
+        instead (the topics stay on DDS for every other reader, the calibration recorder's)."""
+        for subscription in self._module_subs:
+            self.destroy_subscription(subscription)
+        self._module_subs = []
+        return [self._on_sample(module_id) for module_id in range(self._num_modules)]
 
     def _on_sample(self, module_id: int):
         def on_sample(msg: Imu) -> None:
@@ -82,7 +98,7 @@ class ImuAggregatorNode(Node):
                                         np.array([a.x, a.y, a.z]))
             if verdict != 'accepted':
                 self.get_logger().warning(
-                    f'{self._module_subs[module_id].topic_name}: sample dropped ({verdict})',
+                    f'{self._module_topics[module_id]}: sample dropped ({verdict})',
                     throttle_duration_sec=2.0)
                 return
             for imu_set in self._aligner.pop_sets():

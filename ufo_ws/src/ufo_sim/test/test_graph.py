@@ -225,3 +225,100 @@ def test_the_hand_off_leaves_a_controller_remapped_elsewhere_on_dds():
             node.destroy_node()
     finally:
         rclpy.try_shutdown()
+
+
+def _calibrate_in_one_process(direct_modules: bool) -> list:
+    """The sim, the controller (handed off) and the aggregator in one process on one executor,
+    the module IMUs handed to the aggregator (``direct_modules``) or over DDS: 3.5 s of the
+    calibration phase, lockstep, platform A (ideal profile, seed 2). Returns every
+    /ufo/imu_set a separate reader took over DDS, [(stamp ns, stamps, gyro, accel)]."""
+    import rclpy
+    from ament_index_python.packages import get_package_share_directory
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+    from ufo_common.qos import topic_qos
+    from ufo_common.topics import IMU_SET
+    from ufo_msgs.msg import ImuSet
+
+    from ufo_control.controller_node import ControllerNode
+    from ufo_estimation.imu_aggregator_node import ImuAggregatorNode
+    from ufo_sim.graph import hand_off, hand_off_module_imus, share_clock
+    from ufo_sim.sim_node import SimNode
+
+    config = Path(get_package_share_directory('ufo_bringup')) / 'config'
+    rclpy.init()
+    try:
+        specs = [('imu_aggregator', ['--ros-args', '-p', 'use_sim_time:=true',
+                                     '-p', 'reliability:=reliable']),
+                 ('controller', ['--ros-args', '--params-file', str(config / 'controller.yaml'),
+                                 '-p', 'use_sim_time:=true', '-p', 'sensor_reliability:=reliable']),
+                 ('sim', ['--ros-args', '--params-file', str(config / 'sim.yaml'), '-p',
+                          'use_sim_time:=true', '-p', 'profile:=ideal', '-p', 'seed:=2', '-p',
+                          'calibration_seconds:=3.5', '-p', 'duration:=3.5', '-p',
+                          'discovery_settle:=0.2', '-p', "wait_for_subscribers:=['/ufo/imu']"])]
+        nodes = [ImuAggregatorNode(cli_args=specs[0][1], use_global_arguments=False),
+                 ControllerNode(cli_args=specs[1][1], use_global_arguments=False),
+                 SimNode(cli_args=specs[2][1], use_global_arguments=False)]
+        time_source = share_clock(nodes)     # noqa: F841 (held for the run)
+        assert hand_off(specs, nodes)
+        if direct_modules:
+            assert hand_off_module_imus(specs, nodes)
+        reader = Node('module_hand_off_reader')
+        sets = []
+        reader.create_subscription(
+            ImuSet, '/ufo/imu_set',
+            lambda msg: sets.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                                     np.array(msg.stamps), np.array(msg.angular_velocity),
+                                     np.array(msg.linear_acceleration))),
+            topic_qos(IMU_SET))
+        executor = EventsExecutor()
+        for node in (*nodes, reader):
+            executor.add_node(node)
+        nodes[-1].run(executor)
+        executor.spin_once(timeout_sec=0.2)
+        executor.shutdown()
+        for node in (reader, *reversed(nodes)):
+            node.destroy_node()
+        return sets
+    finally:
+        rclpy.try_shutdown()
+
+
+def test_the_module_imus_handed_to_the_aggregator_give_the_sets_of_the_dds_path():
+    """hand_off_module_imus (sim_graph's default): the aggregator handles each module IMU
+    sample at its publication; the sets another reader takes over DDS are those of the DDS
+    path bit for bit."""
+    direct, over_dds = _calibrate_in_one_process(True), _calibrate_in_one_process(False)
+    assert len(direct) >= 340       # 3.5 s of 10 ms sets (the hand motion from 3 s)
+    assert len(direct) == len(over_dds)
+    for a, b in zip(direct, over_dds):
+        assert a[0] == b[0] and all(np.array_equal(x, y) for x, y in zip(a[1:], b[1:]))
+
+
+def test_the_module_hand_off_leaves_an_aggregator_remapped_elsewhere_on_dds():
+    """hand_off_module_imus connects the aggregator only when it reads the module IMU topics
+    the sim writes: remapped elsewhere, it keeps its subscriptions."""
+    import rclpy
+
+    from ufo_estimation.imu_aggregator_node import ImuAggregatorNode
+    from ufo_sim.graph import hand_off_module_imus
+    from ufo_sim.sim_node import SimNode
+
+    rclpy.init()
+    try:
+        sim = SimNode(cli_args=['--ros-args', '-p', 'calibration_seconds:=0.0'],
+                      use_global_arguments=False)
+        specs = [('imu_aggregator', []), ('sim', [])]
+        remapped = ImuAggregatorNode(cli_args=['--ros-args', '-r', '__ns:=/other'],
+                                     use_global_arguments=False)
+        assert remapped.hand_off_topics[0] == '/other/module_0/imu'
+        assert hand_off_module_imus(specs, [remapped, sim]) is False
+        aggregator = ImuAggregatorNode(use_global_arguments=False)
+        subscriptions = len(list(aggregator.subscriptions))
+        assert len(list(remapped.subscriptions)) == subscriptions  # none dropped
+        assert hand_off_module_imus(specs, [aggregator, sim]) is True
+        assert len(list(aggregator.subscriptions)) == subscriptions - 5  # modules 0..4
+        for node in (remapped, aggregator, sim):
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()

@@ -135,6 +135,21 @@ def hand_off(specs, nodes) -> bool:
     return True
 
 
+def hand_off_module_imus(specs, nodes) -> bool:
+    """Connects the sim and the imu_aggregator of ``nodes`` (built from ``specs``) directly
+    (SimNode.hand_off_module_imus, ImuAggregatorNode.hand_off_samples): each module IMU sample
+    reaches the aggregator without a DDS take and the message it built (3.3 per calibration
+    tick; still published for the calibration recorder). False, nothing changed, unless there
+    is exactly one aggregator and it reads the module IMU topics the sim writes."""
+    aggregators = [node for (executable, _), node in zip(specs, nodes)
+                   if executable == 'imu_aggregator']
+    sim = nodes[-1]
+    if len(aggregators) != 1 or aggregators[0].hand_off_topics != sim.module_imu_topics:
+        return False
+    sim.hand_off_module_imus(aggregators[0].hand_off_samples())
+    return True
+
+
 def split_process_options(argv) -> tuple:
     """(whether to hand off, ``argv`` without sim_graph's own option): ``--no-hand-off``
     before the first ``--node`` keeps /ufo/imu, mocap and the commands on DDS (the layout the
@@ -161,6 +176,7 @@ def main(args=None):
         time_source = share_clock(nodes)     # noqa: F841 (held for the run)
         if direct:
             hand_off(specs, nodes)
+            hand_off_module_imus(specs, nodes)
         executor = EventsExecutor()
         for node in nodes:
             executor.add_node(node)

@@ -192,6 +192,7 @@ class SimNode(Node):
         self._answer = None             # the RotorThrusts stamped with it, once arrived
         self.commands_received = 0
         self._mocap_reader = self._imu_reader = None    # the in-process controller's (hand_off)
+        self._module_readers = None     # the in-process aggregator's, module 0 first
 
         n = self.model.num_rotors
         self._clock_pub = self.create_publisher(Clock, CLOCK.name, topic_qos(CLOCK))
@@ -260,6 +261,25 @@ class SimNode(Node):
         self._mocap_reader, self._imu_reader = on_mocap, on_imu
         return self._on_command
 
+    @property
+    def module_imu_topics(self) -> tuple:
+        """The resolved module IMU topics the node writes, module 0 first."""
+        return tuple(publisher.topic_name for publisher in self._module_pubs)
+
+    def hand_off_module_imus(self, readers) -> None:
+        """In-process hand-off (sim_graph) of the module IMUs: ``readers[i](msg)`` is called
+        with each module i sample right after its publication (still published for every
+        other reader: the calibration recorder). The aggregator then handles a sample at its
+        publication instead of later in the tick's queue: its verdicts and sets follow the
+        stamps alone, so they are the same, and its sets reach the calibration node in the
+        same order; each reader counts as a subscriber of its topic for
+        wait_for_subscribers."""
+        readers = list(readers)
+        if len(readers) != len(self._module_pubs):
+            raise ValueError(f'hand_off_module_imus: expected {len(self._module_pubs)} readers '
+                             f'(modules 0..{len(self._module_pubs) - 1}), got {len(readers)}')
+        self._module_readers = readers
+
     def _on_resume(self, _request, response):
         self._resumed = True
         response.success, response.message = True, f'resumed at {self.engine.time_s:.3f} s'
@@ -311,6 +331,8 @@ class SimNode(Node):
             _fill_vector(msg.angular_velocity, sample.gyro)
             _fill_vector(msg.linear_acceleration, sample.accel)
             self._module_pubs[sample.module_id].publish(msg)
+            if self._module_readers is not None:
+                self._module_readers[sample.module_id](msg)
         if self._ticks % self._gt_divider == 0:
             truth = out.truth
             odom = self._odom_msg
@@ -368,11 +390,13 @@ class SimNode(Node):
                 last_log = time.monotonic()
 
     def _direct_readers(self, topic: str) -> int:
-        """1 for /ufo/imu and /ufo/mocap/pose when they are handed to a reader in process."""
-        if self._imu_reader is None:
-            return 0
+        """1 for /ufo/imu, /ufo/mocap/pose and the module IMUs when they are handed to a reader
+        in process."""
         name = self.resolve_topic_name(topic)
-        return int(name in (self._imu_pub.topic_name, self._mocap_pub.topic_name))
+        handed = [*((self._imu_pub.topic_name, self._mocap_pub.topic_name)
+                    if self._imu_reader is not None else ()),
+                  *(self.module_imu_topics if self._module_readers is not None else ())]
+        return int(name in handed)
 
     @property
     def _command_topic(self) -> str:
