@@ -4,12 +4,21 @@ Bags are MCAP rosbag2 directories that `ros2 bag info/play` on a full Jazzy inst
 are written as the CDR bytes rclpy received (raw subscriptions), so nothing is re-encoded.
 """
 
+import struct
 from pathlib import Path
 from typing import Dict, Mapping, Sequence
 
 from ament_index_python.packages import get_package_share_directory
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
+from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.writer import CompressionMode
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+# An MCAP Message record's opcode, length and fixed fields (channel id, sequence, log time,
+# publish time), little-endian, unaligned: the bytes rosbags' McapWriter.write puts before the data.
+_MESSAGE_RECORD = struct.Struct('<BQHIQQ')
+_MESSAGE_FIELDS_SIZE = 2 + 4 + 8 + 8
+_CHUNK_SIZE = 2**20         # rosbags' McapWriter closes a chunk once it is larger
 
 
 def ufo_typestore():
@@ -42,9 +51,36 @@ class BagRecorder:
             for topic, msgtype in topics.items()}
         self.path = path
         self.counts: Dict[str, int] = {topic: 0 for topic in topics}
+        # The fast path below is rosbags' Writer.write and McapWriter.write (0.11) without their
+        # checks (a connection of our own, no per-message compression) and with the record
+        # packed in one call: about 15 Python calls per message fewer, a recorder's callback in
+        # the lockstep graph (test_bag.py compares its files with rosbags' own path byte for
+        # byte, so a rosbags that changes its writer fails there).
+        if (type(self._writer.storage) is not McapWriter
+                or self._writer.compression_mode != CompressionMode.NONE):
+            raise TypeError('BagRecorder: expected rosbags\' uncompressed MCAP writer')
 
     def write(self, topic: str, timestamp_ns: int, raw: bytes) -> None:
-        self._writer.write(self._connections[topic], timestamp_ns, raw)
+        """Appends one message: ``raw`` its CDR bytes, ``timestamp_ns`` its log time (ns)."""
+        connection_id = self._connections[topic].id
+        writer = self._writer
+        writer.counts[connection_id] += 1
+        writer.min_timestamp = min(timestamp_ns, writer.min_timestamp)
+        writer.max_timestamp = max(timestamp_ns, writer.max_timestamp)
+        storage = writer.storage
+        storage.message_start_time = min(timestamp_ns, storage.message_start_time)
+        storage.message_end_time = max(timestamp_ns, storage.message_end_time)
+        storage.channel_stats[connection_id] += 1
+        chunk = storage.chunk
+        chunk.message_start_time = min(timestamp_ns, chunk.message_start_time)
+        chunk.message_end_time = max(timestamp_ns, chunk.message_end_time)
+        bio = chunk.bio
+        chunk.msgs[connection_id].append((timestamp_ns, bio.tell()))
+        bio.write(_MESSAGE_RECORD.pack(0x05, _MESSAGE_FIELDS_SIZE + len(raw), connection_id, 0,
+                                       timestamp_ns, timestamp_ns))
+        bio.write(raw)
+        if bio.tell() > _CHUNK_SIZE:
+            storage.close_chunk()
         self.counts[topic] += 1
 
     def close(self) -> None:
