@@ -305,7 +305,8 @@ def _parse_args(argv):
                              '(sim_graph; faster lockstep) instead of one process per node')
     parser.add_argument('--no-hand-off', action='store_true',
                         help='with --single-process: /ufo/imu, mocap and the commands between '
-                             'the sim and the controller over DDS too (sim_graph --no-hand-off)')
+                             'the sim and the controller, and the module IMUs to the aggregator, '
+                             'over DDS too (sim_graph --no-hand-off)')
     parser.add_argument('--profile', default=DEFAULT_PROFILE, metavar='ideal|hardware|FILE',
                         help=f'the sim profile (default {DEFAULT_PROFILE}; docs/sim_profiles.md)')
     parser.add_argument('--namespace', type=_namespace, default=DEFAULT_NAMESPACE,

@@ -15,7 +15,9 @@ sim's lockstep loop (SimNode.run: its waits spin the executor). The sim is the o
 drives the graph: it comes last, and there is exactly one. The sim and the controller hand
 /ufo/imu, /ufo/mocap/pose and /ufo/rotor_thrusts to each other directly (hand_off; still
 published for the recorders and any other reader), in the order of events of the DDS path, so
-the results are the same; ``--no-hand-off`` before the first ``--node`` keeps them on DDS.
+the results are the same, and the sim hands the module IMUs to the aggregator the same way
+(still published for the calibration recorder); ``--no-hand-off`` before the first ``--node``
+keeps all of them on DDS.
 """
 
 import importlib
@@ -152,8 +154,8 @@ def hand_off_module_imus(specs, nodes) -> bool:
 
 def split_process_options(argv) -> tuple:
     """(whether to hand off, ``argv`` without sim_graph's own option): ``--no-hand-off``
-    before the first ``--node`` keeps /ufo/imu, mocap and the commands on DDS (the layout the
-    hand-off is compared with)."""
+    before the first ``--node`` keeps /ufo/imu, mocap, the commands and the module IMUs on DDS
+    (the layout the hand-off is compared with)."""
     first = argv.index('--node') if '--node' in argv else len(argv)
     head = [token for token in argv[:first] if token != '--no-hand-off']
     return len(head) == first, [*head, *argv[first:]]
