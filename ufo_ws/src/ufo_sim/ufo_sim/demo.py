@@ -141,9 +141,10 @@ def graph_ros_args(namespace: str) -> list:
 
 class DemoNode(Node):
     """Tracks sim time, keeps the latched A-hat, calls the graph's services; every name
-    resolved under ``namespace``."""
+    resolved under ``namespace``. ``follow_calibration``: read the calibration node's progress
+    (_wait_for_last_calibration_set)."""
 
-    def __init__(self, namespace: str):
+    def __init__(self, namespace: str, follow_calibration: bool = True):
         super().__init__('demo', cli_args=['--ros-args', *graph_ros_args(namespace)],
                          parameter_overrides=[Parameter('use_sim_time', value=True)])
         self._graph_namespace = namespace
@@ -155,9 +156,10 @@ class DemoNode(Node):
         # The aggregator and the calibration node can lag the paused sim under load: the window
         # is finished only once the calibration node has taken its last set, so every run of a
         # seed solves the same sets.
-        self.create_subscription(CalibrationProgress, self.graph_name(CALIBRATION_PROGRESS),
-                                 self._on_calibration_progress,
-                                 topic_qos(topics.CALIBRATION_PROGRESS))
+        if follow_calibration:
+            self.create_subscription(CalibrationProgress, self.graph_name(CALIBRATION_PROGRESS),
+                                     self._on_calibration_progress,
+                                     topic_qos(topics.CALIBRATION_PROGRESS))
         self.clients_ = {name: self.create_client(Trigger, self.graph_name(name))
                          for name in SERVICES}
 
@@ -435,7 +437,13 @@ def run(args) -> int:
     # waiting for sim time that no longer comes, with every node still running.
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     raise_on_stop_signals()
-    node = DemoNode(args.namespace)
+    # In one process in lockstep no node lags the sim: each tick ends once every event it
+    # caused is handled (SimNode._drain), the calibration node's sets included, so the paused
+    # sim's calibration node holds the window's last set. The demo then leaves the progress
+    # (100 Hz) alone: to a reader in this process it costs the graph's process about 60 us
+    # more per set, about 13 us per tick (docs/architecture.md, "One process").
+    follow_calibration = not args.single_process or args.real_time
+    node = DemoNode(args.namespace, follow_calibration)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -458,7 +466,8 @@ def run(args) -> int:
             time.sleep(0.01)
         wall_start = time.monotonic()
         _wait_for_sim_time(node, procs, mission.calibration_s, t_end, wall_start, 'calibration')
-        _wait_for_last_calibration_set(node, procs, mission.calibration_s)
+        if follow_calibration:
+            _wait_for_last_calibration_set(node, procs, mission.calibration_s)
         try:
             node.call(CALIBRATION_FINISH)
         except DemoError as err:
