@@ -9,7 +9,6 @@ module_<i>_newest_stamp: the calibration node reads them to name a module that s
 
 from dataclasses import dataclass
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
@@ -94,8 +93,8 @@ class ImuAggregatorNode(Node):
         def on_sample(msg: Imu) -> None:
             stamp = stamp_seconds(msg.header.stamp)
             w, a = msg.angular_velocity, msg.linear_acceleration
-            verdict = self._aligner.add(module_id, stamp, np.array([w.x, w.y, w.z]),
-                                        np.array([a.x, a.y, a.z]))
+            # tuples: the aligner makes its own arrays of them (one copy, not two)
+            verdict = self._aligner.add(module_id, stamp, (w.x, w.y, w.z), (a.x, a.y, a.z))
             if verdict != 'accepted':
                 self.get_logger().warning(
                     f'{self._module_topics[module_id]}: sample dropped ({verdict})',

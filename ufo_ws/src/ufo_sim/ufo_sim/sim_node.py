@@ -31,6 +31,7 @@ from ament_index_python.packages import get_package_share_directory
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
@@ -406,8 +407,11 @@ class SimNode(Node):
         """Handles every event queued so far (the executor runs tasks and events in the order
         queued): with the answer handed over in process, the tick's other events (every node's
         callbacks, /clock) still come before the next tick, as when the answer's DDS delivery
-        ended the wait."""
-        executor.spin_until_future_complete(executor.create_task(_nothing))
+        ended the wait. The task completes a future of no executor, whose done callback (the
+        spin's end) then runs at once: a task's own would be scheduled as a second task."""
+        drained = Future()
+        executor.create_task(drained.set_result, None)
+        executor.spin_until_future_complete(drained)
 
     def _wait_for_command(self, executor, stamp) -> np.ndarray:
         # _on_command compares each command's stamp with the awaited one, so this loop, which
@@ -527,10 +531,6 @@ def _resync(wall_start: float, sim_time: float, rtf: float) -> float:
     """Real-time mode: never try to catch up more than a tick after a stall."""
     behind = time.monotonic() - (wall_start + sim_time / rtf)
     return wall_start + behind if behind > 0.05 else wall_start
-
-
-def _nothing() -> None:
-    """The task _drain queues behind the tick's events."""
 
 
 def _default_modules_file() -> str:

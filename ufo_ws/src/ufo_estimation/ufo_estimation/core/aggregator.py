@@ -255,8 +255,10 @@ class ImuAligner:
     def _drop_reason(self, module_id, stamp_s, gyro, accel):
         if not isinstance(module_id, (int, np.integer)) or not 0 <= module_id < self.num_modules:
             return 'unknown_module'
-        if not (math.isfinite(stamp_s) and np.isfinite(gyro).all()
-                and np.isfinite(accel).all()):
+        # math.isfinite on the 6 values: np.isfinite(...).all()'s verdict without its two
+        # numpy calls per vector (3.3 samples per calibration tick in the graph)
+        if not (math.isfinite(stamp_s) and all(map(math.isfinite, gyro.tolist()))
+                and all(map(math.isfinite, accel.tolist()))):
             return 'non_finite'
         if stamp_s <= self._last_stamp[module_id]:
             return 'duplicate'
