@@ -440,8 +440,8 @@ def run(args) -> int:
     # In one process in lockstep no node lags the sim: each tick ends once every event it
     # caused is handled (SimNode._drain), the calibration node's sets included, so the paused
     # sim's calibration node holds the window's last set. The demo then leaves the progress
-    # (100 Hz) alone: to a reader in this process it costs the graph's process about 60 us
-    # more per set, about 13 us per tick (docs/architecture.md, "One process").
+    # (100 Hz) alone: a reader in this process cost the graph's process about 48 us more per
+    # set, about 10 us per tick (docs/architecture.md, "One process").
     follow_calibration = not args.single_process or args.real_time
     node = DemoNode(args.namespace, follow_calibration)
     executor = SingleThreadedExecutor()
