@@ -15,7 +15,9 @@ sim's lockstep loop (SimNode.run: its waits spin the executor). The sim is the o
 drives the graph: it comes last, and there is exactly one. The sim and the controller hand
 /ufo/imu, /ufo/mocap/pose and /ufo/rotor_thrusts to each other directly (hand_off; still
 published for the recorders and any other reader), in the order of events of the DDS path, so
-the results are the same; ``--no-hand-off`` before the first ``--node`` keeps them on DDS.
+the results are the same, and the sim hands the module IMUs to the aggregator the same way
+(still published for the calibration recorder); ``--no-hand-off`` before the first ``--node``
+keeps all of them on DDS.
 """
 
 import importlib
@@ -135,10 +137,25 @@ def hand_off(specs, nodes) -> bool:
     return True
 
 
+def hand_off_module_imus(specs, nodes) -> bool:
+    """Connects the sim and the imu_aggregator of ``nodes`` (built from ``specs``) directly
+    (SimNode.hand_off_module_imus, ImuAggregatorNode.hand_off_samples): each module IMU sample
+    reaches the aggregator without a DDS take and the message it built (3.3 per calibration
+    tick; still published for the calibration recorder). False, nothing changed, unless there
+    is exactly one aggregator and it reads the module IMU topics the sim writes."""
+    aggregators = [node for (executable, _), node in zip(specs, nodes)
+                   if executable == 'imu_aggregator']
+    sim = nodes[-1]
+    if len(aggregators) != 1 or aggregators[0].hand_off_topics != sim.module_imu_topics:
+        return False
+    sim.hand_off_module_imus(aggregators[0].hand_off_samples())
+    return True
+
+
 def split_process_options(argv) -> tuple:
     """(whether to hand off, ``argv`` without sim_graph's own option): ``--no-hand-off``
-    before the first ``--node`` keeps /ufo/imu, mocap and the commands on DDS (the layout the
-    hand-off is compared with)."""
+    before the first ``--node`` keeps /ufo/imu, mocap, the commands and the module IMUs on DDS
+    (the layout the hand-off is compared with)."""
     first = argv.index('--node') if '--node' in argv else len(argv)
     head = [token for token in argv[:first] if token != '--no-hand-off']
     return len(head) == first, [*head, *argv[first:]]
@@ -161,6 +178,7 @@ def main(args=None):
         time_source = share_clock(nodes)     # noqa: F841 (held for the run)
         if direct:
             hand_off(specs, nodes)
+            hand_off_module_imus(specs, nodes)
         executor = EventsExecutor()
         for node in nodes:
             executor.add_node(node)

@@ -31,6 +31,7 @@ from ament_index_python.packages import get_package_share_directory
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
@@ -192,6 +193,7 @@ class SimNode(Node):
         self._answer = None             # the RotorThrusts stamped with it, once arrived
         self.commands_received = 0
         self._mocap_reader = self._imu_reader = None    # the in-process controller's (hand_off)
+        self._module_readers = None     # the in-process aggregator's, module 0 first
 
         n = self.model.num_rotors
         self._clock_pub = self.create_publisher(Clock, CLOCK.name, topic_qos(CLOCK))
@@ -260,6 +262,25 @@ class SimNode(Node):
         self._mocap_reader, self._imu_reader = on_mocap, on_imu
         return self._on_command
 
+    @property
+    def module_imu_topics(self) -> tuple:
+        """The resolved module IMU topics the node writes, module 0 first."""
+        return tuple(publisher.topic_name for publisher in self._module_pubs)
+
+    def hand_off_module_imus(self, readers) -> None:
+        """In-process hand-off (sim_graph) of the module IMUs: ``readers[i](msg)`` is called
+        with each module i sample right after its publication (still published for every
+        other reader: the calibration recorder). The aggregator then handles a sample at its
+        publication instead of later in the tick's queue: its verdicts and sets follow the
+        stamps alone, so they are the same, and its sets reach the calibration node in the
+        same order; each reader counts as a subscriber of its topic for
+        wait_for_subscribers."""
+        readers = list(readers)
+        if len(readers) != len(self._module_pubs):
+            raise ValueError(f'hand_off_module_imus: expected {len(self._module_pubs)} readers '
+                             f'(modules 0..{len(self._module_pubs) - 1}), got {len(readers)}')
+        self._module_readers = readers
+
     def _on_resume(self, _request, response):
         self._resumed = True
         response.success, response.message = True, f'resumed at {self.engine.time_s:.3f} s'
@@ -311,6 +332,8 @@ class SimNode(Node):
             _fill_vector(msg.angular_velocity, sample.gyro)
             _fill_vector(msg.linear_acceleration, sample.accel)
             self._module_pubs[sample.module_id].publish(msg)
+            if self._module_readers is not None:
+                self._module_readers[sample.module_id](msg)
         if self._ticks % self._gt_divider == 0:
             truth = out.truth
             odom = self._odom_msg
@@ -368,11 +391,13 @@ class SimNode(Node):
                 last_log = time.monotonic()
 
     def _direct_readers(self, topic: str) -> int:
-        """1 for /ufo/imu and /ufo/mocap/pose when they are handed to a reader in process."""
-        if self._imu_reader is None:
-            return 0
+        """1 for /ufo/imu, /ufo/mocap/pose and the module IMUs when they are handed to a reader
+        in process."""
         name = self.resolve_topic_name(topic)
-        return int(name in (self._imu_pub.topic_name, self._mocap_pub.topic_name))
+        handed = [*((self._imu_pub.topic_name, self._mocap_pub.topic_name)
+                    if self._imu_reader is not None else ()),
+                  *(self.module_imu_topics if self._module_readers is not None else ())]
+        return int(name in handed)
 
     @property
     def _command_topic(self) -> str:
@@ -382,8 +407,11 @@ class SimNode(Node):
         """Handles every event queued so far (the executor runs tasks and events in the order
         queued): with the answer handed over in process, the tick's other events (every node's
         callbacks, /clock) still come before the next tick, as when the answer's DDS delivery
-        ended the wait."""
-        executor.spin_until_future_complete(executor.create_task(_nothing))
+        ended the wait. The task completes a future of no executor, whose done callback (the
+        spin's end) then runs at once: a task's own would be scheduled as a second task."""
+        drained = Future()
+        executor.create_task(drained.set_result, None)
+        executor.spin_until_future_complete(drained)
 
     def _wait_for_command(self, executor, stamp) -> np.ndarray:
         # _on_command compares each command's stamp with the awaited one, so this loop, which
@@ -503,10 +531,6 @@ def _resync(wall_start: float, sim_time: float, rtf: float) -> float:
     """Real-time mode: never try to catch up more than a tick after a stall."""
     behind = time.monotonic() - (wall_start + sim_time / rtf)
     return wall_start + behind if behind > 0.05 else wall_start
-
-
-def _nothing() -> None:
-    """The task _drain queues behind the tick's events."""
 
 
 def _default_modules_file() -> str:
