@@ -295,7 +295,9 @@ ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'disturbance_limit_attitude': 80.0}
 # the take-off check (it stops a take-off that cannot hold its attitude; no flight that holds it
 # comes near it: docs/safety.md)
-ADDED_SUPERVISOR_SINCE = {'takeoff_check': True, 'takeoff_angle_deg': 15.0, 'takeoff_time_s': 0.3}
+ADDED_SUPERVISOR_SINCE = {'takeoff_check': True, 'takeoff_angle_deg': 15.0, 'takeoff_time_s': 0.3,
+                          # the failsafe's ground contact (only the failsafe landing changes)
+                          'ground_thrust_fraction': 0.6, 'ground_force_tolerance_m_s2': 1.5}
 
 
 def flown_part(config, settings=None, **shipped_gains) -> dict:

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from ufo_control.core.flight import FlightConfig, FlightConfigError, FlightStack
-from ufo_control.core.supervisor import (FrozenPoseDetector, SupervisorConfig,
-                                         SupervisorConfigError, TakeoffCheck)
+from ufo_control.core.supervisor import (FrozenPoseDetector, GroundContactDetector,
+                                         SupervisorConfig, SupervisorConfigError, TakeoffCheck)
 from ufo_control.core.trajectory import RestToRestSegment
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -374,3 +374,69 @@ def test_supervisor_parameters_are_plumbed_and_bad_ones_named():
     with pytest.raises(SupervisorConfigError, match='upset_window_s: must be >= takeoff_time_s'):
         SupervisorConfig(takeoff_time_s=1.5)
     assert not SupervisorConfig.off().takeoff_check
+
+
+def blind_touchdown(rng, touchdown_s=1.0, bounce=None, steps=450):
+    """(t, thrust ratio, specific force (3,), angular velocity (3,)) per 150 Hz step of a failsafe
+    landing modelled on dropout_permanent on D (fault campaign, ideal profile): a descent at the
+    hover thrust, a touchdown whose impact the accelerometer samples as spikes of 1.2-1.5 g and
+    a roll rate of 35 deg/s, then on the ground the specific force g while the controller, blind
+    to the ground, cuts the thrust to 30-40 % of the hover's; the vehicle turns about z on the
+    ground (0.8 rad/s). bounce (start s, duration s): back in the air at 40 % of the hover thrust
+    (the specific force is then that thrust per unit mass)."""
+    for k in range(steps):
+        t = k * PERIOD
+        since = t - touchdown_s
+        omega = np.array([rng.normal(0.0, 0.01), rng.normal(0.0, 0.01), 0.0])
+        if since < 0.0:
+            ratio, force = 1.0, 9.81
+        elif bounce is not None and bounce[0] <= t < bounce[0] + bounce[1]:
+            ratio, force = 0.4, 0.4 * 9.81
+        else:
+            ratio = 0.59 if since < 0.1 else max(0.3, 0.59 - 2.0 * since)
+            force = 9.81
+            if k % 7 == 0 and since < 0.4:      # the impact's samples
+                force, omega = 14.5, np.array([0.6, 0.1, 0.0])
+            omega[2] = min(0.8, 0.5 * since)
+        specific_force = np.array([0.0, 0.0, force]) + rng.normal(0.0, 0.05, 3)
+        yield t, ratio, specific_force, omega
+
+
+def first_landed_s(detector, trace):
+    return next((t for t, ratio, force, omega in trace
+                 if detector.check(t, ratio, force, omega)), None)
+
+
+def test_the_failsafe_detects_a_blind_touchdown_once_the_ground_has_carried_it_1_s():
+    detector = GroundContactDetector(SupervisorConfig())
+    landed = first_landed_s(detector, blind_touchdown(np.random.default_rng(1)))
+    # the impact's last spike at 1.35 s, then 1 s (landed_time) carried by the ground
+    assert landed == pytest.approx(1.36 + 1.0, abs=2 * PERIOD)
+
+
+@pytest.mark.parametrize('ratio', [0.3, 0.6, 0.9, 1.0, 1.2])
+def test_a_failsafe_descent_in_the_air_is_never_landed_whatever_its_thrust(ratio):
+    # in the air the accelerometer reads the thrust per unit mass (a 10 % error of the thrust
+    # model, vibration of 0.3 m/s^2): at 60 % of the hover thrust or below it reads <= 0.66 g
+    rng = np.random.default_rng(2)
+    detector = GroundContactDetector(SupervisorConfig())
+    trace = [(k * PERIOD, ratio, np.array([0.0, 0.0, 1.1 * ratio * 9.81]) + rng.normal(
+        0.0, 0.3, 3), rng.normal(0.0, 0.02, 3)) for k in range(600)]
+    assert first_landed_s(detector, trace) is None
+
+
+def test_a_bounce_restarts_the_hold_and_tipping_holds_it_off():
+    rng = np.random.default_rng(3)
+    detector = GroundContactDetector(SupervisorConfig())
+    # down from 1.4 s, in the air again from 2.0 to 2.3 s (before the hold of 1 s was up):
+    # landed 1 s after the second contact
+    landed = first_landed_s(detector, blind_touchdown(rng, bounce=(2.0, 0.3), steps=600))
+    assert landed == pytest.approx(2.3 + 1.0, abs=2 * PERIOD)
+    # rocking on the ground (roll rate 0.5 rad/s = 29 deg/s): not down; yaw does not count
+    detector.reset()
+    rocking = [(k * PERIOD, 0.3, np.array([0.0, 0.0, 9.81]), np.array([0.5, 0.0, 2.0]))
+               for k in range(300)]
+    assert first_landed_s(detector, rocking) is None
+    turning = [(k * PERIOD, 0.3, np.array([0.0, 0.0, 9.81]), np.array([0.0, 0.0, 2.0]))
+               for k in range(300)]
+    assert first_landed_s(detector, turning) == pytest.approx(1.0, abs=2 * PERIOD)

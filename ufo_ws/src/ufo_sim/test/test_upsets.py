@@ -146,7 +146,14 @@ def test_the_failsafe_landing_by_dead_reckoning_sets_d_down_level():
     assert [e['kind'] for e in events if e['kind'] in ('failsafe', 'crash')] == ['failsafe']
     t = run.truth[:, 0] - run.takeoff_s
     assert np.degrees(tilt_angles(run.truth[t >= FAULT_START_S, 4:8])).max() < 10.0
-    assert run.summary()['motors_stopped_s'] is not None
+    # On the ground the estimate climbs on (blind to the ground), so only the ground contact
+    # (thrust cut, specific force g) can tell it landed: the motors stop 1.2 s after the
+    # touchdown (seed 1), not 2.8 s later on the failsafe's timer.
+    height = run.truth[:, 3] - run.truth[np.searchsorted(t, 0.0), 3]
+    touchdown = float(t[(t > FAULT_START_S + 1.0) & (height < 0.005)][0])
+    stopped = run.summary()['motors_stopped_s']
+    assert stopped is not None and touchdown < stopped < touchdown + 1.5
+    assert any('the ground carries it' in e['message'] for e in events)
 
 
 def test_a_crashed_flight_ends_early_with_the_verdict_of_the_whole_flight():

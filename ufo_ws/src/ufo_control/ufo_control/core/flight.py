@@ -19,7 +19,9 @@ extension); 'mocap' is the paper's way (a line fit through the latest mocap samp
 
 Failsafe (no accepted mocap for ``supervisor.mocap_timeout`` while flying): the vehicle lands
 where it is. The filter dead-reckons on the IMU alone, the landing segment starts from there, and
-the motors stop ``failsafe_disarm_after`` s after it ends, whatever the mocap does meanwhile.
+the motors stop ``failsafe_disarm_after`` s after it ends, whatever the mocap does meanwhile,
+or before, once landed: the estimate down and still, or the ground carrying the vehicle (the
+commanded thrust well below the hover's while the accelerometer reads g; core.supervisor).
 From the failsafe on a saturated step holds every row's integral
 (AdaptiveGeometricController.freeze_integral_on_saturation): dead reckoning cannot see the
 ground, and the integrals must not wind up on its reaction at touchdown.
@@ -56,8 +58,8 @@ from .allocation import ALLOCATIONS
 from .position_filter import InertialMocapFilter, NoMocapError
 from .se3_controller import Se3Controller, Se3Gains
 from .state_estimation import MocapTracker
-from .supervisor import (CrashDetector, FrozenPoseDetector, LandedDetector, SupervisorConfig,
-                         TakeoffCheck, tilt_rad)
+from .supervisor import (CrashDetector, FrozenPoseDetector, GroundContactDetector,
+                         LandedDetector, SupervisorConfig, TakeoffCheck, tilt_rad)
 from .trajectory import FlatOutput, HelixPlan, HoverMission
 
 FLYING_MODES = ('takeoff', 'hover', 'trajectory', 'landing', 'failsafe')
@@ -331,6 +333,7 @@ class FlightStack:
         self._crash = CrashDetector(sup)
         self._takeoff_check = TakeoffCheck(sup)
         self._landed = LandedDetector(sup)
+        self._ground_contact = GroundContactDetector(sup)
         if self._calibration is not None and (config.gains, config.adaptation_bound) != (
                 old.gains, old.adaptation_bound):
             self._build_controller(*self._calibration)
@@ -469,7 +472,7 @@ class FlightStack:
                 if self._adapt_every and self.steps % self._adapt_every == 0 \
                         and self.mode != 'failsafe':
                     self._adapt(t, events)
-                if self._supervise(t, state, setpoint, step.unmet, events):
+                if self._supervise(t, state, setpoint, step, specific_force, events):
                     thrust = np.zeros(self.num_rotors)
                 else:
                     self._advance_mode(t, events)
@@ -573,6 +576,7 @@ class FlightStack:
         self._crash.reset()
         self._takeoff_check.reset()
         self._landed.reset()
+        self._ground_contact.reset()
         self.controller.reset_accumulator()
         self.controller.reset_disturbance_estimate()
         return True, 'armed'
@@ -709,12 +713,14 @@ class FlightStack:
         self._mission.land(t, position)
         self._landing_end_height = min(self._takeoff_height, float(position[2]))
         self._landed.reset()
+        self._ground_contact.reset()
 
-    def _supervise(self, t: float, state: VehicleState, setpoint: FlatOutput, unmet: np.ndarray,
-                   events) -> bool:
-        """The crash, take-off and landed checks of one flying step (unmet: ControlStep.unmet);
-        True when they disarmed."""
+    def _supervise(self, t: float, state: VehicleState, setpoint: FlatOutput, step: ControlStep,
+                   specific_force: np.ndarray, events) -> bool:
+        """The crash, take-off and landed checks of one flying step (specific_force (3,) m/s^2
+        body, as measured); True when they disarmed."""
         sup = self._supervisor
+        unmet = step.unmet
         height = float(state.position[2]) - self._takeoff_height
         if sup.takeoff_check and self.mode == 'takeoff':
             reason = self._takeoff_check.check(t, state.rotation, setpoint.acceleration, unmet,
@@ -736,14 +742,37 @@ class FlightStack:
                                                             f'stopped, disarmed'))
                 self.mode = 'disarmed'
                 return True
-        if sup.landed_check and self.mode in ('landing', 'failsafe') and self._landed.check(
-                t, float(state.position[2]) - self._landing_end_height, state.velocity,
-                state.angular_velocity):
+        detail = self._landed_detail(t, state, step, specific_force) if sup.landed_check \
+            else None
+        if detail is not None:
             events.append(FlightEvent('mode', 'info' if self.mode == 'landing' else 'warning',
-                                      f'landed (detected) in {self.mode}: disarmed'))
+                                      f'landed (detected) in {self.mode}: disarmed{detail}'))
             self.mode = 'disarmed'
             return True
         return False
+
+    def _landed_detail(self, t: float, state: VehicleState, step: ControlStep,
+                       specific_force: np.ndarray) -> Optional[str]:
+        """None, or the landing is down long enough (the supervisor's landed checks) and this
+        is what the event adds ('' or the ground contact's figures). In a
+        landing: the estimate near the end height, slow, not rotating (LandedDetector). In the
+        failsafe, either that (a blind landing whose estimate is down and still: within the
+        dead reckoning's error of the ground, as the timer would end it) or the ground carrying
+        the vehicle (GroundContactDetector): after a touchdown the dead-reckoned height and
+        velocity can miss the ground (dropout_permanent on D: the estimate climbed at 0.4 m/s
+        on the ground)."""
+        if self.mode not in ('landing', 'failsafe'):
+            return None
+        down = self._landed.check(t, float(state.position[2]) - self._landing_end_height,
+                                  state.velocity, state.angular_velocity)
+        if self.mode == 'failsafe':
+            # both run every step: each times its own hold
+            thrust_ratio = float(self.controller.a_hat[0] @ step.thrust) / self.controller.gravity
+            if self._ground_contact.check(t, thrust_ratio, specific_force,
+                                          state.angular_velocity) and not down:
+                return (f' (the ground carries it: thrust {thrust_ratio:.0%} of the hover\'s, '
+                        f'specific force {np.linalg.norm(specific_force):.1f} m/s^2)')
+        return '' if down else None
 
     def _setpoint(self, t: float) -> FlatOutput:
         """The mission's setpoint at t s; in the take-off, governed: with the newest position

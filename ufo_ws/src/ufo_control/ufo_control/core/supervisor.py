@@ -25,7 +25,14 @@ Five watches, each a small object the FlightStack (core.flight) feeds and reads;
   no authority left) for ``takeoff_time_s`` in all within ``upset_window_s``: the motors stop
   before the vehicle tips over in the air (PX4 disarms on a failure early in the take-off).
 - landed (:class:`LandedDetector`): during a landing, near the landing's end height, slow and
-  not rotating for ``landed_time_s`` (PX4's land detector): disarm before the mission timer.
+  not rotating for ``landed_time_s`` (PX4's land detector): disarm before the mission timer. In
+  the failsafe landing by dead reckoning the estimated height and velocity can miss the ground
+  (the touchdown's impulse, integrated wrongly, sets the estimate climbing), so there
+  :class:`GroundContactDetector` also decides, on what the IMU measures against what is
+  commanded: a collective thrust at most ``ground_thrust_fraction`` of the hover's while the
+  specific force stays within ``ground_force_tolerance`` of g (only the ground can carry the
+  rest) and the roll and pitch rates below ``landed_rotation_deg_s``, for ``landed_time_s``
+  (PX4's ground contact and maybe-landed stages: low thrust, no acceleration, no rotation).
 - the flight IMU watchdog (FlightStack.watchdog): /ufo/imu older than ``imu_stale_s`` is reported
   and the hover trim held (from the first late sample); older than ``imu_timeout_s`` the motors
   stop (no attitude, no safe landing).
@@ -67,8 +74,12 @@ class SupervisorConfig:
     (a row unmet) for takeoff_time_s in all within upset_window_s -> motors stopped.
     landed_check: disarm once landed: within landed_height_m of the landing's end height, |v_z| <
     landed_speed_z, |v_xy| < landed_speed_xy (m/s), |omega| < landed_rotation_deg_s (deg/s), for
-    landed_time_s. imu_watchdog: hold the hover trim from the first late /ufo/imu sample, report
-    it older than imu_stale_s (s); stop the motors beyond imu_timeout_s (s). Defaults: on, the
+    landed_time_s; in the failsafe landing also on ground contact: the commanded collective
+    thrust at most ground_thrust_fraction of the hover's, the specific force's norm within
+    ground_force_tolerance_m_s2 (m/s^2) of g and the roll and pitch rates below
+    landed_rotation_deg_s, for landed_time_s. imu_watchdog: hold the hover trim from the first
+    late /ufo/imu sample, report it older than imu_stale_s (s); stop the motors beyond
+    imu_timeout_s (s). Defaults: on, the
     values we fly (the controller node's parameters ``supervisor.*``); :meth:`off`: the stack
     before the supervisor.
     """
@@ -147,6 +158,14 @@ class SupervisorConfig:
     landed_time_s: float = parameter(
         1.0, name='landed_time', unit='s', low=0.0, high=10.0,
         description='landed: for this long (PX4 LNDMC_TRIG_TIME)')
+    ground_thrust_fraction: float = parameter(
+        0.6, low=0.0, high=1.0,
+        description="failsafe landed: commanded collective thrust at most this fraction of the "
+                    "hover's (PX4: 30-60 % of the way from the minimum to the hover throttle)")
+    ground_force_tolerance_m_s2: float = parameter(
+        1.5, name='ground_force_tolerance', unit='m/s^2', low=0.0, high=9.0,
+        description='failsafe landed: the specific force within this of g (carried by the '
+                    'ground, not accelerating)')
     imu_watchdog: bool = parameter(True, description=f'watch {IMU.name} in flight')
     imu_stale_s: float = parameter(
         0.1, name='imu_stale', unit='s', low=0.01, high=10.0,
@@ -404,6 +423,46 @@ class LandedDetector:
                 and abs(float(velocity[2])) < config.landed_speed_z
                 and float(np.hypot(velocity[0], velocity[1])) < config.landed_speed_xy
                 and float(np.linalg.norm(angular_velocity))
+                < math.radians(config.landed_rotation_deg_s))
+        if not down:
+            self._down_since = None
+            return False
+        if self._down_since is None:
+            self._down_since = t
+        return t - self._down_since >= config.landed_time_s - 1e-9
+
+
+class GroundContactDetector:
+    """Landed in the failsafe landing by dead reckoning, whose estimated height and velocity do
+    not see the ground: :meth:`check` once per control step returns whether the ground has
+    carried the vehicle for landed_time_s without a break (limits of SupervisorConfig).
+
+    In the air the specific force is the thrust per unit mass (plus a little drag): commanding
+    a collective of ground_thrust_fraction (0.5) of the hover's, the accelerometer reads about
+    0.5 g and the vehicle sinks at 0.5 g. Reading g (within ground_force_tolerance) instead
+    means something else carries half the weight: the ground. With roll and pitch rates below
+    landed_rotation_deg_s (not tipping; yaw is left out as in PX4: a vehicle turning on the
+    ground is still down). PX4's land detector without a valid vertical velocity has no
+    acceleration check (a TODO in MulticopterLandDetector) and waits 8 s at minimum thrust;
+    the force comparison is that check."""
+
+    def __init__(self, config: SupervisorConfig):
+        self._config = config
+        self._down_since = None
+
+    def reset(self) -> None:
+        self._down_since = None
+
+    def check(self, t: float, thrust_ratio: float, specific_force: np.ndarray,
+              angular_velocity: np.ndarray) -> bool:
+        """t s; thrust_ratio: the commanded collective thrust over the hover's (row 0 of the
+        A-hat times the thrusts, over g; eqn.dynamicmodel2); specific_force (3,) m/s^2 and
+        angular_velocity (3,) rad/s, body FLU, as measured."""
+        config = self._config
+        down = (thrust_ratio <= config.ground_thrust_fraction
+                and abs(float(np.linalg.norm(specific_force)) - GRAVITY)
+                < config.ground_force_tolerance_m_s2
+                and float(np.hypot(angular_velocity[0], angular_velocity[1]))
                 < math.radians(config.landed_rotation_deg_s))
         if not down:
             self._down_since = None
