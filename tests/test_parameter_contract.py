@@ -255,7 +255,7 @@ FLOWN_HOVER = {
     'gains': FLOWN_GAINS, 'control_rate_hz': 150.0, 'adaptation_rate_hz': 25.0,
     'mocap_velocity_window': 5, 'mocap_latency_compensation': False, 'position_source': 'filter',
     'takeoff_duration_s': 5.0, 'landing_duration_s': 6.0, 'hover_position': (0.0, 0.0, 0.8),
-    'failsafe_disarm_after_s': 1.0, 'helix': None, 'adaptation_bound': 0.5,
+    'helix': None, 'adaptation_bound': 0.5,
     'supervisor': FLOWN_SUPERVISOR}
 FLOWN_HELIX = {
     **FLOWN_HOVER,
@@ -285,7 +285,11 @@ ADDED_SINCE = {'algorithm': 'ufo', 'se3_gains': dataclasses.asdict(Se3Gains()),
                'lateral_force_gate_m_s2': 0.8, 'lateral_force_gate_sigmas': 4.5,
                # the take-off governor (it changes the take-off, not the hover)
                'takeoff_wait_error_m': 0.07, 'takeoff_slow_error_m': 0.03,
-               'takeoff_max_delay_s': 2.0}
+               'takeoff_max_delay_s': 2.0,
+               # the failsafe's sinking setpoint, and its timer (1.0 then) the ground contact's
+               # fallback (only the failsafe landing changes: docs/safety.md)
+               'failsafe_sink_speed_m_s': 0.2, 'failsafe_sink_acceleration_m_s2': 0.2,
+               'failsafe_disarm_after_s': 4.0}
 ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'adaptation_ramp_s': 0.0, 'adaptation_reference_thrust_sq': 23.0,
                      'liftoff_thrust_ramp': 1.0, 'liftoff_thrust_start': 0.6,

@@ -70,6 +70,55 @@ def test_stale_mocap_in_flight_lands_by_dead_reckoning_then_disarms():
     assert stack.mode == 'disarmed'
 
 
+def failsafe_on_the_ground(**supervisor):
+    """A stack whose mocap stops 1 s after the take-off command of a vehicle that never left the
+    ground (at rest at the origin): the failsafe's landing segment starts at the ground."""
+    config = FlightConfig(landing_duration_s=1.0, supervisor=SupervisorConfig(**supervisor))
+    stack = FlightStack(config)
+    stack.set_config_matrix(A_CAD, MAX_THRUST)
+    run(stack, 0.0, 1.0)
+    stack.arm()
+    stack.takeoff()
+    run(stack, 1.0, 1.0)
+    return stack, run(stack, 2.0, 8.0, mocap=False)
+
+
+def test_the_failsafe_setpoint_sinks_below_the_ground_until_the_ground_carries_it():
+    stack, out = failsafe_on_the_ground()
+    config = stack.config
+    t = 2.0 + PERIOD * np.arange(len(out))
+    entered = next(k for k, o in enumerate(out) if any(e.kind == 'failsafe' for e in o.events))
+    landed = next(k for k, o in enumerate(out) if any('the ground carries it' in e.message
+                                                      for e in o.events))
+    # the segment has no length (the estimate is at the ground): the sink starts at its middle
+    sink_start = t[entered] + 0.5 * config.landing_duration_s
+    flown = [(tk, o.setpoint) for tk, o in zip(t[:landed], out[:landed])
+             if o.setpoint is not None and tk > sink_start + PERIOD]
+    assert flown
+    for tk, setpoint in flown:
+        since = tk - sink_start
+        speed = config.failsafe_sink_speed_m_s + config.failsafe_sink_acceleration_m_s2 * since
+        assert setpoint.velocity[2] == pytest.approx(-speed, abs=1e-9)
+        assert setpoint.position[2] == pytest.approx(
+            -(config.failsafe_sink_speed_m_s + 0.5 * (speed - config.failsafe_sink_speed_m_s))
+            * since, abs=1e-9)                             # below the end height (0)
+    # the ground contact (thrust cut, the accelerometer reads g) stops the motors before the
+    # failsafe's timer (the segment's end + failsafe_disarm_after_s, 4 s): the take-off's
+    # integral (1.5 x the hover thrust on the ground) unwinds first
+    assert t[landed] < t[entered] + config.landing_duration_s + \
+        config.failsafe_disarm_after_s - 0.5
+    assert stack.mode == 'disarmed' and out[-1].thrust.tolist() == [0.0] * 4
+
+
+def test_in_the_failsafe_the_estimate_at_the_ground_alone_does_not_disarm():
+    # the estimate down and still from the start (what a landing's LandedDetector takes for
+    # landed), but with a ground contact that cannot be met only the timer ends it
+    stack, out = failsafe_on_the_ground(ground_force_tolerance_m_s2=0.0)
+    messages = [e.message for o in out for e in o.events if e.kind == 'mode']
+    assert messages[-1] == 'failsafe landing finished: disarmed'
+    assert not any('landed (detected)' in m for m in messages)
+
+
 def test_bad_settings_and_a_hat_are_named():
     with pytest.raises(FlightConfigError, match='position_source'):
         FlightConfig(position_source='gps')

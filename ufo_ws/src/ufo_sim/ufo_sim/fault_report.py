@@ -149,7 +149,10 @@ def fly(job: FaultJob) -> dict:
         return result
     t = run.truth[:, 0] - mission.takeoff_s
     positions = run.truth[:, 1:4]
-    sp_t, setpoints = run.setpoints[:, 0] - mission.takeoff_s, run.setpoints[:, 1:]
+    sp_t, setpoints = run.setpoints[:, 0] - mission.takeoff_s, run.setpoints[:, 1:].copy()
+    # the failsafe's setpoint sinks below the ground until the ground contact stops the motors
+    # (core.flight): a vehicle is at best on the ground, the take-off height (the first setpoint)
+    setpoints[:, 2] = np.maximum(setpoints[:, 2], setpoints[0, 2])
     flight_faults = [e for e in entries if 'start' in e]
     fault_start = min((e['start'] for e in flight_faults), default=AIRBORNE_AFTER_TAKEOFF_S)
     tilt = tilt_angles(run.truth[:, 4:8])

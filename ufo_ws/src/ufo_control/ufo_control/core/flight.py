@@ -18,10 +18,11 @@ control module's accelerometer and predicts over the latency (core.position_filt
 extension); 'mocap' is the paper's way (a line fit through the latest mocap samples).
 
 Failsafe (no accepted mocap for ``supervisor.mocap_timeout`` while flying): the vehicle lands
-where it is. The filter dead-reckons on the IMU alone, the landing segment starts from there, and
-the motors stop ``failsafe_disarm_after`` s after it ends, whatever the mocap does meanwhile,
-or before, once landed: the estimate down and still, or the ground carrying the vehicle (the
-commanded thrust well below the hover's while the accelerometer reads g; core.supervisor).
+where it is. The filter dead-reckons on the IMU alone, the landing segment starts from there;
+near its end the setpoint sinks on below the end height at ``failsafe_sink_speed`` (the estimate
+reaching the ground is no evidence), and the motors stop once the ground carries the vehicle
+(the commanded thrust well below the hover's while the accelerometer reads g; core.supervisor),
+or ``failsafe_disarm_after`` s after the segment's end, whatever the mocap does meanwhile.
 From the failsafe on a saturated step holds every row's integral
 (AdaptiveGeometricController.freeze_integral_on_saturation): dead reckoning cannot see the
 ground, and the integrals must not wind up on its reaction at touchdown.
@@ -37,7 +38,7 @@ Units: s, m, rad, N; world ENU, body FLU (the control module's IMU frame).
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Mapping, Optional, Union
 
 import numpy as np
@@ -102,6 +103,9 @@ class FlightConfig:
     s; FlightStack: the take-off setpoint slows while the position error exceeds slow_error and
     waits at wait_error, 0: off);
     failsafe_disarm_after_s: motors stop this long after the failsafe landing ends, s;
+    failsafe_sink_speed_m_s, failsafe_sink_acceleration_m_s2: in the failsafe the setpoint sinks
+    on below the landing's end height from this speed (m/s), speeding up at this rate (m/s^2;
+    FlightStack);
     helix: the paper's trajectory flight (a HelixPlan) after the take-off, or None: hover;
     adaptation_bound: the adaptation's projection box, a fraction of each A-hat row's largest
     calibrated magnitude (AdaptiveGeometricController); supervisor: the SupervisorConfig
@@ -169,8 +173,17 @@ class FlightConfig:
         (0.0, 0.0, 0.8), name='mission.hover_position', unit='m, world ENU',
         description='hover setpoint after take-off (the paper hovers at 0.8 m)')
     failsafe_disarm_after_s: float = parameter(
-        1.0, name='failsafe.disarm_after', unit='s', low=0.0, high=30.0,
-        description='motors stop this long after the failsafe landing segment ends')
+        4.0, name='failsafe.disarm_after', unit='s', low=0.0, high=30.0,
+        description='motors stop this long after the failsafe landing segment ends (the '
+                    'fallback of the ground contact)')
+    failsafe_sink_speed_m_s: float = parameter(
+        0.2, name='failsafe.sink_speed', unit='m/s', low=0.01, high=2.0,
+        description='failsafe: the setpoint sinks on from this speed below the landing end '
+                    'height until the ground contact (or the timer) stops the motors')
+    failsafe_sink_acceleration_m_s2: float = parameter(
+        0.2, name='failsafe.sink_acceleration', unit='m/s^2', low=0.0, high=5.0,
+        description='failsafe: the sinking setpoint speeds up at this rate (the dead-reckoned '
+                    'velocity can be off by the sink speed after a touchdown)')
     helix: Optional[HelixPlan] = nested(HelixPlan, prefix='mission.helix.', default=None,
                                         switch=Switch(
         name='mission.trajectory', on='helix', off='hover', off_value=lambda: None,
@@ -287,6 +300,7 @@ class FlightStack:
         self.failsafe_count = 0
         self._last_imu_time: Optional[float] = None
         self._failsafe_end: Optional[float] = None
+        self._sink_start: Optional[tuple] = None   # (s, z m): the failsafe's setpoint sinks on
         self._adaptation_skipped = 0
         self._adaptation_reported_at = -math.inf
         self._frozen_reported = 0          # frozen samples the last 'moving again' counted
@@ -731,6 +745,12 @@ class FlightStack:
                 self.mode = 'disarmed'
                 return True
         if sup.crash_check:
+            if self.mode == 'failsafe':
+                # the sinking setpoint below the end height asks for the ground, it is no
+                # place to be: the crash check's error counts from the end height
+                setpoint = replace(setpoint, position=np.array([
+                    *setpoint.position[:2],
+                    max(float(setpoint.position[2]), self._landing_end_height)]))
             # In the take-off a heavy platform lags its setpoint on the ground (D: 0.7 m after
             # 1.4 s); only its attitude can tell a tip-over there.
             reason = self._crash.check(t, state.rotation, state.position - setpoint.position,
@@ -756,23 +776,22 @@ class FlightStack:
         """None, or the landing is down long enough (the supervisor's landed checks) and this
         is what the event adds ('' or the ground contact's figures). In a
         landing: the estimate near the end height, slow, not rotating (LandedDetector). In the
-        failsafe, either that (a blind landing whose estimate is down and still: within the
-        dead reckoning's error of the ground, as the timer would end it) or the ground carrying
-        the vehicle (GroundContactDetector): after a touchdown the dead-reckoned height and
-        velocity can miss the ground (dropout_permanent on D: the estimate climbed at 0.4 m/s
-        on the ground)."""
-        if self.mode not in ('landing', 'failsafe'):
-            return None
-        down = self._landed.check(t, float(state.position[2]) - self._landing_end_height,
-                                  state.velocity, state.angular_velocity)
+        failsafe only the ground carrying the vehicle (GroundContactDetector), as in PX4 without
+        a trusted vertical estimate: the dead-reckoned height and velocity miss the ground
+        (dropout_permanent on D, ideal: the estimate climbed at 0.4 m/s on the ground; under
+        the hardware profile A's estimate was down and still 21 cm up), so the setpoint sinks
+        on (_sunk) until the thrust is cut and the accelerometer reads g."""
+        if self.mode == 'landing':
+            return '' if self._landed.check(
+                t, float(state.position[2]) - self._landing_end_height, state.velocity,
+                state.angular_velocity) else None
         if self.mode == 'failsafe':
-            # both run every step: each times its own hold
             thrust_ratio = float(self.controller.a_hat[0] @ step.thrust) / self.controller.gravity
             if self._ground_contact.check(t, thrust_ratio, specific_force,
-                                          state.angular_velocity) and not down:
+                                          state.angular_velocity):
                 return (f' (the ground carries it: thrust {thrust_ratio:.0%} of the hover\'s, '
                         f'specific force {np.linalg.norm(specific_force):.1f} m/s^2)')
-        return '' if down else None
+        return None
 
     def _setpoint(self, t: float) -> FlatOutput:
         """The mission's setpoint at t s; in the take-off, governed: with the newest position
@@ -782,6 +801,8 @@ class FlightStack:
         ground (the weight search) or tips at lift-off (a wrong A-hat) is not left behind by a
         setpoint that climbs on (docs/sim_profiles.md, "The take-off governor")."""
         wait, slow = self.config.takeoff_wait_error_m, self.config.takeoff_slow_error_m
+        if self.mode == 'failsafe' and t > self._sink_start[0]:
+            return self._sunk(t, self._mission.sample(t))
         if self.mode != 'takeoff' or not wait > 0.0:
             return self._mission.sample(t)
         error, last_t, delay_left = self._governor
@@ -826,6 +847,46 @@ class FlightStack:
         self._start_landing(t, self.filter.estimate(t)[0])
         self._failsafe_end = (t + self._mission.landing_duration_s
                               + self.config.failsafe_disarm_after_s)
+        self._sink_start = self._sink_start_of_landing(t)
+
+    def _sink_start_of_landing(self, t0: float) -> tuple:
+        """(s, z m) where the failsafe's setpoint leaves the landing segment started at t0 s to
+        sink on at failsafe_sink_speed_m_s: in its decelerating half, where it has slowed to that
+        speed (the velocity continuous; bisection, the speed falls monotonically there), or at
+        its middle if it never was that fast."""
+        speed = self.config.failsafe_sink_speed_m_s
+        low = t0 + 0.5 * self._mission.landing_duration_s
+        high = t0 + self._mission.landing_duration_s
+        if -float(self._mission.sample(low).velocity[2]) <= speed:
+            high = low
+        for _ in range(40):
+            middle = 0.5 * (low + high)
+            if -float(self._mission.sample(middle).velocity[2]) > speed:
+                low = middle
+            else:
+                high = middle
+        return high, float(self._mission.sample(high).position[2])
+
+    def _sunk(self, t: float, setpoint: FlatOutput) -> FlatOutput:
+        """The failsafe's setpoint after the sink start: the landing's x, y and yaw, z sinking
+        from failsafe_sink_speed_m_s, faster by failsafe_sink_acceleration_m_s2 (PX4's land:
+        the setpoint goes on down until the land detector sees the ground; the dead-reckoned
+        estimate reaching the end height says nothing, docs/safety.md). Speeding up: after a touchdown whose impulse the IMU missed the
+        estimate sinks on with the setpoint at the hover thrust (A, ideal profile: 10 cm up on
+        the timer at a constant sink speed); a setpoint that outruns it cuts the thrust."""
+        start_s, start_z = self._sink_start
+        since = t - start_s
+        acceleration = self.config.failsafe_sink_acceleration_m_s2
+        speed = self.config.failsafe_sink_speed_m_s + acceleration * since
+        down = np.array([1.0, 1.0, 0.0])
+        position = setpoint.position * down
+        position[2] = start_z - (speed - 0.5 * acceleration * since) * since
+        velocity = setpoint.velocity * down
+        velocity[2] = -speed
+        sink = setpoint.acceleration * down
+        sink[2] = -acceleration
+        return FlatOutput(position, velocity, sink, setpoint.jerk * down, setpoint.snap * down,
+                          setpoint.yaw, setpoint.yaw_rate)
 
     def _advance_mode(self, t: float, events) -> None:
         phase = self._mission.phase(t)
