@@ -871,9 +871,10 @@ class FlightStack:
         """The failsafe's setpoint after the sink start: the landing's x, y and yaw, z sinking
         from failsafe_sink_speed_m_s, faster by failsafe_sink_acceleration_m_s2 (PX4's land:
         the setpoint goes on down until the land detector sees the ground; the dead-reckoned
-        estimate reaching the end height says nothing, docs/safety.md). Speeding up: after a touchdown whose impulse the IMU missed the
-        estimate sinks on with the setpoint at the hover thrust (A, ideal profile: 10 cm up on
-        the timer at a constant sink speed); a setpoint that outruns it cuts the thrust."""
+        estimate reaching the end height says nothing, docs/safety.md). Speeding up: after a
+        touchdown whose impulse the IMU missed, the estimate sinks on with a constant-speed
+        setpoint at the hover thrust (dropout_permanent on A, ideal profile: stopped 10 cm up
+        on the timer); a setpoint that outruns the estimate cuts the thrust."""
         start_s, start_z = self._sink_start
         since = t - start_s
         acceleration = self.config.failsafe_sink_acceleration_m_s2
