@@ -3,7 +3,7 @@ quadrotor A in the hover, a vehicle pinned on the ground and pushed along it, a 
 over; each time the motors stop within 1 s of the upset (tilt beyond 60 deg or ground contact,
 from the sim's ground truth); a take-off that cannot hold its attitude is stopped near the
 ground; an outlier burst in the hover stops nothing; the failsafe landing by dead reckoning
-sets D down level. Short missions: a few seconds each."""
+sets D down level and, under the hardware profile, F's motors stop on the ground. Short missions: a few seconds each."""
 
 from pathlib import Path
 
@@ -29,9 +29,10 @@ UPSET_TILT_RAD = np.radians(60.0)
 GROUND_M = 0.05         # truth within this of its take-off height: on the ground
 
 
-def fly(*entries, end_after_crash_s=None, model=MODEL, mission=MISSION, seed=2, flight=None):
+def fly(*entries, end_after_crash_s=None, model=MODEL, mission=MISSION, seed=2, flight=None,
+        profile='ideal'):
     sim = sim_config_from_parameters({**load_node_parameters(
-        SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim'), 'profile': 'ideal'})
+        SRC / 'ufo_bringup' / 'config' / 'sim.yaml', 'sim'), 'profile': profile})
     flight = flight or FlightConfig.from_parameters(load_node_parameters(
         SRC / 'ufo_bringup' / 'config' / 'controller.yaml', 'controller'))
     return fly_mission(model, MODULES, mission, np.random.default_rng(seed), sim, flight,
@@ -147,13 +148,31 @@ def test_the_failsafe_landing_by_dead_reckoning_sets_d_down_level():
     t = run.truth[:, 0] - run.takeoff_s
     assert np.degrees(tilt_angles(run.truth[t >= FAULT_START_S, 4:8])).max() < 10.0
     # On the ground the estimate climbs on (blind to the ground), so only the ground contact
-    # (thrust cut, specific force g) can tell it landed: the motors stop 1.2 s after the
-    # touchdown (seed 1), not 2.8 s later on the failsafe's timer.
+    # (thrust cut, specific force g) can tell it landed: the motors stop 1.8 s after the
+    # touchdown (seed 1), long before the failsafe's timer (the segment's end + 4 s).
     height = run.truth[:, 3] - run.truth[np.searchsorted(t, 0.0), 3]
     touchdown = float(t[(t > FAULT_START_S + 1.0) & (height < 0.005)][0])
     stopped = run.summary()['motors_stopped_s']
-    assert stopped is not None and touchdown < stopped < touchdown + 1.5
+    assert stopped is not None and touchdown < stopped < touchdown + 2.0
     assert any('the ground carries it' in e['message'] for e in events)
+
+
+def test_the_failsafe_landing_under_vibration_stops_the_motors_on_the_ground():
+    # the hardware profile, mocap lost from 7 s on F (seed 1): its dead-reckoned height reached
+    # the landing's end with F 32 cm up, and the estimate alone stopped the motors there. The
+    # setpoint now sinks on until the ground carries F (thrust cut, the accelerometer reads g)
+    platform_f = build_model(load_platform(paper_platform_path('F')), MODULES)
+    run = fly({'type': 'mocap_dropout', 'start': FAULT_START_S}, model=platform_f, seed=1,
+              mission=Mission(calibration_s=12.0, flight_s=16.0, landing_reserve_s=1.0),
+              profile='hardware')
+    events = run.summary()['events']
+    assert [e['kind'] for e in events if e['kind'] in ('failsafe', 'crash')] == ['failsafe']
+    assert any('the ground carries it' in e['message'] for e in events)
+    t = run.truth[:, 0] - run.takeoff_s
+    height = run.truth[:, 3] - run.truth[np.searchsorted(t, 0.0), 3]
+    stopped = run.summary()['motors_stopped_s']
+    assert stopped is not None and height[np.searchsorted(t, stopped)] < 0.03
+    assert np.degrees(tilt_angles(run.truth[t >= FAULT_START_S, 4:8])).max() < 10.0
 
 
 def test_a_crashed_flight_ends_early_with_the_verdict_of_the_whole_flight():

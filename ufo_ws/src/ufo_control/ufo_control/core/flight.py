@@ -746,11 +746,12 @@ class FlightStack:
                 return True
         if sup.crash_check:
             if self.mode == 'failsafe':
-                # the sinking setpoint below the end height asks for the ground, it is no
-                # place to be: the crash check's error counts from the end height
+                # horizontal errors only: the setpoint sinks below the ground on purpose and
+                # the dead-reckoned height follows it after a touchdown the IMU missed (F,
+                # hardware profile: 0.56 m below the take-off height); the ground contact
+                # judges the vertical
                 setpoint = replace(setpoint, position=np.array([
-                    *setpoint.position[:2],
-                    max(float(setpoint.position[2]), self._landing_end_height)]))
+                    *setpoint.position[:2], state.position[2]]))
             # In the take-off a heavy platform lags its setpoint on the ground (D: 0.7 m after
             # 1.4 s); only its attitude can tell a tip-over there.
             reason = self._crash.check(t, state.rotation, state.position - setpoint.position,
