@@ -3,7 +3,8 @@ quadrotor A in the hover, a vehicle pinned on the ground and pushed along it, a 
 over; each time the motors stop within 1 s of the upset (tilt beyond 60 deg or ground contact,
 from the sim's ground truth); a take-off that cannot hold its attitude is stopped near the
 ground; an outlier burst in the hover stops nothing; the failsafe landing by dead reckoning
-sets D down level and, under the hardware profile, F's motors stop on the ground. Short missions: a few seconds each."""
+sets D down level and, under the hardware profile, F's motors stop on the ground. Short
+missions: a few seconds each."""
 
 from pathlib import Path
 
