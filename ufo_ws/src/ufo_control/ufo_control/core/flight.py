@@ -859,7 +859,7 @@ class FlightStack:
         low = t0 + 0.5 * self._mission.landing_duration_s
         high = t0 + self._mission.landing_duration_s
         if -float(self._mission.sample(low).velocity[2]) <= speed:
-            high = low
+            return low, float(self._mission.sample(low).position[2])
         for _ in range(40):
             middle = 0.5 * (low + high)
             if -float(self._mission.sample(middle).velocity[2]) > speed:

@@ -27,8 +27,9 @@ Five watches, each a small object the FlightStack (core.flight) feeds and reads;
 - landed (:class:`LandedDetector`): during a landing, near the landing's end height, slow and
   not rotating for ``landed_time_s`` (PX4's land detector): disarm before the mission timer. In
   the failsafe landing by dead reckoning the estimated height and velocity can miss the ground
-  (the touchdown's impulse, integrated wrongly, sets the estimate climbing), so there
-  :class:`GroundContactDetector` also decides, on what the IMU measures against what is
+  (the touchdown's impulse, integrated wrongly, sets the estimate climbing, or sinking on
+  with the vehicle in the air), so there :class:`GroundContactDetector` alone decides (while
+  the setpoint sinks on: core.flight), on what the IMU measures against what is
   commanded: a collective thrust at most ``ground_thrust_fraction`` of the hover's while the
   specific force stays within ``ground_force_tolerance`` of g (only the ground can carry the
   rest) and the roll and pitch rates below ``landed_rotation_deg_s``, for ``landed_time_s``
@@ -74,7 +75,7 @@ class SupervisorConfig:
     (a row unmet) for takeoff_time_s in all within upset_window_s -> motors stopped.
     landed_check: disarm once landed: within landed_height_m of the landing's end height, |v_z| <
     landed_speed_z, |v_xy| < landed_speed_xy (m/s), |omega| < landed_rotation_deg_s (deg/s), for
-    landed_time_s; in the failsafe landing also on ground contact: the commanded collective
+    landed_time_s; in the failsafe landing on ground contact instead: the commanded collective
     thrust at most ground_thrust_fraction of the hover's, the specific force's norm within
     ground_force_tolerance_m_s2 (m/s^2) of g and the roll and pitch rates below
     landed_rotation_deg_s, for landed_time_s. imu_watchdog: hold the hover trim from the first
