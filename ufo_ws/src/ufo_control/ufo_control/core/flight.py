@@ -874,8 +874,9 @@ class FlightStack:
         the setpoint goes on down until the land detector sees the ground; the dead-reckoned
         estimate reaching the end height says nothing, docs/safety.md). Speeding up: after a
         touchdown whose impulse the IMU missed, the estimate sinks on with a constant-speed
-        setpoint at the hover thrust (dropout_permanent on A, ideal profile: stopped 10 cm up
-        on the timer); a setpoint that outruns the estimate cuts the thrust."""
+        setpoint at the hover thrust (dropout_permanent on A, ideal profile, with the setpoint
+        held within 0.1 m below the estimate: stopped 10 cm up on the timer); a setpoint that
+        outruns the estimate cuts the thrust."""
         start_s, start_z = self._sink_start
         since = t - start_s
         acceleration = self.config.failsafe_sink_acceleration_m_s2
