@@ -439,9 +439,9 @@ class GroundContactDetector:
     carried the vehicle for landed_time_s without a break (limits of SupervisorConfig).
 
     In the air the specific force is the thrust per unit mass (plus a little drag): commanding
-    a collective of ground_thrust_fraction (0.5) of the hover's, the accelerometer reads about
-    0.5 g and the vehicle sinks at 0.5 g. Reading g (within ground_force_tolerance) instead
-    means something else carries half the weight: the ground. With roll and pitch rates below
+    a collective of ground_thrust_fraction (0.6) of the hover's, the accelerometer reads about
+    0.6 g and the vehicle sinks at 0.4 g. Reading g (within ground_force_tolerance) instead
+    means something else carries the rest of the weight: the ground. With roll and pitch rates below
     landed_rotation_deg_s (not tipping; yaw is left out as in PX4: a vehicle turning on the
     ground is still down). PX4's land detector without a valid vertical velocity has no
     acceleration check (a TODO in MulticopterLandDetector) and waits 8 s at minimum thrust;
