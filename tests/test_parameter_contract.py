@@ -291,6 +291,8 @@ ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'liftoff_thrust_ramp': 1.0, 'liftoff_thrust_start': 0.6,
                      'attitude_integral_from_takeoff': True,
                      'rotor_drag': 0.0, 'rotor_drag_estimation_s': 0.0,    # item 7: off
+                     # item 8: the yaw setpoint slips beyond it (no hover of A-F comes near)
+                     'yaw_error_limit': 0.5,
                      # changed since (40 then): the take-off with a wrong A-hat needs it
                      'disturbance_limit_attitude': 80.0}
 # the take-off check (it stops a take-off that cannot hold its attitude; no flight that holds it

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from ufo_control.core.controller import (EXTENSION_OFF, GAIN_NAMES, ITEM_6_OFF,
+from ufo_control.core.controller import (EXTENSION_OFF, GAIN_NAMES, ITEM_6_OFF, ITEM_8_OFF,
                                          OPTIONAL_GAIN_NAMES, AdaptiveGeometricController,
                                          ControllerGains, ControllerInputError,
                                          SingularConfigurationError, VehicleState)
@@ -227,6 +227,57 @@ def test_yaw_error_is_wrapped():
     state = VehicleState(np.zeros(3), np.zeros(3), rot_z(-3.0) @ rot_y(0.4), np.zeros(3))
     result = controller().step(state, FlatOutput.hold(np.zeros(3), 3.1))
     assert result.yaw_error == pytest.approx(-6.1 + 2 * math.pi)
+
+
+def test_yaw_error_beyond_the_limit_slips_the_setpoint():
+    # item 8: a vehicle turning steadily past psi_d + 180 deg keeps one sign of yaw demand
+    gains = dataclasses.replace(ControllerGains.hover(), yaw_error_limit=0.5)
+    ctl = controller(gains=gains)
+    setpoint = FlatOutput.hold(np.zeros(3), 0.0)
+    flown = []
+    for yaw in np.arange(0.0, 2.5 * math.pi, 0.1):      # the vehicle turns 1.25 times
+        state = VehicleState(np.zeros(3), np.zeros(3), rot_z(yaw), [0.0, 0.0, 0.3])
+        result = ctl.step(state, setpoint)
+        flown.append(result.h[3] / gains.k_psi)
+        wrapped = (yaw + math.pi) % (2.0 * math.pi) - math.pi
+        assert result.yaw_error == pytest.approx(wrapped)     # still psi - psi_d
+    flown = np.array(flown)
+    assert np.all(np.abs(flown) <= 0.5 + 1e-12)
+    assert np.all(flown >= 0.0)                   # never flipped at +-180 deg
+    assert flown[-1] == pytest.approx(0.5)
+    # the rate of a slipping error is 0 (the setpoint moves with the vehicle)
+    assert result.h_dot[3] == 0.0
+    # turning back within the limit: the slipped setpoint holds, the error follows the vehicle
+    back = ctl.step(VehicleState(np.zeros(3), np.zeros(3), rot_z(yaw - 0.3), np.zeros(3)),
+                    setpoint)
+    assert back.h[3] / gains.k_psi == pytest.approx(0.5 - 0.3)
+
+
+def test_yaw_error_limit_off_is_the_paper_law():
+    state = VehicleState(np.zeros(3), np.zeros(3), rot_z(2.0), [0.0, 0.0, 0.4])
+    setpoint = FlatOutput.hold(np.zeros(3), 0.0)
+    paper = controller().step(state, setpoint)
+    limited = controller(gains=dataclasses.replace(ControllerGains.hover(),
+                                                   yaw_error_limit=0.5)).step(state, setpoint)
+    assert paper.h[3] == pytest.approx(9.0 * 2.0)
+    assert paper.h_dot[3] == pytest.approx(9.0 * 0.4)
+    assert limited.h[3] == pytest.approx(9.0 * 0.5)
+    assert ControllerGains().yaw_error_limit == 0.5 and ITEM_8_OFF['yaw_error_limit'] == 0.0
+
+
+def test_yaw_slip_is_forgotten_on_arming():
+    ctl = controller(gains=dataclasses.replace(ControllerGains.hover(), yaw_error_limit=0.5))
+    setpoint = FlatOutput.hold(np.zeros(3), 0.0)
+    ctl.step(VehicleState(np.zeros(3), np.zeros(3), rot_z(2.0), np.zeros(3)), setpoint)
+    ctl.reset_disturbance_estimate()
+    result = ctl.step(VehicleState(np.zeros(3), np.zeros(3), rot_z(0.3), np.zeros(3)), setpoint)
+    assert result.h[3] == pytest.approx(9.0 * 0.3)
+
+
+@pytest.mark.parametrize('limit', [-0.1, 3.5, float('nan')])
+def test_yaw_error_limit_out_of_range_is_refused(limit):
+    with pytest.raises(ControllerInputError, match='yaw_error_limit'):
+        dataclasses.replace(ControllerGains.hover(), yaw_error_limit=limit)
 
 
 def test_saturation_is_flagged_and_keeps_the_attitude():

@@ -122,6 +122,20 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    initial value. Off by default (hover has no drag to learn); controller_trajectory.yaml
    estimates it over 3 s (docs/sim_profiles.md, "Manoeuvres": the 1 m/s circle 0.16 cm better
    with it alone, 0.07 cm on top of that file's stiffer position loop).
+
+8. Our extension, the yaw gives way (issue 9; on by default, gains.yaw_error_limit = 0.5 rad, 0
+   the paper's law). A vehicle whose rotors cannot hold its yaw (a 4-rotor draw whose 1 deg
+   rotor tilts leave no zero yaw torque in hover: docs/platforms.md) turns steadily, the
+   allocation giving yaw away first (core.allocation). With eqn.variables' wrapped yaw error
+   its demand flips sign each time the heading passes psi_d +- 180 deg, the allocation's
+   pinned rotor jumps to the other end of the yaw row, and a wrong A-hat turns that jump into a
+   roll / pitch kick: 3-4 cm once per turn, and the adaptation never settles (0.06 kg seed 10
+   converged at 49.7 s, 2 kg seed 7 never). As ArduPilot's AC_AttitudeControl limits its
+   heading error to what its yaw acceleration can correct and moves the target with the
+   vehicle, the setpoint slips here: |psi - (psi_d + slip)| stays within the limit, the error
+   flown then holds at the limit (its rate 0), and the demand keeps one sign while the vehicle
+   turns. The slip stays (the vehicle holds its new heading) until the next arming;
+   ControlStep.yaw_error is still psi - psi_d.
 """
 
 import math
@@ -147,6 +161,8 @@ DISTURBANCE_GAIN_NAMES = GAIN_NAMES[11:]
 ITEM_6_OFF = {'tilt_compensation': False, 'adaptation_from_liftoff': False,
               'adaptation_reference_thrust_sq': 0.0, 'liftoff_thrust_ramp': 0.0,
               'attitude_integral_from_takeoff': False}
+# Item 8 (the yaw gives way), off.
+ITEM_8_OFF = {'yaw_error_limit': 0.0}
 # Rotor drag (module docstring, item 7): the online estimate of c_D stays within
 # [0, MAX_ROTOR_DRAG] 1/s and moves only while the velocity's variance over its window exceeds
 # MIN_DRAG_EXCITATION (m/s)^2 (a hover says nothing about the drag).
@@ -155,7 +171,7 @@ MAX_ROTOR_DRAG = 2.0
 MIN_DRAG_EXCITATION = 0.04
 
 EXTENSION_OFF = {**{name: 0.0 for name in DISTURBANCE_GAIN_NAMES}, **ITEM_6_OFF,  # the paper's law
-                 **dict.fromkeys(ROTOR_DRAG_GAIN_NAMES, 0.0)}
+                 **ITEM_8_OFF, **dict.fromkeys(ROTOR_DRAG_GAIN_NAMES, 0.0)}
 GAIN_LIMIT = 1000.0     # upper bound of every gain parameter (a typo guard, not a stability one)
 
 
@@ -167,8 +183,8 @@ def _gain(default: float, description: str, unit: str = ''):
 # defaulting to the law without it.
 OPTIONAL_GAIN_NAMES = ('tilt_compensation', 'adaptation_from_liftoff', 'adaptation_ramp_s',
                        'adaptation_reference_thrust_sq', 'liftoff_thrust_ramp',
-                       'liftoff_thrust_start', 'attitude_integral_from_takeoff'
-                       ) + ROTOR_DRAG_GAIN_NAMES
+                       'liftoff_thrust_start', 'attitude_integral_from_takeoff',
+                       'yaw_error_limit') + ROTOR_DRAG_GAIN_NAMES
 
 # cond(A_hat A_hat^T) above this: the pseudo-inverse of eqn.controlinput amplifies rounding and
 # model error into useless thrusts (a healthy platform of the paper is at ~1e3).
@@ -244,6 +260,9 @@ class ControllerGains:
     starting at liftoff_thrust_start (0.1-1) of the guessed weight;
     attitude_integral_from_takeoff: the attitude rows' integral runs on the ground too (item 6).
 
+    The yaw gives way (module docstring, item 8; on by default): yaw_error_limit, rad in
+    [0, pi]: beyond it the yaw setpoint slips with the vehicle (0: the paper's wrapped error).
+
     Rotor drag (module docstring, item 7; defaults: off): rotor_drag, 1/s: the mass-normalised
     drag coefficient c_D of the feed-forward (its initial value when estimated);
     rotor_drag_estimation_s, s: when > 0, c_D estimated online over a window this long (needs
@@ -318,6 +337,13 @@ class ControllerGains:
     attitude_integral_from_takeoff: bool = parameter(
         True, description="attitude_integral_from_takeoff: the roll, pitch and yaw integrals run "
                            "on the ground from the take-off command")
+    # 0.5 rad: far beyond any yaw error of a vehicle that holds its yaw (A-F: < 0.05 rad), and
+    # k_psi^2 0.5 = 40 rad/s^2 of demand, 4x A's yaw authority in hover
+    yaw_error_limit: float = parameter(
+        0.5, unit='rad', low=0.0, high=math.pi,
+        description='yaw_error_limit: when > 0, the yaw setpoint slips so that |psi - psi_d| '
+                    'stays within this (a vehicle that cannot hold its yaw turns without the '
+                    'demand flipping at +-180 deg)')
 
     # Rotor drag (module docstring, item 7); 0: off.
     rotor_drag: float = parameter(
@@ -337,7 +363,10 @@ class ControllerGains:
                 raise ControllerInputError(f'gains.{name}: must be a bool, got '
                                            f'{getattr(self, name)!r}')
         self._check_non_negative(('adaptation_ramp_s', 'adaptation_reference_thrust_sq',
-                                  'liftoff_thrust_ramp'))
+                                  'liftoff_thrust_ramp', 'yaw_error_limit'))
+        if self.yaw_error_limit > math.pi:
+            raise ControllerInputError(f'gains.yaw_error_limit: must be <= pi rad, got '
+                                       f'{self.yaw_error_limit}')
         if not 0.0 < self.liftoff_thrust_start <= 1.0:
             raise ControllerInputError(f'gains.liftoff_thrust_start: must be in (0, 1], got '
                                        f'{self.liftoff_thrust_start!r}')
@@ -668,6 +697,7 @@ class AdaptiveGeometricController(ControlLawProperties):
         docstring, item 5): call on arming."""
         self._sigma = np.zeros(4)
         self._d_hat = np.zeros(4)
+        self._yaw_slip = 0.0     # rad, item 8: the yaw setpoint's slip
         self._freeze_on_saturation = False
         self._ground_height = None
         self._airborne = False
@@ -833,19 +863,21 @@ class AdaptiveGeometricController(ControlLawProperties):
         yaw = math.atan2(r10, r00)
         yaw_rate = (r00 * (wz * r11 - wy * r12) - r10 * (wz * r01 - wy * r02)) / cos2_pitch
         yaw_error = (yaw - setpoint.yaw + math.pi) % (2.0 * math.pi) - math.pi
+        flown_yaw_error, yaw_error_rate = self._slipped_yaw_error(yaw_error, yaw_rate
+                                                                  - setpoint.yaw_rate)
 
         # eqn.s_simplified. The paper prints h_1 = z_d' + k_z (z - z_d), but s_1 = e . k_hat ~ e_z
         # = (z' - z_d') + k_z (z - z_d) gives h_1 = -z_d' + k_z (z - z_d): we use the derivation.
         h1 = -vdz + k_z * epz
         h2 = pr_j / g
         h3 = -pr_i / g
-        h4 = k_psi * yaw_error
+        h4 = k_psi * flown_yaw_error
         s1, s2, s3, s4 = vz + h1, wx + h2, wy + h3, wz + h4
         # h_dot with j_hat' = -w_z i_hat + w_x k_hat and i_hat' = w_z j_hat - w_y k_hat.
         h1_dot = -adz + k_z * evz
         h2_dot = (dpr_j + wx * pr_k - wz * pr_i) / g
         h3_dot = -(dpr_i + wz * pr_j - wy * pr_k) / g
-        h4_dot = k_psi * (yaw_rate - setpoint.yaw_rate)
+        h4_dot = k_psi * yaw_error_rate
 
         # eqn.controlinput: u = A_hat^T (A_hat A_hat^T)^-1 (g_v - h_dot - K s)
         rhs = (g - h1_dot - k_z * s1, -h2_dot - gains.k_phi * s2,
@@ -896,6 +928,20 @@ class AdaptiveGeometricController(ControlLawProperties):
             saturated=saturated,
             disturbance=NO_DISTURBANCE if disturbance is None else read_only_copy(disturbance),
             unmet=unmet)
+
+    def _slipped_yaw_error(self, yaw_error: float, yaw_error_rate: float) -> tuple:
+        """Item 8: (the yaw error flown, rad, and its rate, rad/s) from psi - psi_d wrapped
+        (rad) and its rate (rad/s): beyond gains.yaw_error_limit the setpoint slips with the
+        vehicle (the error then stays at the limit and does not change)."""
+        limit = self._gains.yaw_error_limit
+        if limit <= 0.0:
+            return yaw_error, yaw_error_rate
+        flown = (yaw_error - self._yaw_slip + math.pi) % (2.0 * math.pi) - math.pi
+        if abs(flown) <= limit:
+            return flown, yaw_error_rate
+        clamped = math.copysign(limit, flown)
+        self._yaw_slip = (self._yaw_slip + flown - clamped + math.pi) % (2.0 * math.pi) - math.pi
+        return clamped, 0.0
 
     # --- disturbance terms (module docstring, item 5) ------------------------------------------
     def _lift_off(self, z: float) -> bool:
