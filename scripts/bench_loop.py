@@ -108,15 +108,19 @@ class LatencyProbe(Node):
             self.latencies.append(time.perf_counter() - sent)
 
 
-def _call(executor, node, name):
+def _call(executor, node, name, refusal_ok: bool = False) -> bool:
+    """Call the Trigger service ``name``: whether it succeeded; a refusal raises unless
+    ``refusal_ok``."""
     client = node.create_client(Trigger, name)
     if not client.wait_for_service(timeout_sec=10.0):
         raise RuntimeError(f'{name} not available')
     future = client.call_async(Trigger.Request())
     while not future.done():
         executor.spin_once(timeout_sec=0.01)
-    if not future.result().success:
+    node.destroy_client(client)
+    if not future.result().success and not refusal_ok:
         raise RuntimeError(f'{name}: {future.result().message}')
+    return future.result().success
 
 
 def bench_latency(in_process: bool, samples: int = 1500, hand_off: bool = False) -> dict:
@@ -152,9 +156,10 @@ def bench_latency(in_process: bool, samples: int = 1500, hand_off: bool = False)
                and time.monotonic() < deadline):
             executor.spin_once(timeout_sec=0.05)
         period = 1.0 / 150.0
-        armed = False
+        armed_at = None     # the tick of the accepted arm call
         start = time.monotonic()
-        for k in range(samples + 300):
+        k = 0
+        while armed_at is None or k < armed_at + 270 + samples:
             now_ns = time.time_ns()
             stamp = (now_ns // 1_000_000_000, now_ns % 1_000_000_000)
             if k % 2 == 0:
@@ -169,19 +174,22 @@ def bench_latency(in_process: bool, samples: int = 1500, hand_off: bool = False)
             imu = Imu()
             imu.header.stamp.sec, imu.header.stamp.nanosec = stamp
             imu.orientation.w, imu.linear_acceleration.z = 1.0, 9.81
-            if k == 300:
+            if armed_at is not None and k == armed_at + 270:
                 probe.latencies.clear()  # measure while flying: the full control step runs
             probe.sent[stamp] = time.perf_counter()
             probe.imu_pub.publish(imu)
             if on_imu is not None:
                 on_imu(imu)
-            if k == 30 and not armed:
-                _call(executor, probe, '/ufo/arm')
-                _call(executor, probe, '/ufo/takeoff')
-                armed = True
+            # the latched A-hat can reach a controller process after its first samples: arm
+            # once it has it (a refusal names what is missing), at most 10 s on
+            if k >= 30 and armed_at is None and k % 15 == 0:
+                if _call(executor, probe, '/ufo/arm', refusal_ok=k < 30 + 1500):
+                    _call(executor, probe, '/ufo/takeoff')
+                    armed_at = k
             next_tick = start + (k + 1) * period
             while time.monotonic() < next_tick:
                 executor.spin_once(timeout_sec=max(0.0, next_tick - time.monotonic()))
+            k += 1
         lat = np.array(probe.latencies)
         return {'p50_ms': np.median(lat) * 1e3, 'p99_ms': np.percentile(lat, 99) * 1e3,
                 'samples': lat.size}

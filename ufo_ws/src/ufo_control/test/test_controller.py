@@ -233,6 +233,7 @@ def test_yaw_error_beyond_the_limit_slips_the_setpoint():
     # item 8: a vehicle turning steadily past psi_d + 180 deg keeps one sign of yaw demand
     gains = dataclasses.replace(ControllerGains.hover(), yaw_error_limit=0.5)
     ctl = controller(gains=gains)
+    ctl.let_yaw_slip()                            # the flight stack's call after the take-off
     setpoint = FlatOutput.hold(np.zeros(3), 0.0)
     flown = []
     for yaw in np.arange(0.0, 2.5 * math.pi, 0.1):      # the vehicle turns 1.25 times
@@ -257,21 +258,29 @@ def test_yaw_error_limit_off_is_the_paper_law():
     state = VehicleState(np.zeros(3), np.zeros(3), rot_z(2.0), [0.0, 0.0, 0.4])
     setpoint = FlatOutput.hold(np.zeros(3), 0.0)
     paper = controller().step(state, setpoint)
-    limited = controller(gains=dataclasses.replace(ControllerGains.hover(),
-                                                   yaw_error_limit=0.5)).step(state, setpoint)
+    limiting = controller(gains=dataclasses.replace(ControllerGains.hover(), yaw_error_limit=0.5))
+    in_takeoff = limiting.step(state, setpoint)
+    limiting.let_yaw_slip()
+    limited = limiting.step(state, setpoint)
     assert paper.h[3] == pytest.approx(9.0 * 2.0)
     assert paper.h_dot[3] == pytest.approx(9.0 * 0.4)
+    # in the take-off (before let_yaw_slip) the paper's error, bit for bit
+    assert (in_takeoff.h[3], in_takeoff.h_dot[3]) == (paper.h[3], paper.h_dot[3])
     assert limited.h[3] == pytest.approx(9.0 * 0.5)
     assert ControllerGains().yaw_error_limit == 0.5 and ITEM_8_OFF['yaw_error_limit'] == 0.0
 
 
 def test_yaw_slip_is_forgotten_on_arming():
     ctl = controller(gains=dataclasses.replace(ControllerGains.hover(), yaw_error_limit=0.5))
+    ctl.let_yaw_slip()
     setpoint = FlatOutput.hold(np.zeros(3), 0.0)
     ctl.step(VehicleState(np.zeros(3), np.zeros(3), rot_z(2.0), np.zeros(3)), setpoint)
     ctl.reset_disturbance_estimate()
     result = ctl.step(VehicleState(np.zeros(3), np.zeros(3), rot_z(0.3), np.zeros(3)), setpoint)
     assert result.h[3] == pytest.approx(9.0 * 0.3)
+    # and the next take-off flies the wrapped error again until let_yaw_slip
+    result = ctl.step(VehicleState(np.zeros(3), np.zeros(3), rot_z(2.0), np.zeros(3)), setpoint)
+    assert result.h[3] == pytest.approx(9.0 * 2.0)
 
 
 @pytest.mark.parametrize('limit', [-0.1, 3.5, float('nan')])

@@ -135,7 +135,9 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    vehicle, the setpoint slips here: |psi - (psi_d + slip)| stays within the limit, the error
    flown then holds at the limit (its rate 0), and the demand keeps one sign while the vehicle
    turns. The slip stays (the vehicle holds its new heading) until the next arming;
-   ControlStep.yaw_error is still psi - psi_d.
+   ControlStep.yaw_error is still psi - psi_d. Only once the take-off has ended
+   (:meth:`let_yaw_slip`): a vehicle crippled on the ground must keep its unmet yaw demand so
+   that the take-off check stops it (takeoff_tip on A flipped at 11.3 s with the slip).
 """
 
 import math
@@ -698,6 +700,7 @@ class AdaptiveGeometricController(ControlLawProperties):
         self._sigma = np.zeros(4)
         self._d_hat = np.zeros(4)
         self._yaw_slip = 0.0     # rad, item 8: the yaw setpoint's slip
+        self._yaw_may_slip = False
         self._freeze_on_saturation = False
         self._ground_height = None
         self._airborne = False
@@ -721,6 +724,13 @@ class AdaptiveGeometricController(ControlLawProperties):
         while the roll and pitch integrals would wind up on the ground's reaction: D tipped
         13 deg and slid 17 cm on its skids, docs/safety.md)."""
         self._freeze_on_saturation = True
+
+    def let_yaw_slip(self) -> None:
+        """From now until :meth:`reset_disturbance_estimate`, the yaw setpoint may slip (module
+        docstring, item 8): the flight stack's call once the take-off has ended. In the take-off
+        the wrapped error stays, so a vehicle crippled on the ground spins up against its yaw
+        demand and the take-off check sees the unmet row (takeoff_tip on A, docs/faults.md)."""
+        self._yaw_may_slip = True
 
     @property
     def integral(self) -> np.ndarray:
@@ -934,7 +944,7 @@ class AdaptiveGeometricController(ControlLawProperties):
         (rad) and its rate (rad/s): beyond gains.yaw_error_limit the setpoint slips with the
         vehicle (the error then stays at the limit and does not change)."""
         limit = self._gains.yaw_error_limit
-        if limit <= 0.0:
+        if limit <= 0.0 or not self._yaw_may_slip:
             return yaw_error, yaw_error_rate
         flown = (yaw_error - self._yaw_slip + math.pi) % (2.0 * math.pi) - math.pi
         if abs(flown) <= limit:

@@ -903,4 +903,6 @@ class FlightStack:
         elif phase in ('takeoff', 'hover', 'trajectory', 'landing'):
             if phase != self.mode:
                 events.append(FlightEvent('mode', 'info', f'{self.mode} -> {phase}'))
+                if self.mode == 'takeoff':
+                    self.controller.let_yaw_slip()
             self.mode = phase

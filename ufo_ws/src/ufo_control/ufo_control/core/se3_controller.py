@@ -132,6 +132,10 @@ class Se3Controller(ControlLawProperties):
     def freeze_integral_on_saturation(self) -> None:
         """Nothing to freeze: the law has no integral (the flight stack's interface)."""
 
+    def let_yaw_slip(self) -> None:
+        """Nothing to let slip: the law tracks the yaw setpoint (the flight stack's
+        interface)."""
+
     def adapt(self, dt: float) -> np.ndarray:
         """No adaptation (the textbook law): A_hat (4, N) unchanged."""
         return self.a_hat
