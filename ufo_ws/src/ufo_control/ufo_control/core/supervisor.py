@@ -404,16 +404,36 @@ class TakeoffCheck:
         return None
 
 
+class HeldFor:
+    """Whether a condition has held without a break for ``duration_s`` s: :meth:`check` once per
+    step (t s, increasing) with whether it holds now."""
+
+    def __init__(self, duration_s: float):
+        self._duration = duration_s
+        self._since = None            # s, the first step of the current run of holds
+
+    def reset(self) -> None:
+        self._since = None
+
+    def check(self, t: float, holds: bool) -> bool:
+        if not holds:
+            self._since = None
+            return False
+        if self._since is None:
+            self._since = t
+        return t - self._since >= self._duration - 1e-9
+
+
 class LandedDetector:
     """Landed: :meth:`check` once per control step of a landing returns whether the vehicle has
     been down for landed_time_s (limits of SupervisorConfig)."""
 
     def __init__(self, config: SupervisorConfig):
         self._config = config
-        self._down_since = None
+        self._down = HeldFor(config.landed_time_s)
 
     def reset(self) -> None:
-        self._down_since = None
+        self._down.reset()
 
     def check(self, t: float, height_above_end_m: float, velocity: np.ndarray,
               angular_velocity: np.ndarray) -> bool:
@@ -425,12 +445,7 @@ class LandedDetector:
                 and float(np.hypot(velocity[0], velocity[1])) < config.landed_speed_xy
                 and float(np.linalg.norm(angular_velocity))
                 < math.radians(config.landed_rotation_deg_s))
-        if not down:
-            self._down_since = None
-            return False
-        if self._down_since is None:
-            self._down_since = t
-        return t - self._down_since >= config.landed_time_s - 1e-9
+        return self._down.check(t, down)
 
 
 class GroundContactDetector:
@@ -449,10 +464,10 @@ class GroundContactDetector:
 
     def __init__(self, config: SupervisorConfig):
         self._config = config
-        self._down_since = None
+        self._down = HeldFor(config.landed_time_s)
 
     def reset(self) -> None:
-        self._down_since = None
+        self._down.reset()
 
     def check(self, t: float, thrust_ratio: float, specific_force: np.ndarray,
               angular_velocity: np.ndarray) -> bool:
@@ -465,9 +480,4 @@ class GroundContactDetector:
                 < config.ground_force_tolerance_m_s2
                 and float(np.hypot(angular_velocity[0], angular_velocity[1]))
                 < math.radians(config.landed_rotation_deg_s))
-        if not down:
-            self._down_since = None
-            return False
-        if self._down_since is None:
-            self._down_since = t
-        return t - self._down_since >= config.landed_time_s - 1e-9
+        return self._down.check(t, down)
