@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ufo_common.core.rotation import (matrix_to_quaternion, quaternion_multiply,
-                                      quaternion_to_matrix)
+                                      quaternion_to_matrix, wrapped_angle)
 
 
 def rotations(count, seed):
@@ -69,3 +69,11 @@ def test_bad_input_raises_one_clear_error():
         quaternion_to_matrix(math.nan, 0.0, 0.0, 1.0)
     with pytest.raises(ValueError, match=r'rotation: expected shape \(3, 3\)'):
         matrix_to_quaternion(np.eye(4))
+
+
+@pytest.mark.parametrize('angle, wrapped', [(0.0, 0.0), (3.0, 3.0), (-3.0, -3.0),
+                                            (6.0, 6.0 - 2 * math.pi), (-6.1, -6.1 + 2 * math.pi),
+                                            (math.pi, -math.pi), (7 * math.pi, -math.pi)])
+def test_wrapped_angle_is_the_short_way_round(angle, wrapped):
+    assert wrapped_angle(angle) == pytest.approx(wrapped)
+    assert -math.pi <= wrapped_angle(angle) < math.pi

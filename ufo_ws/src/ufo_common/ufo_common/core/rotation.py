@@ -5,6 +5,11 @@ import math
 import numpy as np
 
 
+def wrapped_angle(angle_rad: float) -> float:
+    """``angle_rad`` (rad) wrapped into [-pi, pi) (a yaw error the short way round)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
 def quaternion_to_matrix(x: float, y: float, z: float, w: float, *,
                          normalise: bool = True) -> np.ndarray:
     """Rotation matrix (3, 3) of the quaternion [x, y, z, w] (Hamilton, scalar last).

@@ -148,6 +148,7 @@ import numpy as np
 from ufo_common.core.arrays import checked_array, read_only_copy
 from ufo_common.core.constants import GRAVITY
 from ufo_common.core.parameters import parameter
+from ufo_common.core.rotation import wrapped_angle
 
 from ufo_control.core.allocation import ALLOCATIONS, bounded_thrusts
 from ufo_control.core.trajectory import FlatOutput
@@ -872,7 +873,7 @@ class AdaptiveGeometricController(ControlLawProperties):
                                        'eqn.variables is undefined')
         yaw = math.atan2(r10, r00)
         yaw_rate = (r00 * (wz * r11 - wy * r12) - r10 * (wz * r01 - wy * r02)) / cos2_pitch
-        yaw_error = (yaw - setpoint.yaw + math.pi) % (2.0 * math.pi) - math.pi
+        yaw_error = wrapped_angle(yaw - setpoint.yaw)
         flown_yaw_error, yaw_error_rate = self._slipped_yaw_error(yaw_error, yaw_rate
                                                                   - setpoint.yaw_rate)
 
@@ -946,11 +947,11 @@ class AdaptiveGeometricController(ControlLawProperties):
         limit = self._gains.yaw_error_limit
         if limit <= 0.0 or not self._yaw_may_slip:
             return yaw_error, yaw_error_rate
-        flown = (yaw_error - self._yaw_slip + math.pi) % (2.0 * math.pi) - math.pi
+        flown = wrapped_angle(yaw_error - self._yaw_slip)
         if abs(flown) <= limit:
             return flown, yaw_error_rate
         clamped = math.copysign(limit, flown)
-        self._yaw_slip = (self._yaw_slip + flown - clamped + math.pi) % (2.0 * math.pi) - math.pi
+        self._yaw_slip = wrapped_angle(self._yaw_slip + flown - clamped)
         return clamped, 0.0
 
     # --- disturbance terms (module docstring, item 5) ------------------------------------------

@@ -881,15 +881,15 @@ class FlightStack:
         since = t - start_s
         acceleration = self.config.failsafe_sink_acceleration_m_s2
         speed = self.config.failsafe_sink_speed_m_s + acceleration * since
-        down = np.array([1.0, 1.0, 0.0])
-        position = setpoint.position * down
+        horizontal = np.array([1.0, 1.0, 0.0])    # keeps the landing's x and y, zeroes z
+        position = setpoint.position * horizontal
         position[2] = start_z - (speed - 0.5 * acceleration * since) * since
-        velocity = setpoint.velocity * down
+        velocity = setpoint.velocity * horizontal
         velocity[2] = -speed
-        sink = setpoint.acceleration * down
+        sink = setpoint.acceleration * horizontal
         sink[2] = -acceleration
-        return FlatOutput(position, velocity, sink, setpoint.jerk * down, setpoint.snap * down,
-                          setpoint.yaw, setpoint.yaw_rate)
+        return FlatOutput(position, velocity, sink, setpoint.jerk * horizontal,
+                          setpoint.snap * horizontal, setpoint.yaw, setpoint.yaw_rate)
 
     def _advance_mode(self, t: float, events) -> None:
         phase = self._mission.phase(t)

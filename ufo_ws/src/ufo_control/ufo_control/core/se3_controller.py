@@ -31,6 +31,7 @@ from typing import Union
 import numpy as np
 from ufo_common.core.arrays import checked_array, read_only_copy
 from ufo_common.core.parameters import parameter
+from ufo_common.core.rotation import wrapped_angle
 
 from ufo_control.core.allocation import ALLOCATIONS, bounded_thrusts
 from ufo_control.core.controller import (
@@ -203,7 +204,7 @@ class Se3Controller(ControlLawProperties):
         thrust.setflags(write=False)
         rotation = state.rotation
         yaw = math.atan2(rotation[1, 0], rotation[0, 0])
-        yaw_error = (yaw - setpoint.yaw + math.pi) % (2.0 * math.pi) - math.pi
+        yaw_error = wrapped_angle(yaw - setpoint.yaw)
         gains = self._gains
         v_s = 0.5 * (float(e_v @ e_v) + gains.k_x * float(e_x @ e_x)
                      + float(e_omega @ e_omega)) + gains.k_r * psi
