@@ -122,18 +122,23 @@ def share_clock(nodes):
     return shared
 
 
+def _the_one(specs, nodes, executable: str):
+    """The node of ``nodes`` (built from ``specs``) run from ``executable``, or None unless
+    there is exactly one."""
+    matching = [node for (name, _), node in zip(specs, nodes) if name == executable]
+    return matching[0] if len(matching) == 1 else None
+
+
 def hand_off(specs, nodes) -> bool:
     """Connects the sim and the controller of ``nodes`` (built from ``specs``) directly
     (SimNode.hand_off, ControllerNode.hand_off_sensors): each tick's /ufo/imu and mocap reach
     the controller, and its command the sim, without a DDS take (about 2.5 of a lockstep tick's
     7.6 executor events). False, nothing changed, unless there is exactly one controller and
     it reads and writes the sim's three topics (a remap may have moved them)."""
-    controllers = [node for (executable, _), node in zip(specs, nodes)
-                   if executable == 'controller']
-    sim = nodes[-1]
-    if len(controllers) != 1 or controllers[0].hand_off_topics != sim.hand_off_topics:
+    controller, sim = _the_one(specs, nodes, 'controller'), nodes[-1]
+    if controller is None or controller.hand_off_topics != sim.hand_off_topics:
         return False
-    controllers[0].add_command_listener(sim.hand_off(*controllers[0].hand_off_sensors()))
+    controller.add_command_listener(sim.hand_off(*controller.hand_off_sensors()))
     return True
 
 
@@ -143,12 +148,10 @@ def hand_off_module_imus(specs, nodes) -> bool:
     reaches the aggregator without a DDS take and the message it built (3.3 per calibration
     tick; still published for the calibration recorder). False, nothing changed, unless there
     is exactly one aggregator and it reads the module IMU topics the sim writes."""
-    aggregators = [node for (executable, _), node in zip(specs, nodes)
-                   if executable == 'imu_aggregator']
-    sim = nodes[-1]
-    if len(aggregators) != 1 or aggregators[0].hand_off_topics != sim.module_imu_topics:
+    aggregator, sim = _the_one(specs, nodes, 'imu_aggregator'), nodes[-1]
+    if aggregator is None or aggregator.hand_off_topics != sim.module_imu_topics:
         return False
-    sim.hand_off_module_imus(aggregators[0].hand_off_samples())
+    sim.hand_off_module_imus(aggregator.hand_off_samples())
     return True
 
 
