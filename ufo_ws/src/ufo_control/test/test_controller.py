@@ -270,6 +270,30 @@ def test_yaw_error_limit_off_is_the_paper_law():
     assert ControllerGains().yaw_error_limit == 0.5 and ITEM_8_OFF['yaw_error_limit'] == 0.0
 
 
+def test_position_gain_reference_mass_froude_scales_light_vehicles_only():
+    # A_CAD A is 1 / 1.02 kg; 8x its thrust row is a vehicle of an eighth of that
+    rng = np.random.default_rng(3)
+    states = [(random_state(rng), random_setpoint(rng)) for _ in range(3)]
+    reference = dataclasses.replace(ControllerGains.hover(), position_gain_reference_mass=1 / 1.02)
+    light = A_CAD['A'] * np.array([[8.0], [1.0], [1.0], [1.0]])
+    # L = (m / m_ref)^(1/3) = 0.5: k, k_d times sqrt(2), k_p times 2
+    froude = dataclasses.replace(ControllerGains.hover(), k=4.0 * math.sqrt(2.0),
+                                 k_d=4.0 * math.sqrt(2.0), k_p=16.0)
+    for state, setpoint in states:
+        scaled = controller(light, reference).step(state, setpoint)
+        expected = controller(light, froude).step(state, setpoint)
+        plain = controller(light).step(state, setpoint)
+        np.testing.assert_allclose(scaled.thrust, expected.thrust, rtol=1e-9, atol=1e-12)
+        assert not np.allclose(scaled.thrust, plain.thrust)
+        # a vehicle at or above the reference mass flies the gains as given
+        heavy = A_CAD['A'] * np.array([[0.5], [1.0], [1.0], [1.0]])
+        assert np.array_equal(controller(heavy, reference).step(state, setpoint).thrust,
+                              controller(heavy).step(state, setpoint).thrust)
+    assert ControllerGains().position_gain_reference_mass == 0.0
+    with pytest.raises(ControllerInputError, match='position_gain_reference_mass'):
+        dataclasses.replace(ControllerGains.hover(), position_gain_reference_mass=-1.0)
+
+
 def test_yaw_slip_is_forgotten_on_arming():
     ctl = controller(gains=dataclasses.replace(ControllerGains.hover(), yaw_error_limit=0.5))
     ctl.let_yaw_slip()

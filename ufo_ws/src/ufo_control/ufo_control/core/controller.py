@@ -141,7 +141,7 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Union
 
 import numpy as np
@@ -165,6 +165,8 @@ ITEM_6_OFF = {'tilt_compensation': False, 'adaptation_from_liftoff': False,
               'attitude_integral_from_takeoff': False}
 # Item 8 (the yaw gives way), off.
 ITEM_8_OFF = {'yaw_error_limit': 0.0}
+# The Froude-scaled position loop of a light vehicle (position_gain_reference_mass), off.
+FROUDE_POSITION_OFF = {'position_gain_reference_mass': 0.0}
 # Rotor drag (module docstring, item 7): the online estimate of c_D stays within
 # [0, MAX_ROTOR_DRAG] 1/s and moves only while the velocity's variance over its window exceeds
 # MIN_DRAG_EXCITATION (m/s)^2 (a hover says nothing about the drag).
@@ -173,7 +175,8 @@ MAX_ROTOR_DRAG = 2.0
 MIN_DRAG_EXCITATION = 0.04
 
 EXTENSION_OFF = {**{name: 0.0 for name in DISTURBANCE_GAIN_NAMES}, **ITEM_6_OFF,  # the paper's law
-                 **ITEM_8_OFF, **dict.fromkeys(ROTOR_DRAG_GAIN_NAMES, 0.0)}
+                 **ITEM_8_OFF, **FROUDE_POSITION_OFF,
+                 **dict.fromkeys(ROTOR_DRAG_GAIN_NAMES, 0.0)}
 GAIN_LIMIT = 1000.0     # upper bound of every gain parameter (a typo guard, not a stability one)
 
 
@@ -186,7 +189,7 @@ def _gain(default: float, description: str, unit: str = ''):
 OPTIONAL_GAIN_NAMES = ('tilt_compensation', 'adaptation_from_liftoff', 'adaptation_ramp_s',
                        'adaptation_reference_thrust_sq', 'liftoff_thrust_ramp',
                        'liftoff_thrust_start', 'attitude_integral_from_takeoff',
-                       'yaw_error_limit') + ROTOR_DRAG_GAIN_NAMES
+                       'yaw_error_limit', 'position_gain_reference_mass') + ROTOR_DRAG_GAIN_NAMES
 
 # cond(A_hat A_hat^T) above this: the pseudo-inverse of eqn.controlinput amplifies rounding and
 # model error into useless thrusts (a healthy platform of the paper is at ~1e3).
@@ -264,6 +267,9 @@ class ControllerGains:
 
     The yaw gives way (module docstring, item 8; on by default): yaw_error_limit, rad in
     [0, pi]: beyond it the yaw setpoint slips with the vehicle (0: the paper's wrapped error).
+
+    position_gain_reference_mass, kg (off: 0): a vehicle whose calibrated A-hat mass is below it
+    flies k, k_d and k_p Froude-scaled to its size (the poles of eqn.variablee times L^-0.5).
 
     Rotor drag (module docstring, item 7; defaults: off): rotor_drag, 1/s: the mass-normalised
     drag coefficient c_D of the feed-forward (its initial value when estimated);
@@ -346,6 +352,14 @@ class ControllerGains:
         description='yaw_error_limit: when > 0, the yaw setpoint slips so that |psi - psi_d| '
                     'stays within this (a vehicle that cannot hold its yaw turns without the '
                     'demand flipping at +-180 deg)')
+    # Off (0): measured to help the light scaled vehicles only (docs/platforms.md, "The
+    # lateral draught"); platform A's mass, 0.98 kg, is the one the paper's gains were tuned on
+    position_gain_reference_mass: float = parameter(
+        0.0, unit='kg', low=0.0, high=GAIN_LIMIT,
+        description='position_gain_reference_mass: when > 0 and the calibrated A-hat\'s mass m is '
+                    'below it, the position loop is Froude-scaled to the vehicle: k and k_d times '
+                    '(this / m)^(1/6), k_p times (this / m)^(1/3) (its poles times L^-0.5, L = '
+                    '(m / this)^(1/3); 0: the gains as given)')
 
     # Rotor drag (module docstring, item 7); 0: off.
     rotor_drag: float = parameter(
@@ -365,7 +379,8 @@ class ControllerGains:
                 raise ControllerInputError(f'gains.{name}: must be a bool, got '
                                            f'{getattr(self, name)!r}')
         self._check_non_negative(('adaptation_ramp_s', 'adaptation_reference_thrust_sq',
-                                  'liftoff_thrust_ramp', 'yaw_error_limit'))
+                                  'liftoff_thrust_ramp', 'yaw_error_limit',
+                                  'position_gain_reference_mass'))
         if self.yaw_error_limit > math.pi:
             raise ControllerInputError(f'gains.yaw_error_limit: must be <= pi rad, got '
                                        f'{self.yaw_error_limit}')
@@ -568,6 +583,24 @@ class ControlLawProperties:
         return self._gravity
 
 
+def _froude_position_gains(gains: ControllerGains, a_hat) -> ControllerGains:
+    """``gains`` with the position loop Froude-scaled (times L^-0.5, L = (m / m_ref)^(1/3))
+    when gains.position_gain_reference_mass m_ref > 0 and the mass m (kg) of ``a_hat`` (4, N),
+    1 / the mean of its first row, is below it. Why: the gains are in acceleration units, so a
+    light vehicle flew the bandwidth tuned on A against a draught whose acceleration on it grows
+    as L^-0.5 (docs/platforms.md, "The lateral draught"); only lighter vehicles: a faster loop
+    tipped F (2.1 kg) out of the arena."""
+    reference = gains.position_gain_reference_mass
+    thrust_row = np.asarray(a_hat, dtype=float)[0]
+    if not reference > 0.0 or not np.all(thrust_row > 0.0):
+        return gains
+    ratio = reference * float(thrust_row.mean())      # m_ref / m
+    if not ratio > 1.0:
+        return gains
+    time = ratio ** (1.0 / 6.0)                       # L^-0.5
+    return replace(gains, k=gains.k * time, k_d=gains.k_d * time, k_p=gains.k_p * time ** 2)
+
+
 class AdaptiveGeometricController(ControlLawProperties):
     """The adaptive geometric controller, eqn.controlinput and eqn.adaptivelaw (module docstring).
 
@@ -609,6 +642,7 @@ class AdaptiveGeometricController(ControlLawProperties):
         if not (self._min_thrust < self._max_thrust).all():
             raise ControllerInputError(
                 f'min_thrust: must be below max_thrust, got {self._min_thrust.tolist()}')
+        gains = _froude_position_gains(gains, a_hat)
         self._gains = gains
         self._gravity = gravity
         self._lambda = np.array([[gains.lambda_z], [gains.lambda_phi], [gains.lambda_theta],
