@@ -297,8 +297,8 @@ ADDED_GAINS_SINCE = {'tilt_compensation': True, 'adaptation_from_liftoff': True,
                      'rotor_drag': 0.0, 'rotor_drag_estimation_s': 0.0,    # item 7: off
                      # item 8: the yaw setpoint slips beyond it (no hover of A-F comes near)
                      'yaw_error_limit': 0.5,
-                     # the Froude-scaled position loop of a light vehicle: off
-                     'position_gain_reference_mass': 0.0,
+                     # the Froude-scaled position loop of a vehicle lighter than A's 0.9775 kg
+                     'position_gain_reference_mass': 0.9775,
                      # changed since (40 then): the take-off with a wrong A-hat needs it
                      'disturbance_limit_attitude': 80.0}
 # the take-off check (it stops a take-off that cannot hold its attitude; no flight that holds it

@@ -289,7 +289,8 @@ def test_position_gain_reference_mass_froude_scales_light_vehicles_only():
         heavy = A_CAD['A'] * np.array([[0.5], [1.0], [1.0], [1.0]])
         assert np.array_equal(controller(heavy, reference).step(state, setpoint).thrust,
                               controller(heavy).step(state, setpoint).thrust)
-    assert ControllerGains().position_gain_reference_mass == 0.0
+    assert ControllerGains().position_gain_reference_mass == 0.9775
+    assert ControllerGains.hover().position_gain_reference_mass == 0.0
     with pytest.raises(ControllerInputError, match='position_gain_reference_mass'):
         dataclasses.replace(ControllerGains.hover(), position_gain_reference_mass=-1.0)
 

@@ -138,6 +138,15 @@ With A_hat = A, s' = A u - g_v + h_dot = -K s, and V = s^T s / 2 + tr(A~^T Lambd
    ControlStep.yaw_error is still psi - psi_d. Only once the take-off has ended
    (:meth:`let_yaw_slip`): a vehicle crippled on the ground must keep its unmet yaw demand so
    that the take-off check stops it (takeoff_tip on A flipped at 11.3 s with the slip).
+
+9. Our extension, a light vehicle's position loop is Froude-scaled (issue 9; on by default,
+   gains.position_gain_reference_mass = 0.9775 kg, platform A's mass; 0 the paper's law). The
+   gains of eqn.variablee are in acceleration units, so every size flies A's position poles,
+   while the room's draught accelerates a small vehicle more (its rotor drag per m/s goes as
+   L^-0.5). A vehicle whose calibrated mass m (from A-hat's thrust row) is below m_ref flies
+   k, k_d times (m_ref / m)^(1/6) and k_p times (m_ref / m)^(1/3): its poles times L^-0.5,
+   L = (m / m_ref)^(1/3), as Froude similarity scales time. Heavier vehicles keep the gains
+   (slower poles made F worse; docs/platforms.md, "The lateral draught").
 """
 
 import math
@@ -269,7 +278,7 @@ class ControllerGains:
     The yaw gives way (module docstring, item 8; on by default): yaw_error_limit, rad in
     [0, pi]: beyond it the yaw setpoint slips with the vehicle (0: the paper's wrapped error).
 
-    position_gain_reference_mass, kg (off: 0): a vehicle whose calibrated A-hat mass is below it
+    position_gain_reference_mass, kg (on by default: A's 0.9775; 0: off): a vehicle whose calibrated A-hat mass is below it
     flies k, k_d and k_p Froude-scaled to its size (the poles of eqn.variablee times L^-0.5).
 
     Rotor drag (module docstring, item 7; defaults: off): rotor_drag, 1/s: the mass-normalised
@@ -353,10 +362,10 @@ class ControllerGains:
         description='yaw_error_limit: when > 0, the yaw setpoint slips so that |psi - psi_d| '
                     'stays within this (a vehicle that cannot hold its yaw turns without the '
                     'demand flipping at +-180 deg)')
-    # Off (0): measured to help the light scaled vehicles only (docs/platforms.md, "The
-    # lateral draught"); platform A's mass, 0.98 kg, is the one the paper's gains were tuned on
+    # Platform A's mass (0.9775 kg), the vehicle the paper's gains were tuned on: only lighter
+    # vehicles fly faster poles (docs/platforms.md, "The lateral draught")
     position_gain_reference_mass: float = parameter(
-        0.0, unit='kg', low=0.0, high=GAIN_LIMIT,
+        0.9775, unit='kg', low=0.0, high=GAIN_LIMIT,
         description='position_gain_reference_mass: when > 0 and the calibrated A-hat\'s mass m is '
                     'below it, the position loop is Froude-scaled to the vehicle: k and k_d times '
                     '(this / m)^(1/6), k_p times (this / m)^(1/3) (its poles times L^-0.5, L = '
