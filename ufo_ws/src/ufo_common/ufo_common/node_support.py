@@ -15,6 +15,7 @@ import re
 import sys
 import tempfile
 import threading
+import time
 from typing import Callable, Iterable, Optional
 
 import rclpy
@@ -260,20 +261,43 @@ def run_node(name: str, make_node: Callable, args=None,
         rclpy.try_shutdown()
 
 
+# A Trigger request left unanswered this long (s) is sent again, then after twice as long, and
+# so on within the caller's timeout. Fast DDS drops a response when the server's reply writer has
+# not matched the client's reader within 100 ms of the request ("failed to send response
+# (timeout): client will not receive response" in the server's log), which discovery on a loaded
+# machine can take; the request was carried out, and every Trigger service of the graph answers
+# a repeat of what it has just done as a success (arm when armed, finish after finish, ...).
+FIRST_REPEAT_S = 1.0
+
+
 def call_trigger(client, service: str, timeout_s: float, error: type,
                  unavailable_hint: str = '') -> str:
     """Call a std_srvs/Trigger ``client`` (its server ``service``, the name in messages) from a
-    thread that does not spin its node (an executor spins it elsewhere) and wait for the answer;
-    its message on success, else ``error`` (an Exception class) naming the service: not
-    available (with ``unavailable_hint``) or no answer within ``timeout_s`` s, or the refusal."""
+    thread that does not spin its node (an executor spins it elsewhere) and wait for the answer,
+    asking again after FIRST_REPEAT_S, 2 FIRST_REPEAT_S, ... s (the servers are idempotent); its
+    message on success, else ``error`` (an Exception class) naming the service: not available
+    (with ``unavailable_hint``) or no answer within ``timeout_s`` s, or the refusal."""
+    deadline = time.monotonic() + timeout_s
     if not client.wait_for_service(timeout_sec=timeout_s):
         raise error(f'service {service} not available after {timeout_s:.0f} s{unavailable_hint}')
-    done = threading.Event()
-    future = client.call_async(Trigger.Request())
-    future.add_done_callback(lambda _: done.set())
-    if not done.wait(timeout_s):
-        raise error(f'service {service} did not answer within {timeout_s:.0f} s')
-    response = future.result()
+    answered = threading.Event()
+    requests, repeat_s = [], FIRST_REPEAT_S
+    try:
+        while True:
+            requests.append(client.call_async(Trigger.Request()))
+            requests[-1].add_done_callback(lambda _: answered.set())
+            if answered.wait(max(0.0, min(repeat_s, deadline - time.monotonic()))):
+                break
+            if time.monotonic() >= deadline:
+                raise error(f'service {service} did not answer within {timeout_s:.0f} s '
+                            f'({len(requests)} requests)')
+            repeat_s *= 2.0
+    finally:
+        for request in requests:
+            if not request.done():
+                client.remove_pending_request(request)
+    # the oldest request answered: a repeat's answer only stands in for a lost one
+    response = next(request for request in requests if request.done()).result()
     if not response.success:
         raise error(f'{service}: {response.message}')
     return response.message

@@ -37,7 +37,35 @@ def test_arming_needs_an_a_hat_an_imu_sample_and_fresh_mocap():
     assert not accepted and 'mocap' in message
     run(stack, 0.5, 0.5)
     assert stack.arm() == (True, 'armed')
-    assert stack.arm()[0] is False               # already armed
+
+
+def test_a_repeated_command_is_accepted_and_changes_nothing():
+    # a client that lost the answer asks again (call_trigger): the repeat must not fail it, and
+    # the flight is the one flown without it, sample for sample
+    flights = []
+    for repeat in (False, True):
+        stack = FlightStack(FlightConfig())
+        stack.set_config_matrix(A_CAD, MAX_THRUST)
+        run(stack, 0.0, 1.0)
+        answers = [stack.arm(), stack.arm() if repeat else None, stack.takeoff()]
+        out = run(stack, 1.0, 0.5)
+        answers += [stack.takeoff() if repeat else None, stack.land()]
+        out += run(stack, 1.5, 0.2)
+        answers.append(stack.land() if repeat else None)
+        out += run(stack, 1.7, 0.5)
+        answers += [stack.disarm(), stack.disarm() if repeat else None]
+        flights.append(([o.thrust for o in out], answers))
+    (plain, _), (repeated, answers) = flights
+    np.testing.assert_array_equal(plain, repeated)
+    assert [answers[k] for k in (1, 3, 5, 7)] == [
+        (True, 'already armed'), (True, 'already taking off'), (True, 'already landing'),
+        (True, 'disarmed: motors stopped')]
+    stack = FlightStack(FlightConfig())
+    stack.set_config_matrix(A_CAD, MAX_THRUST)
+    run(stack, 0.0, 1.0)
+    stack.arm()
+    stack.takeoff()
+    assert stack.arm() == (False, 'refused: already takeoff')   # not what was asked for
 
 
 def test_takeoff_flies_the_mission_and_the_a_hat_is_locked_in_flight():

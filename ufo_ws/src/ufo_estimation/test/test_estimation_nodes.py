@@ -143,8 +143,16 @@ def test_calibration_over_dds_publishes_a_latched_a_hat_and_writes_the_file(grap
     assert newest.sets == len(harness.sets)
     assert newest.duration == pytest.approx(recording.stamps[-2] - recording.stamps[0], abs=0.02)
     assert np.all(np.array(newest.angular_rate_rms) > 0.3)
+    # a repeated /start (a client that lost the answer asks again) keeps the window
+    again = call(executor, harness, '/ufo/calibration/start')
+    assert again.success and again.message.startswith('already collecting /ufo/imu_set (')
+    assert int(again.message.split('(')[1].split()[0]) > 0.95 * recording.stamps.size
     response = call(executor, harness, '/ufo/calibration/finish')
     assert response.success, response.message
+    written = output.stat().st_mtime_ns
+    again = call(executor, harness, '/ufo/calibration/finish')   # a repeat: said again, no more
+    assert again.success and again.message == f'already finished: {response.message}'
+    assert output.stat().st_mtime_ns == written
     assert 'residual / noise floor per module' in response.message
     assert 'POOR FIT' not in response.message
     received = []

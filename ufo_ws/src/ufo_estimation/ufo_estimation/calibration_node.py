@@ -159,6 +159,7 @@ class CalibrationNode(Node):
         watch_config(self, CalibrationNodeConfig, self._reconfigure)
 
         self._collecting = False
+        self._published_answer = None     # the message of the /finish that published, if any
         self._stamps, self._gyro, self._accel, self._module_stamps = [], [], [], []
         self._pub = self.create_publisher(ConfigurationMatrix, CONFIG_MATRIX.name,
                                           topic_qos(CONFIG_MATRIX))
@@ -262,8 +263,15 @@ class CalibrationNode(Node):
                                           f'received during the window; sample counts from the '
                                           f'imu_aggregator on /diagnostics)')
 
+    # A repeated /start or /finish (a client that lost the answer asks again: call_trigger)
+    # answers what the first did and changes nothing: /start does not restart the window, a
+    # /finish after one that published says so again (a failed one is tried again: its
+    # parameters may have changed since).
     def _on_start(self, _request, response):
-        if self._output.exists() and not self._overwrite:
+        if self._collecting:
+            response.success, response.message = True, (
+                f'already collecting {self._set_sub.topic_name} ({len(self._stamps)} sets)')
+        elif self._output.exists() and not self._overwrite:
             response.success, response.message = False, (
                 f'refused: {self._output} exists (set overwrite:=true or another output_file)')
         else:
@@ -272,12 +280,17 @@ class CalibrationNode(Node):
             self._malformed_sets = 0
             self._window_start_counts = self._module_counts
             self._collecting = True
+            self._published_answer = None
             response.success, response.message = True, (
                 f'collecting {self._set_sub.topic_name}: turn the platform about all three axes')
         self.get_logger().info(f'start: {response.message}')
         return response
 
     def _on_finish(self, _request, response):
+        if not self._collecting and self._published_answer is not None:
+            response.success, response.message = True, f'already finished: {self._published_answer}'
+            self.get_logger().info(f'finish: {response.message}')
+            return response
         self._collecting = False
         response.success = False
         poor_fit = None
@@ -327,6 +340,8 @@ class CalibrationNode(Node):
         if poor_fit is not None:
             response.message = f'POOR FIT accepted (accept_poor_fit): {poor_fit}; ' \
                                f'{response.message}'
+        if response.success:
+            self._published_answer = response.message
         level = 'error' if not response.success else 'warning' if poor_fit else 'info'
         log_at(self.get_logger(), level, f'finish: {response.message}')
         return response

@@ -278,8 +278,9 @@ class ControllerGains:
     The yaw gives way (module docstring, item 8; on by default): yaw_error_limit, rad in
     [0, pi]: beyond it the yaw setpoint slips with the vehicle (0: the paper's wrapped error).
 
-    position_gain_reference_mass, kg (on by default: A's 0.9775; 0: off): a vehicle whose calibrated A-hat mass is below it
-    flies k, k_d and k_p Froude-scaled to its size (the poles of eqn.variablee times L^-0.5).
+    position_gain_reference_mass, kg (module docstring, item 9; on by default: A's 0.9775; 0:
+    off): a vehicle whose calibrated A-hat mass is below it flies k, k_d and k_p Froude-scaled
+    to its size (the poles of eqn.variablee times L^-0.5).
 
     Rotor drag (module docstring, item 7; defaults: off): rotor_drag, 1/s: the mass-normalised
     drag coefficient c_D of the feed-forward (its initial value when estimated);

@@ -284,7 +284,11 @@ class FlightOutput:
 class FlightStack:
     """Modes, mission, position feedback, control and adaptation for one vehicle (module
     docstring). Feed it with :meth:`add_mocap` and :meth:`step`; command it with :meth:`arm`,
-    :meth:`takeoff`, :meth:`land`, :meth:`disarm`, each returning (accepted, message)."""
+    :meth:`takeoff`, :meth:`land`, :meth:`disarm`, each returning (accepted, message). A
+    command asking for the mode the vehicle is already in (arm when armed, take off while taking
+    off, land while landing, disarm when disarmed) is accepted and changes nothing, as PX4's
+    commander accepts an arm of an armed vehicle: a client that lost the answer asks again
+    (ufo_common.node_support.call_trigger)."""
 
     def __init__(self, config: FlightConfig):
         self.filter = InertialMocapFilter(
@@ -579,6 +583,8 @@ class FlightStack:
         if self.controller is None:
             return False, (f'refused: no A-hat on {CONFIG_MATRIX.name} yet (run the calibration '
                            f'first)')
+        if self.mode == 'armed':
+            return True, 'already armed'
         if self.mode != 'disarmed':
             return False, f'refused: already {self.mode}'
         if not math.isfinite(now):
@@ -600,6 +606,8 @@ class FlightStack:
         return True, 'disarmed: motors stopped'
 
     def takeoff(self) -> tuple:
+        if self.mode == 'takeoff':
+            return True, 'already taking off'
         if self.mode != 'armed':
             return False, f'refused: {self.mode}, not armed'
         now = self._now()
@@ -620,6 +628,8 @@ class FlightStack:
                       f'{position[2]:.2f}] m ({self._mocap_report()})')
 
     def land(self) -> tuple:
+        if self.mode == 'landing':
+            return True, 'already landing'
         if self.mode not in ('takeoff', 'hover', 'trajectory'):
             return False, f'refused: {self.mode}, not flying'
         now = self._now()
