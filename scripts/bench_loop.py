@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Benchmarks of the flight loop, printed as a table:
 
-1. the controller's step compute time (core only; median and p99; target <= 50 us),
+1. the controller's step compute time (core only; median and p99; target <= 50 us), and apart
+   the steps that saturate a rotor and run the allocation (their share and median),
 2. the latency from a /ufo/imu sample to the /ufo/rotor_thrusts it causes, with the probe
    playing the sim in real time at 150 Hz: through DDS with the controller node in its own
    process (target <= 2 ms p99), and in the probe's process on the probe's executor, through
@@ -22,6 +23,7 @@ Run: . scripts/env.sh && python scripts/bench_loop.py [--skip-rtf] [--repeats K]
 
 import argparse
 import json
+import math
 import os
 import re
 import signal
@@ -71,15 +73,22 @@ def bench_step(name: str, steps: int = 20000) -> dict:
                            velocity=rng.normal(0, 0.1, 3), rotation=np.eye(3),
                            angular_velocity=rng.normal(0, 0.2, 3)) for _ in range(64)]
     setpoints = [mission.sample(t) for t in np.linspace(0.0, 8.0, 64)]
-    durations = np.empty(steps)
+    durations, saturated = np.empty(steps), np.zeros(steps, dtype=bool)
     for k in range(steps):
         state, setpoint = states[k % 64], setpoints[k % 64]
         start = time.perf_counter()
-        controller.step(state, setpoint)
+        saturated[k] = controller.step(state, setpoint).saturated
         durations[k] = time.perf_counter() - start
         if k % 6 == 5:
             controller.adapt(1.0 / 25.0)
-    return {'median_us': np.median(durations) * 1e6, 'p99_us': np.percentile(durations, 99) * 1e6}
+    # The steps whose pseudo-inverse thrusts leave the limits run core.allocation (its linear
+    # programme about 1 ms): reported apart, they are the whole p99 of the mix.
+    free = durations[~saturated]
+    return {'median_us': np.median(durations) * 1e6, 'p99_us': np.percentile(durations, 99) * 1e6,
+            'unsaturated_p99_us': np.percentile(free, 99) * 1e6 if free.size else math.nan,
+            'saturated_share': saturated.mean(),
+            'saturated_median_us': (np.median(durations[saturated]) * 1e6 if saturated.any()
+                                    else math.nan)}
 
 
 class LatencyProbe(Node):
@@ -244,6 +253,9 @@ def main():
         step = bench_step(name)
         rows.append((f'controller step, N={n}', f'median {step["median_us"]:.1f} us',
                      f'p99 {step["p99_us"]:.1f} us', '<= 50 us'))
+        rows.append((f'... unsaturated steps / saturated ({step["saturated_share"]:.1%}: '
+                     f'allocation)', f'p99 {step["unsaturated_p99_us"]:.1f} us',
+                     f'med. {step["saturated_median_us"]:.0f} us', ''))
     for in_process, hand_off, label, target in (
             (False, False, 'between processes', '<= 2 ms p99'),
             (True, False, 'in one process, over DDS', ''),
