@@ -5,6 +5,7 @@ own namespace's topics and its commands are those of a lone run of its seed)."""
 import json
 import os
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -54,18 +55,25 @@ def test_every_shipped_parameter_file_reaches_its_node_in_any_namespace(file, no
         assert (list(got[name]) if isinstance(value, list) else got[name]) == value, name
 
 
-def child_command_lines(pid):
-    """The command lines (lists) of the live direct children of ``pid``."""
-    lines = []
-    for stat in Path('/proc').glob('[0-9]*/stat'):
-        try:
-            fields = stat.read_text().rsplit(')', 1)[1].split()
-            cmdline = (stat.parent / 'cmdline').read_bytes()
-        except OSError:             # exited while listed
-            continue
-        if int(fields[1]) == pid and fields[0] != 'Z':
-            lines.append(cmdline.decode().split('\0'))
-    return lines
+def child_command_lines(pid, settle_s: float = 5.0):
+    """The command lines (lists) of the live direct children of ``pid``. A child caught in its
+    exec (scripts/run execs the node's console script; the demo prints its calibrating line
+    right after starting the sim) reads as an empty command line for a moment: read again until
+    none does, for at most ``settle_s`` s."""
+    deadline = time.monotonic() + settle_s
+    while True:
+        lines = []
+        for stat in Path('/proc').glob('[0-9]*/stat'):
+            try:
+                fields = stat.read_text().rsplit(')', 1)[1].split()
+                cmdline = (stat.parent / 'cmdline').read_bytes()
+            except OSError:             # exited while listed
+                continue
+            if int(fields[1]) == pid and fields[0] != 'Z':
+                lines.append(cmdline.decode().split('\0'))
+        if all(any(line) for line in lines) or time.monotonic() > deadline:
+            return lines
+        time.sleep(0.05)
 
 
 def bag_commands(bag, topic):
@@ -90,7 +98,7 @@ def test_two_namespaced_demos_in_one_domain_fly_apart(tmp_path):
                 env=dict(os.environ))          # one ROS_DOMAIN_ID for both
         command_lines = {}
         for namespace, demo in demos.items():
-            for line in demo.stdout:          # printed once the sim, the last node, is up
+            for line in demo.stdout:          # printed once the sim, the last node, is started
                 if line.startswith('[demo] calibrating'):
                     break
             command_lines[namespace] = child_command_lines(demo.pid)
