@@ -276,10 +276,11 @@ def call_trigger(client, service: str, timeout_s: float, error: type,
     thread that does not spin its node (an executor spins it elsewhere) and wait for the answer,
     asking again after FIRST_REPEAT_S, 2 FIRST_REPEAT_S, ... s (the servers are idempotent); its
     message on success, else ``error`` (an Exception class) naming the service: not available
-    (with ``unavailable_hint``) or no answer within ``timeout_s`` s, or the refusal."""
-    deadline = time.monotonic() + timeout_s
+    (with ``unavailable_hint``) within ``timeout_s`` s, or no answer within ``timeout_s`` s
+    more, or the refusal."""
     if not client.wait_for_service(timeout_sec=timeout_s):
         raise error(f'service {service} not available after {timeout_s:.0f} s{unavailable_hint}')
+    deadline = time.monotonic() + timeout_s
     answered = threading.Event()
     requests, repeat_s = [], FIRST_REPEAT_S
     try:
