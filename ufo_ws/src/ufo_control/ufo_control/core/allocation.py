@@ -11,7 +11,7 @@ than four free modules remain, or their columns are rank deficient, v cannot be 
 limits: :func:`_attitude_first` then gives way in a strict order, yaw first, then the collective,
 roll and pitch last (the priorities of PX4's mixer desaturation and airmode: a vehicle that keeps
 its attitude and its height keeps flying, one that yaws slowly does no harm). It is one linear
-programme over all modules (scipy's HiGHS): the sum of each row's weighted |residual|, the rows
+programme over all modules (HiGHS): the sum of each row's weighted |residual|, the rows
 normalised to N (row / |row|), with weights PRIORITY_WEIGHTS a hundredfold apart. An L1 cost
 is an exact penalty: a row gives way only once the rows before it are met or cannot be, however
 large the error of a later row (a least squares would trade a 90 rad/s^2 yaw demand, a vehicle
@@ -19,14 +19,23 @@ that has yawed half a turn, against the collective and drop the vehicle: random 
 4-6 modules, docs/platforms.md). Among the thrusts of equal cost it takes the closest (L1) to
 the pseudo-inverse's, clipped, so the split moves little from one step to the next.
 
+The programme goes to HiGHS through its own Python API (highspy: one solver per thread, the
+model passed as arrays, no presolve), not scipy's linprog: the same HiGHS solve, but linprog's
+Python wrapper (input checks, the sparse conversion, the options) made it 1.0-1.4 ms a call, on
+a light vehicle whose yaw gives way nearly every 150 Hz step (0.06 kg scaled, seed 10: 8,146
+calls in one flight). Through highspy it is 0.15-0.3 ms (scripts/bench_allocation.py), with
+linprog's solutions (within 2e-12 N over 2,000 random saturated problems).
+
 Without saturation the result is exactly A_hat^+ v, bit for bit. :func:`bounded_thrusts` picks
 between this and the paper's clipping (``allocation``: 'ours' or 'clip'), so the paper's
 algorithm can be flown for comparison. Units: N for thrusts, v in the units of
 eqn.dynamicmodel2 ([m/s^2, rad/s^2 x3]).
 """
 
+import threading
+
+import highspy
 import numpy as np
-from scipy.optimize import linprog
 
 # Row weights of the fallback's L1 cost, rows [thrust, roll, pitch, yaw] normalised to N: roll
 # and pitch, then the collective, then yaw, each a hundredfold before the next (strict order).
@@ -34,6 +43,9 @@ PRIORITY_WEIGHTS = np.array([1e2, 1e4, 1e4, 1.0])
 # Weight of |u - the pseudo-inverse's u, clipped| (per N) among the thrusts of equal cost.
 TIE_BREAK_WEIGHT = 1e-3
 _BOUND_TOLERANCE = 1e-12     # N
+_COLUMN_WISE = int(highspy.MatrixFormat.kColwise)   # passModel's array form takes ints
+_MINIMISE = int(highspy.ObjSense.kMinimize)
+_solvers = threading.local()        # one HiGHS instance per thread, made on first use
 # 'ours': allocate (the null space); 'clip': the paper's A_hat^+ v clipped into each range
 ALLOCATIONS = ('ours', 'clip')
 
@@ -98,8 +110,31 @@ def _attitude_first(a_hat, v, lower, upper, preferred) -> np.ndarray:
     inequalities = np.vstack([residual, np.hstack([-rows, -np.eye(4), zeros_d]), distance,
                               np.hstack([-eye, zeros_t, -eye])])
     bounds_rhs = np.concatenate([target, -target, anchor, -anchor])
-    bounds = ([(lo, hi) for lo, hi in zip(lower, upper)] + [(0.0, None)] * (4 + num_rotors))
-    result = linprog(cost, A_ub=inequalities, b_ub=bounds_rhs, bounds=bounds, method='highs')
-    if result.status != 0:      # cannot happen (the anchor is feasible); never leave the range
-        return anchor
-    return np.clip(result.x[:num_rotors], lower, upper)
+    lows = np.concatenate([lower, np.zeros(4 + num_rotors)])
+    highs = np.concatenate([upper, np.full(4 + num_rotors, np.inf)])
+    # column-wise sparse, the zeros left out (the model scipy's linprog gave HiGHS before)
+    column, row = np.nonzero(inequalities.T)
+    starts = np.searchsorted(column, np.arange(cost.size + 1)).astype(np.int32)
+    solver = _solver()
+    solver.passModel(cost.size, bounds_rhs.size, column.size, _COLUMN_WISE, _MINIMISE, 0.0,
+                     cost, lows, highs, np.full(bounds_rhs.size, -np.inf), bounds_rhs, starts,
+                     row.astype(np.int32), inequalities[row, column],
+                     np.zeros(cost.size, dtype=np.int32))   # all continuous
+    solver.run()
+    if solver.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+        return anchor       # cannot happen (the anchor is feasible); never leave the range
+    return np.clip(np.asarray(solver.getSolution().col_value[:num_rotors]), lower, upper)
+
+
+def _solver() -> highspy.Highs:
+    """This thread's HiGHS instance, silent, dual simplex (as linprog(method='highs')) without
+    presolve: on this programme of 2N + 4 variables presolve takes longer than the solve and
+    changes no solution (scripts/bench_allocation.py). Each call passes a whole new model, so
+    nothing carries over from the last solve but the memory."""
+    solver = getattr(_solvers, 'highs', None)
+    if solver is None:
+        solver = highspy.Highs()
+        solver.setOptionValue('output_flag', False)
+        solver.setOptionValue('presolve', 'off')
+        _solvers.highs = solver
+    return solver
