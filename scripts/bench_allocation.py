@@ -9,8 +9,9 @@ highspy) against the same programme through scipy's linprog(method='highs') that
    Both solutions' L1 cost (the module docstring's) must agree within 1e-9 relative, the
    thrusts within 1e-6 N; a tie between vertices of equal cost may pick another one (counted
    apart).
-2. per-call time of both (median, p99, microseconds) for N = 4 and 8, the two interleaved so
-   both see the same load.
+2. per-call time of both (median, p99, microseconds) for N = 4 and 8, interleaved (each call
+   after one of the other: as in the control loop, caches cold, both under the same load) and
+   in blocks (each solver's code hot).
 
 Run: . scripts/env.sh && python scripts/bench_allocation.py [--problems K] [--seed S]
 """
@@ -151,23 +152,28 @@ def equivalence(problems) -> None:
 
 
 def timing(problems, num_rotors: int, repeats: int) -> None:
+    """Per-call times, two ways: interleaved (each call after one of the other solver, as a
+    call in the control loop comes after other work: caches cold) and in blocks (the same
+    solver over all problems in a row: its code hot, a bound of what it can do)."""
     chosen = [p for p in problems if p[0].shape[1] == num_rotors]
-    times = {'scipy linprog': [], 'highspy': []}
-    for _ in range(repeats):
-        for problem in chosen:
-            for name, solve in (('scipy linprog', scipy_attitude_first),
-                                ('highspy', allocation._attitude_first)):
+    solvers = (('scipy linprog', scipy_attitude_first), ('highspy', allocation._attitude_first))
+    for layout in ('interleaved', 'in blocks'):
+        times = {name: [] for name, _ in solvers}
+        for _ in range(repeats):
+            order = ([(p, s) for p in chosen for s in solvers] if layout == 'interleaved'
+                     else [(p, s) for s in solvers for p in chosen])
+            for problem, (name, solve) in order:
                 start = time.perf_counter()
                 solve(*problem)
                 times[name].append(time.perf_counter() - start)
-    medians = {}
-    for name, samples in times.items():
-        samples = np.array(samples) * 1e6
-        medians[name] = np.median(samples)
-        print(f'N = {num_rotors:2d} {name:14s} median {medians[name]:7.1f} us  p99 '
-              f'{np.percentile(samples, 99):7.1f} us  ({samples.size} calls)')
-    speed_up = medians['scipy linprog'] / medians['highspy']
-    print(f'N = {num_rotors:2d} speed-up of the median {speed_up:.1f}x')
+        medians = {}
+        for name, samples in times.items():
+            samples = np.array(samples) * 1e6
+            medians[name] = np.median(samples)
+            print(f'N = {num_rotors:2d} {layout:11s} {name:14s} median {medians[name]:7.1f} us  '
+                  f'p99 {np.percentile(samples, 99):7.1f} us  ({samples.size} calls)')
+        speed_up = medians['scipy linprog'] / medians['highspy']
+        print(f'N = {num_rotors:2d} {layout:11s} speed-up of the median {speed_up:.1f}x')
 
 
 def main() -> None:

@@ -32,7 +32,9 @@ algorithm can be flown for comparison. Units: N for thrusts, v in the units of
 eqn.dynamicmodel2 ([m/s^2, rad/s^2 x3]).
 """
 
+import functools
 import threading
+from typing import NamedTuple
 
 import highspy
 import numpy as np
@@ -45,6 +47,7 @@ TIE_BREAK_WEIGHT = 1e-3
 _BOUND_TOLERANCE = 1e-12     # N
 _COLUMN_WISE = int(highspy.MatrixFormat.kColwise)   # passModel's array form takes ints
 _MINIMISE = int(highspy.ObjSense.kMinimize)
+_U_ENTRIES = 10                     # per column of u in the programme: 8 rows, 2 distances
 _solvers = threading.local()        # one HiGHS instance per thread, made on first use
 # 'ours': allocate (the null space); 'clip': the paper's A_hat^+ v clipped into each range
 ALLOCATIONS = ('ours', 'clip')
@@ -101,29 +104,54 @@ def _attitude_first(a_hat, v, lower, upper, preferred) -> np.ndarray:
     norms = np.linalg.norm(a_hat, axis=1)
     rows, target = a_hat / norms[:, None], v / norms
     anchor = np.clip(preferred, lower, upper)
-    # variables [u (N), t (4): the rows' |residual|, d (N): |u - anchor|]
-    cost = np.concatenate([np.zeros(num_rotors), PRIORITY_WEIGHTS,
-                           np.full(num_rotors, TIE_BREAK_WEIGHT)])
-    eye, zeros_t, zeros_d = np.eye(num_rotors), np.zeros((num_rotors, 4)), np.zeros((4, num_rotors))
-    residual = np.hstack([rows, -np.eye(4), zeros_d])
-    distance = np.hstack([eye, zeros_t, -eye])
-    inequalities = np.vstack([residual, np.hstack([-rows, -np.eye(4), zeros_d]), distance,
-                              np.hstack([-eye, zeros_t, -eye])])
-    bounds_rhs = np.concatenate([target, -target, anchor, -anchor])
-    lows = np.concatenate([lower, np.zeros(4 + num_rotors)])
-    highs = np.concatenate([upper, np.full(4 + num_rotors, np.inf)])
-    # column-wise sparse, the zeros left out (the model scipy's linprog gave HiGHS before)
-    column, row = np.nonzero(inequalities.T)
-    starts = np.searchsorted(column, np.arange(cost.size + 1)).astype(np.int32)
+    programme = _programme(num_rotors)
+    values = programme.values.copy()
+    u_columns = values[:_U_ENTRIES * num_rotors].reshape(num_rotors, _U_ENTRIES)
+    u_columns[:, :4], u_columns[:, 4:8] = rows.T, -rows.T
     solver = _solver()
-    solver.passModel(cost.size, bounds_rhs.size, column.size, _COLUMN_WISE, _MINIMISE, 0.0,
-                     cost, lows, highs, np.full(bounds_rhs.size, -np.inf), bounds_rhs, starts,
-                     row.astype(np.int32), inequalities[row, column],
-                     np.zeros(cost.size, dtype=np.int32))   # all continuous
+    solver.passModel(programme.cost.size, programme.row_lower.size, values.size, _COLUMN_WISE,
+                     _MINIMISE, 0.0, programme.cost, np.concatenate([lower, programme.slack_lower]),
+                     np.concatenate([upper, programme.slack_upper]), programme.row_lower,
+                     np.concatenate([target, -target, anchor, -anchor]), programme.starts,
+                     programme.indices, values, programme.integrality)
     solver.run()
     if solver.getModelStatus() != highspy.HighsModelStatus.kOptimal:
         return anchor       # cannot happen (the anchor is feasible); never leave the range
     return np.clip(np.asarray(solver.getSolution().col_value[:num_rotors]), lower, upper)
+
+
+class _Programme(NamedTuple):
+    """What _attitude_first's programme of N rotors has whatever a_hat, v and the limits."""
+    cost: np.ndarray            # (2N + 4,)
+    slack_lower: np.ndarray     # (N + 4,) the bounds of t and d
+    slack_upper: np.ndarray
+    row_lower: np.ndarray       # (2N + 8,) -inf: every row is an upper bound
+    starts: np.ndarray          # (2N + 5,) int32, column-wise sparse
+    indices: np.ndarray         # int32 row of each entry
+    values: np.ndarray          # the entries, those of u's columns left 0 for a_hat's rows
+    integrality: np.ndarray     # (2N + 4,) int32 0: all continuous
+
+
+@functools.lru_cache(maxsize=None)
+def _programme(num_rotors: int) -> _Programme:
+    """The structure of the programme for N = num_rotors: variables [u (N), t (4): the rows'
+    |residual|, d (N): |u - anchor|], rows [rows u - t <= target (4), -rows u - t <= -target
+    (4), u - d <= anchor (N), -u - d <= -anchor (N)], column-wise. The entries a_hat's rows
+    make zero are kept (HiGHS drops them as linprog did: |entry| <= small_matrix_value)."""
+    n = num_rotors
+    u_rows = [np.r_[0:8, 8 + j, 8 + n + j] for j in range(n)]
+    t_rows = [np.array([k, 4 + k]) for k in range(4)]
+    d_rows = [np.array([8 + j, 8 + n + j]) for j in range(n)]
+    columns = u_rows + t_rows + d_rows
+    values = np.concatenate([np.r_[np.zeros(8), 1.0, -1.0]] * n + [np.array([-1.0, -1.0])]
+                            * (4 + n))
+    starts = np.cumsum([0] + [c.size for c in columns]).astype(np.int32)
+    return _Programme(
+        cost=np.concatenate([np.zeros(n), PRIORITY_WEIGHTS, np.full(n, TIE_BREAK_WEIGHT)]),
+        slack_lower=np.zeros(4 + n), slack_upper=np.full(4 + n, np.inf),
+        row_lower=np.full(8 + 2 * n, -np.inf), starts=starts,
+        indices=np.concatenate(columns).astype(np.int32), values=values,
+        integrality=np.zeros(2 * n + 4, dtype=np.int32))
 
 
 def _solver() -> highspy.Highs:
