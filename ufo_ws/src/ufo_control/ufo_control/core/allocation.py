@@ -19,12 +19,14 @@ that has yawed half a turn, against the collective and drop the vehicle: random 
 4-6 modules, docs/platforms.md). Among the thrusts of equal cost it takes the closest (L1) to
 the pseudo-inverse's, clipped, so the split moves little from one step to the next.
 
-The programme goes to HiGHS through its own Python API (highspy: one solver per thread, the
-model passed as arrays, no presolve), not scipy's linprog: the same HiGHS solve, but linprog's
-Python wrapper (input checks, the sparse conversion, the options) made it 1.0-1.4 ms a call, on
-a light vehicle whose yaw gives way nearly every 150 Hz step (0.06 kg scaled, seed 10: 8,146
-calls in one flight). Through highspy it is 0.15-0.3 ms (scripts/bench_allocation.py), with
-linprog's solutions (within 2e-12 N over 2,000 random saturated problems).
+The programme goes to HiGHS through its own Python API (highspy 1.16: one solver per thread,
+the model passed as arrays, no presolve), not scipy's linprog (its HiGHS 1.8): the solve was a
+fifth of linprog's 1.0-1.4 ms a call, its Python wrapper (input checks, the sparse conversion,
+the options) the rest, on a light vehicle whose yaw gives way nearly every 150 Hz step (0.06 kg
+scaled, seed 10: 8,146 calls in one flight, 9.9 s of it; 1.9 s through highspy). Through
+highspy one call is 0.27-0.30 ms after other work (caches cold, as in the control loop;
+0.10-0.12 ms in a row), N = 4-8, about 4x (10x) faster, with linprog's solutions within 2e-12 N
+over 2,000 random saturated problems (scripts/bench_allocation.py).
 
 Without saturation the result is exactly A_hat^+ v, bit for bit. :func:`bounded_thrusts` picks
 between this and the paper's clipping (``allocation``: 'ours' or 'clip'), so the paper's
@@ -48,7 +50,7 @@ _BOUND_TOLERANCE = 1e-12     # N
 _COLUMN_WISE = int(highspy.MatrixFormat.kColwise)   # passModel's array form takes ints
 _MINIMISE = int(highspy.ObjSense.kMinimize)
 _U_ENTRIES = 10                     # per column of u in the programme: 8 rows, 2 distances
-_solvers = threading.local()        # one HiGHS instance per thread, made on first use
+_solvers = threading.local()        # a HiGHS instance per thread (not to be shared), made once
 # 'ours': allocate (the null space); 'clip': the paper's A_hat^+ v clipped into each range
 ALLOCATIONS = ('ours', 'clip')
 
@@ -161,7 +163,7 @@ def _solver() -> highspy.Highs:
     nothing carries over from the last solve but the memory."""
     solver = getattr(_solvers, 'highs', None)
     if solver is None:
-        solver = highspy.Highs()
+        solver = highspy.Highs()    # prints HiGHS's banner, once a process: output_flag is after
         solver.setOptionValue('output_flag', False)
         solver.setOptionValue('presolve', 'off')
         _solvers.highs = solver
