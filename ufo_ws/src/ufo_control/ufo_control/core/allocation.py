@@ -24,7 +24,7 @@ the model passed as arrays, no presolve), not scipy's linprog (its HiGHS 1.8): t
 fifth of linprog's 1.0-1.4 ms a call, its Python wrapper (input checks, the sparse conversion,
 the options) the rest, on a light vehicle whose yaw gives way nearly every 150 Hz step (0.06 kg
 scaled, seed 10: 8,146 calls in one flight, 9.9 s of it; 1.9 s through highspy). Through
-highspy one call is 0.27-0.30 ms after other work (caches cold, as in the control loop;
+highspy one call is 0.26-0.30 ms after other work (caches cold, as in the control loop;
 0.10-0.12 ms in a row), N = 4-8, about 4x (10x) faster, with linprog's solutions within 2e-12 N
 over 2,000 random saturated problems (scripts/bench_allocation.py).
 
@@ -148,18 +148,22 @@ def _programme(num_rotors: int) -> _Programme:
     values = np.concatenate([np.r_[np.zeros(8), 1.0, -1.0]] * n + [np.array([-1.0, -1.0])]
                             * (4 + n))
     starts = np.cumsum([0] + [c.size for c in columns]).astype(np.int32)
-    return _Programme(
+    programme = _Programme(
         cost=np.concatenate([np.zeros(n), PRIORITY_WEIGHTS, np.full(n, TIE_BREAK_WEIGHT)]),
         slack_lower=np.zeros(4 + n), slack_upper=np.full(4 + n, np.inf),
         row_lower=np.full(8 + 2 * n, -np.inf), starts=starts,
         indices=np.concatenate(columns).astype(np.int32), values=values,
         integrality=np.zeros(2 * n + 4, dtype=np.int32))
+    for array in programme:
+        array.setflags(write=False)     # shared by every call (the cache)
+    return programme
 
 
 def _solver() -> highspy.Highs:
     """This thread's HiGHS instance, silent, dual simplex (as linprog(method='highs')) without
-    presolve: on this programme of 2N + 4 variables presolve takes longer than the solve and
-    changes no solution (scripts/bench_allocation.py). Each call passes a whole new model, so
+    presolve: on this programme of 2N + 4 variables presolve takes longer than the solve (0.42
+    against 0.19 ms a call), and without it the thrusts are linprog's (presolve on) within 2e-12
+    N (scripts/bench_allocation.py). Each call passes a whole new model, so
     nothing carries over from the last solve but the memory."""
     solver = getattr(_solvers, 'highs', None)
     if solver is None:
