@@ -19,10 +19,11 @@ RUN apt-get update \
       build-essential python3-dev python3-pip python3-colcon-common-extensions \
       python3-numpy python3-scipy python3-yaml python3-lxml i2c-tools \
  && rm -rf /var/lib/apt/lists/*
-# The hardware and MAVLink libraries at the pins of requirements.txt (pyserial: pymavlink's
-# serial link to the Pixfalcon).
+# The hardware and MAVLink libraries, and HiGHS for the controller's allocation, at the pins of
+# requirements.txt (pyserial: pymavlink's serial link to the Pixfalcon; highspy has arm64
+# wheels for glibc >= 2.28, and any numpy: Ubuntu's satisfies it).
 RUN pip3 install --no-cache-dir --break-system-packages \
-      smbus2==0.6.1 spidev==3.8 pymavlink==2.4.50 pyserial==3.5
+      smbus2==0.6.1 spidev==3.8 pymavlink==2.4.50 pyserial==3.5 highspy==1.16.0
 WORKDIR /ufo
 # The sim (ufo_sim, PyBullet) stays off the vehicle.
 COPY ufo_ws/src/ufo_msgs ufo_ws/src/ufo_msgs
