@@ -22,10 +22,10 @@ import time
 import numpy as np
 from scipy.optimize import linprog
 
+from ufo_common.core.constants import GRAVITY
 from ufo_control.core import allocation
 from ufo_control.core.allocation import PRIORITY_WEIGHTS, TIE_BREAK_WEIGHT
 
-GRAVITY = 9.81          # m/s^2
 COST_TOLERANCE = 1e-9   # relative
 THRUST_TOLERANCE = 1e-6  # N
 

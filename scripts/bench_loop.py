@@ -82,7 +82,7 @@ def bench_step(name: str, steps: int = 20000) -> dict:
         if k % 6 == 5:
             controller.adapt(1.0 / 25.0)
     # The steps whose pseudo-inverse thrusts leave the limits run core.allocation (its linear
-    # programme about 1 ms): reported apart, they are the whole p99 of the mix.
+    # programme a few hundred us): reported apart, they are the whole p99 of the mix.
     free = durations[~saturated]
     return {'median_us': np.median(durations) * 1e6, 'p99_us': np.percentile(durations, 99) * 1e6,
             'unsaturated_p99_us': np.percentile(free, 99) * 1e6 if free.size else math.nan,
